@@ -1,0 +1,29 @@
+"""The error hierarchy: every error gj_warp raises on bad input is a GjWarpError."""
+
+
+class GjWarpError(Exception):
+    """Base of every error gj_warp raises on purpose."""
+
+
+class ConfigError(GjWarpError, ValueError):
+    """A configuration field holds a value outside what is allowed."""
+
+
+class ActionError(GjWarpError, ValueError):
+    """Actions passed to step() have the wrong shape, dtype or device, or are not finite."""
+
+
+class StateError(GjWarpError, ValueError):
+    """Arrays passed to set_state() do not fit the environment."""
+
+
+class EpisodeLogError(GjWarpError):
+    """An episode log (MCAP) is truncated, corrupt or not a gj_warp log."""
+
+
+class CheckpointError(GjWarpError):
+    """A checkpoint is missing, corrupt or does not fit the model or config."""
+
+
+class TrainingError(GjWarpError, RuntimeError):
+    """Training hit a non-finite loss, gradient or parameter."""
