@@ -1,0 +1,143 @@
+"""Environment configuration: one frozen dataclass, validated on construction (SPEC §1-6)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from gj_warp.errors import ConfigError
+
+ObsMode = Literal["vector", "camera", "camera_speed"]
+RewardPreset = Literal["v0.2a", "v0.1a", "v0.2b"]
+Spawn = Literal["random", "demo"]
+Traversal = Literal["analytic", "sphere"]
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of SPEC §5: r = w_e·E + (1 − w_e)·A, E = k_p·p + bonus − k_v·|v|² − c."""
+
+    egoism_weight: float
+    potential_gain: float
+    bonus: float
+    """Constant bonus when p > 0 (v0.2a, v0.1a)."""
+    bonus_per_potential: float
+    """Bonus proportional to p when p > 0 (v0.2b: −0.75·p)."""
+    speed_cost: float
+    step_cost: float
+
+
+REWARD_PRESETS: dict[str, RewardWeights] = {
+    "v0.2a": RewardWeights(0.004, 0.012, 2.4, 0.0, 0.16, 2.0),
+    "v0.1a": RewardWeights(0.0035, 0.012, 3.6, 0.0, 0.16, 2.0),
+    "v0.2b": RewardWeights(0.09, 1.0, 0.0, -0.75, 0.16, 0.01),
+}
+
+# Demo starts of the original (SPEC §1): C = (0, 0), humans at (±1, 0).
+DEMO_STARTS: tuple[tuple[float, float], ...] = (
+    (-5.4, -5.4), (0.0, -5.4), (5.4, -5.4), (-5.4, -0.9),
+    (5.4, 0.9), (-5.4, 5.4), (0.0, 5.4), (5.4, 5.4),
+)
+
+REWARD_TERMS: tuple[str, ...] = (
+    "ego_potential", "ego_bonus", "speed_cost", "step_cost",
+    "human_displacement", "personal_space_intrusion", "success",
+)
+
+
+def _check_range(name: str, value, low=None, high=None, low_open=False, integer=False) -> None:
+    if integer and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ConfigError(f"EnvConfig.{name} must be an integer, got {value!r}")
+    if not integer and (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)):
+        raise ConfigError(f"EnvConfig.{name} must be a finite number, got {value!r}")
+    lo_ok = low is None or (value > low if low_open else value >= low)
+    hi_ok = high is None or value <= high
+    if not (lo_ok and hi_ok):
+        lo = "-inf" if low is None else (str(low) if integer else f"{low:g}")
+        hi = "inf" if high is None else (str(high) if integer else f"{high:g}")
+        bracket = "(" if low_open else "["
+        raise ConfigError(f"EnvConfig.{name} = {value!r} is out of range; allowed: {bracket}{lo}, {hi}]")
+
+
+def _check_choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise ConfigError(f"EnvConfig.{name} = {value!r} is not allowed; choose one of {', '.join(map(repr, choices))}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines a batch of group-joining environments."""
+
+    num_envs: int = 64
+    """Number of environments stepped together (the batch size N)."""
+    num_humans: int = 2
+    """Humans per group, K (SPEC §1: 2 by default, 2..8)."""
+    obs_mode: ObsMode = "vector"
+    """Observation mode of SPEC §6."""
+    reward_preset: RewardPreset = "v0.2a"
+    """Reward weights of SPEC §5."""
+    episode_steps: int = 300
+    """Steps before an episode is truncated (300 = 5 s at 60 Hz)."""
+    dt: float = 1.0 / 60.0
+    """Simulation time step in seconds; one action per step."""
+    room_half_size: float = 24.5
+    """Half the side of the square room, L (walls at |x|, |y| = L)."""
+    center_range: float = 6.0
+    """Group centre spawns uniformly in [−center_range, center_range]²."""
+    robot_range: float = 9.0
+    """Robot spawns uniformly in [−robot_range, robot_range]²."""
+    min_start_distance: float = 2.5
+    """The robot is resampled until it starts at least this far from the group centre."""
+    ospace_radius: float = 1.0
+    """Radius r_o of the o-space ring the humans stand on; success when the robot gets closer than this."""
+    spawn: Spawn = "random"
+    """'random' (SPEC §1) or 'demo': every reset places env i at demo start i % 8, C = (0, 0)."""
+    camera_width: int = 96
+    """First-person image width in pixels (camera modes and render_camera)."""
+    camera_height: int = 96
+    """First-person image height in pixels."""
+    camera_fov_deg: float = 26.5
+    """Vertical field of view of the first-person camera, degrees (square pixels)."""
+    camera_traversal: Traversal = "analytic"
+    """'analytic' ray-primitive intersection or 'sphere' tracing of the scene's distance field."""
+    use_cuda_graph: bool = True
+    """On CUDA, capture step() as a CUDA graph (ignored on the CPU)."""
+
+    def __post_init__(self) -> None:
+        _check_range("num_envs", self.num_envs, 1, 1 << 24, integer=True)
+        _check_range("num_humans", self.num_humans, 2, 8, integer=True)
+        _check_choice("obs_mode", self.obs_mode, ("vector", "camera", "camera_speed"))
+        _check_choice("reward_preset", self.reward_preset, tuple(REWARD_PRESETS))
+        _check_choice("spawn", self.spawn, ("random", "demo"))
+        _check_choice("camera_traversal", self.camera_traversal, ("analytic", "sphere"))
+        _check_range("episode_steps", self.episode_steps, 1, 1 << 30, integer=True)
+        _check_range("dt", self.dt, 0.0, 0.1, low_open=True)
+        _check_range("room_half_size", self.room_half_size, 5.0, 1000.0)
+        _check_range("ospace_radius", self.ospace_radius, 0.5, 5.0)
+        limit = self.room_half_size - self.ospace_radius - 1.0
+        _check_range("center_range", self.center_range, 0.0, limit)
+        _check_range("robot_range", self.robot_range, 0.0, self.room_half_size - 1.0)
+        # The start annulus must leave room: the robot box has to reach min_start_distance from any centre.
+        reach = self.robot_range + self.center_range
+        _check_range("min_start_distance", self.min_start_distance, 0.0, max(0.0, min(reach, 2.0 * self.robot_range) * 0.9))
+        _check_range("camera_width", self.camera_width, 8, 1024, integer=True)
+        _check_range("camera_height", self.camera_height, 8, 1024, integer=True)
+        _check_range("camera_fov_deg", self.camera_fov_deg, 1.0, 170.0)
+        if not isinstance(self.use_cuda_graph, bool):
+            raise ConfigError(f"EnvConfig.use_cuda_graph must be a bool, got {self.use_cuda_graph!r}")
+
+    @property
+    def reward(self) -> RewardWeights:
+        """The weights of the chosen reward preset."""
+        return REWARD_PRESETS[self.reward_preset]
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of the vector observation: 8 + 4K."""
+        return 8 + 4 * self.num_humans
+
+    def replace(self, **changes) -> "EnvConfig":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,323 @@
+"""GroupJoinEnv: N group-joining environments stepped together by Warp kernels, torch tensors in and out.
+
+Every buffer is allocated once in __init__ as a torch tensor on the env's device; the kernels see them
+through zero-copy Warp views, so step() only launches kernels (on CUDA, one captured graph). The tensors
+returned by reset() and step() are these buffers: the next step overwrites them, so clone what you keep.
+"""
+
+from __future__ import annotations
+
+import os
+from types import SimpleNamespace
+
+import gj_warp.warp_runtime  # noqa: F401  (first: it quiets Warp before the kernels import it)
+import gymnasium as gym
+import numpy as np
+import torch
+import warp as wp
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from gj_warp.config import DEMO_STARTS, REWARD_TERMS, EnvConfig
+from gj_warp.env_checks import check_actions, to_env_ids, to_mask, to_state_values
+from gj_warp.errors import ActionError, ConfigError
+from gj_warp.kernels.params import SimParams
+from gj_warp.kernels.state import SimState, StepOutputs
+from gj_warp.kernels.step import autoreset_kernel, check_actions_kernel, derive_kernel, reset_kernel, step_kernel
+from gj_warp.warp_runtime import resolve_device, view
+
+ROBOT_RADIUS = 0.25
+HUMAN_RADIUS = 0.28
+VEC2_FIELDS = frozenset(
+    ("robot_pos", "robot_vel", "robot_forward", "robot_force", "human_pos", "human_vel", "human_force", "center")
+)
+
+
+class TensorViews(dict):
+    """A dict of torch views that also reads as attributes (env.state.robot_pos == env.state['robot_pos'])."""
+
+    def __getattr__(self, name):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def make_params(config: EnvConfig) -> SimParams:
+    """The kernels' parameter struct; the constants are SPEC §1-6."""
+    w = config.reward
+    p = SimParams()
+    p.num_humans = config.num_humans
+    p.episode_steps = config.episode_steps
+    p.dt = config.dt
+    p.room_half_size = config.room_half_size
+    p.robot_radius = ROBOT_RADIUS
+    p.human_radius = HUMAN_RADIUS
+    p.ospace_radius = config.ospace_radius
+    p.spawn_demo = int(config.spawn == "demo")
+    p.center_range = config.center_range
+    p.robot_range = config.robot_range
+    p.min_start_distance = config.min_start_distance
+    p.public_radius, p.social_radius, p.personal_radius = 8.0, 5.0, 1.2
+    p.settled_band = 0.1
+    p.force_scale, p.drag = 30.0, 10.0
+    p.accel_per_step, p.soft_speed_sq, p.soft_speed_decay = 0.05, 25.0, 0.95
+    p.egoism_weight = w.egoism_weight
+    p.potential_gain = w.potential_gain
+    p.bonus = w.bonus
+    p.bonus_per_potential = w.bonus_per_potential
+    p.speed_cost = w.speed_cost
+    p.step_cost = w.step_cost
+    p.intrusion_scale = 3.8
+    p.success_reward = 1.0
+    p.obs_scale = 0.1
+    return p
+
+
+class GroupJoinEnv:
+    """Batched group joining (SPEC §1-6). See the module docstring for the buffer contract."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, config: EnvConfig | None = None, device: str | torch.device = "cpu"):
+        config = EnvConfig() if config is None else config
+        if not isinstance(config, EnvConfig):
+            raise ConfigError(f"config must be an EnvConfig; got {type(config).__name__}")
+        self.config = config
+        self.device = resolve_device(device)
+        self.num_envs = n = config.num_envs
+        self.num_humans = k = config.num_humans
+        self.obs_dim = config.obs_dim
+        self.seed: int | None = None
+        self._wp_device = wp.device_from_torch(self.device)
+        self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
+
+        def zeros(*shape, dtype=torch.float32):
+            return torch.zeros(shape, dtype=dtype, device=self.device)
+
+        self.state = TensorViews(
+            robot_pos=zeros(n, 2), robot_vel=zeros(n, 2), robot_forward=zeros(n, 2), robot_force=zeros(n, 2),
+            human_pos=zeros(n, k, 2), human_vel=zeros(n, k, 2), human_heading=zeros(n, k),
+            human_force=zeros(n, k, 2), human_repulsion=zeros(n, k), center=zeros(n, 2),
+            step=zeros(n, dtype=torch.int32), episode=zeros(n, dtype=torch.int32),
+            episode_return=zeros(n), seed=zeros(n, dtype=torch.int32),
+        )
+        self._obs = zeros(n, self.obs_dim)
+        self._reward = zeros(n)
+        self._terms = zeros(len(REWARD_TERMS), n)
+        self._terminated = zeros(n, dtype=torch.bool)
+        self._truncated = zeros(n, dtype=torch.bool)
+        self._done = zeros(n, dtype=torch.bool)
+        self._final_obs = zeros(n, self.obs_dim)
+        self.final_state = TensorViews(
+            robot_pos=zeros(n, 2), robot_vel=zeros(n, 2), human_pos=zeros(n, k, 2), human_vel=zeros(n, k, 2),
+            human_heading=zeros(n, k), center=zeros(n, 2),
+        )
+        self._final_return = zeros(n)
+        self._final_length = zeros(n, dtype=torch.int32)
+        self._final_success = zeros(n, dtype=torch.bool)
+        self._action_error = zeros(1, dtype=torch.int32)
+        self._actions = zeros(n, 2)
+        self._mask = zeros(n, dtype=torch.bool)
+
+        self._sim = self._make_sim_struct()
+        self._out = self._make_outputs_struct()
+        self._wp = SimpleNamespace(**{name: getattr(self._sim, name) for name in self.state})
+        self._params = make_params(config)
+        self._demo_starts = wp.array(np.asarray(DEMO_STARTS, dtype=np.float32), dtype=wp.vec2, device=self._wp_device)
+        self._actions_wp = view(self._actions, wp.vec2)
+        self._mask_wp = view(self._mask)
+
+        self._camera = None
+        self._renderer = None
+        if config.obs_mode != "vector":
+            from gj_warp.camera_obs import CameraObservation
+
+            self._camera = CameraObservation(self)
+        self._setup_spaces()
+
+        self._info = {
+            "final_obs": self._final_obs if self._camera is None else self._camera.final_obs(),
+            "reward_terms": {name: self._terms[i] for i, name in enumerate(REWARD_TERMS)},
+            "episode_return": self._final_return,
+            "episode_length": self._final_length,
+            "episode_success": self._final_success,
+            "final_state": self.final_state,
+        }
+        self._graph = None
+        self._use_graph = self.device.type == "cuda" and config.use_cuda_graph and self._camera is None
+        self._error_host = torch.zeros(1, dtype=torch.int32, pin_memory=self.device.type == "cuda")
+        self._error_event = None
+        self.reset(seed=None)
+
+    # ---- construction helpers -------------------------------------------------------------------
+    def _make_sim_struct(self) -> SimState:
+        sim = SimState()
+        for name, tensor in self.state.items():
+            setattr(sim, name, view(tensor, wp.vec2 if name in VEC2_FIELDS else None))
+        return sim
+
+    def _make_outputs_struct(self) -> StepOutputs:
+        out = StepOutputs()
+        out.obs, out.reward, out.terms = view(self._obs), view(self._reward), view(self._terms)
+        out.terminated, out.truncated = view(self._terminated), view(self._truncated)
+        out.final_obs, out.final_return = view(self._final_obs), view(self._final_return)
+        out.final_length, out.final_success = view(self._final_length), view(self._final_success)
+        fs = self.final_state
+        out.final_robot_pos, out.final_robot_vel = view(fs.robot_pos, wp.vec2), view(fs.robot_vel, wp.vec2)
+        out.final_human_pos, out.final_human_vel = view(fs.human_pos, wp.vec2), view(fs.human_vel, wp.vec2)
+        out.final_human_heading, out.final_center = view(fs.human_heading), view(fs.center, wp.vec2)
+        out.action_error = view(self._action_error)
+        return out
+
+    def _setup_spaces(self) -> None:
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        if self._camera is None:
+            self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
+        else:
+            self.single_observation_space = self._camera.single_observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+    def _launch(self, kernel, inputs) -> None:
+        wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self._wp_device, stream=self._stream)
+
+    # ---- the API --------------------------------------------------------------------------------
+    def _observation(self):
+        return self._obs if self._camera is None else self._camera.obs()
+
+    def reset(self, seed: int | None = None, mask=None, options: dict | None = None):
+        """Start new episodes in the envs of ``mask`` (all by default) and return ``(obs, info)``.
+
+        With an int ``seed`` those envs restart their episode counters under that seed, so env i's
+        episodes are a function of (seed, i, episode index) alone. Without one they continue their stream
+        (the first reset without a seed draws one from the OS).
+        """
+        env_mask = to_mask(mask, self.num_envs, self.device)
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= int(seed) < 2**31):
+                raise ConfigError(f"seed must be an int in [0, 2**31); got {seed!r}")
+            self.seed = int(seed)
+            self.state.seed[env_mask] = self.seed
+            self.state.episode[env_mask] = 0
+        elif self.seed is None:
+            self.seed = int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
+            self.state.seed[:] = self.seed
+        else:
+            self.state.episode[env_mask] += 1
+        self._action_error.zero_()
+        self._error_event = None
+        self._mask.copy_(env_mask)
+        self._launch(reset_kernel, [self._sim, self._out, self._mask_wp, self._demo_starts, self._params])
+        if self._camera is not None:
+            self._camera.refresh(env_mask)
+        return self._observation(), self._info
+
+    def step(self, actions: torch.Tensor):
+        """Advance every env by one step of SPEC §5 and return ``(obs, reward, terminated, truncated, info)``."""
+        self._raise_deferred_action_error()
+        check_actions(actions, self.num_envs, self.device)
+        self._actions.copy_(actions)
+        if self._camera is None:
+            if self._use_graph:
+                self._launch_graph()
+            else:
+                self._launch_step(autoreset=1)
+        else:
+            self._launch_step(autoreset=0)
+            torch.logical_or(self._terminated, self._truncated, out=self._done)
+            self._camera.capture_final(self._done)
+            self._launch(autoreset_kernel, [self._sim, self._out, self._demo_starts, self._params])
+            self._camera.refresh(self._done)
+        if self.device.type == "cuda":
+            self._watch_action_error()
+        return self._observation(), self._reward, self._terminated, self._truncated, self._info
+
+    def _launch_step(self, autoreset: int) -> None:
+        if self.device.type == "cuda":
+            self._launch(check_actions_kernel, [self._actions_wp, self._out])
+        self._launch(step_kernel, [self._sim, self._out, self._actions_wp, self._demo_starts, self._params, autoreset])
+
+    def _launch_graph(self) -> None:
+        if self._graph is None:
+            self._launch_step(autoreset=1)  # the first step also loads the module, which a capture must not do
+            with wp.ScopedCapture(device=self._wp_device, stream=self._stream) as capture:
+                self._launch_step(autoreset=1)
+            self._graph = capture.graph
+            return
+        wp.capture_launch(self._graph, stream=self._stream)
+
+    # ---- deferred finiteness check on CUDA (no host sync per step) --------------------------------
+    def _watch_action_error(self) -> None:
+        self._error_host.copy_(self._action_error, non_blocking=True)
+        self._error_event = torch.cuda.Event()
+        self._error_event.record(torch.cuda.current_stream(self.device))
+
+    def _raise_deferred_action_error(self, wait: bool = False) -> None:
+        event = self._error_event
+        if event is None or not (wait or event.query()):
+            return
+        event.synchronize()
+        if int(self._error_host[0]) != 0:
+            raise ActionError(
+                "actions must be finite; a step received NaN or inf, so that step and every later one was "
+                "refused on the device (nothing was stepped); call reset() to continue"
+            )
+
+    def check_errors(self) -> None:
+        """Wait for the device and raise the ActionError of any non-finite action not yet reported."""
+        self._raise_deferred_action_error(wait=True)
+
+    # ---- placing agents -------------------------------------------------------------------------
+    def set_state(self, robot_pos=None, robot_vel=None, human_pos=None, human_vel=None, center=None,
+                  human_heading=None, env_ids=None, reset_episode: bool = True):
+        """Place agents exactly in the envs ``env_ids`` (all by default) and recompute every derived quantity.
+
+        Values are arrays of shape (M, 2) (robot_pos, robot_vel, center), (M, K, 2) (human_pos, human_vel)
+        or (M, K) (human_heading, a starting value kept only where the forces give no direction), M =
+        len(env_ids). With ``reset_episode`` the envs start a fresh episode (step 0, return 0) from there.
+        Returns the observation.
+        """
+        ids = to_env_ids(env_ids, self.num_envs, self.device)
+        m, k = ids.numel(), self.num_humans
+        shapes = {"robot_pos": (m, 2), "robot_vel": (m, 2), "center": (m, 2), "human_pos": (m, k, 2),
+                  "human_vel": (m, k, 2), "human_heading": (m, k)}
+        given = {"robot_pos": robot_pos, "robot_vel": robot_vel, "human_pos": human_pos, "human_vel": human_vel,
+                 "center": center, "human_heading": human_heading}
+        values = to_state_values(given, shapes, self.device)
+        for name, value in values.items():
+            self.state[name][ids] = value
+        if reset_episode:
+            self.state.step[ids] = 0
+            self.state.episode_return[ids] = 0.0
+        self._mask.zero_()
+        self._mask[ids] = True
+        self._launch(derive_kernel, [self._sim, self._out, self._mask_wp, self._params])
+        if self._camera is not None:
+            self._camera.refresh(self._mask.clone())
+        return self._observation()
+
+    # ---- pictures -------------------------------------------------------------------------------
+    def render_camera(self, env_ids=None) -> torch.Tensor:
+        """The current first-person frames, uint8 (M, H, W, 3), in any observation mode."""
+        if self._renderer is None:
+            if self._camera is not None and getattr(self._camera, "renderer", None) is not None:
+                self._renderer = self._camera.renderer
+            else:
+                from gj_warp.camera import CameraRenderer
+
+                c = self.config
+                self._renderer = CameraRenderer(
+                    self.num_envs, self.num_humans, width=c.camera_width, height=c.camera_height,
+                    fov_deg=c.camera_fov_deg, traversal=c.camera_traversal, room_half_size=c.room_half_size,
+                    device=str(self.device),
+                )
+        w = self._wp
+        self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading)
+        frames = self._renderer.frames
+        if env_ids is None:
+            return frames.clone()
+        return frames[to_env_ids(env_ids, self.num_envs, self.device)]
+
+    def close(self) -> None:
+        self._graph = None

@@ -1,0 +1,487 @@
+"""First-person camera: per-env view setup with frustum culling, and two per-pixel traversals of one scene.
+
+The scene of every env: the floor z = 0, four walls |x| = L or |y| = L from z = 0 to WALL_HEIGHT, the sky,
+and K Pepper-like humans (a truncated-cone body, a spherical head, a dark face patch on the head and a dark
+chest tablet on the heading side). ``view_setup_kernel`` runs once per env: it builds the camera frame and
+writes the list of humans inside the view frustum, each with a conservative screen-space box. The pixel
+kernels run one thread per pixel over (N, H, W) and test only the listed humans whose box holds the pixel.
+
+Both traversals share the same primitives and the same shading function (``shade_hit``), so they can only
+disagree where a ray passes within a fraction of a pixel of an edge:
+- ``render_analytic_kernel`` intersects the ray with each primitive in closed form;
+- ``render_sphere_kernel`` sphere-traces the signed distance field of the same scene, then names the
+  primitive nearest to the point where it stopped.
+
+Ray directions are left unnormalised with forward component 1, so a ray parameter t is a depth in metres.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+CAMERA_HEIGHT = wp.constant(1.0)
+CAMERA_AHEAD = wp.constant(0.1)
+WALL_HEIGHT = wp.constant(2.0)
+HUMAN_RADIUS = wp.constant(0.28)  # body radius at the floor: the physics radius
+HUMAN_HEIGHT = wp.constant(1.27)
+BODY_TOP = wp.constant(0.93)
+BODY_TOP_RADIUS = wp.constant(0.15)
+HEAD_RADIUS = wp.constant(0.17)
+HEAD_Z = wp.constant(1.10)  # HUMAN_HEIGHT - HEAD_RADIUS: the head touches 1.27 m
+BODY_SLOPE = wp.constant((0.15 - 0.28) / 0.93)  # d(radius)/dz of the body cone
+FACE_COS = wp.constant(0.6)  # head points within ~53 degrees of the heading form the face patch
+TABLET_COS = wp.constant(0.8)
+TABLET_LOW = wp.constant(0.45)
+TABLET_HIGH = wp.constant(0.72)
+PATCH_DARKNESS = wp.constant(0.3)
+AMBIENT = wp.constant(0.45)
+DIFFUSE = wp.constant(0.55)
+BIG = wp.constant(1.0e30)
+
+PRIM_SKY = wp.constant(0)
+PRIM_FLOOR = wp.constant(1)
+PRIM_WALL_XPOS = wp.constant(2)
+PRIM_WALL_XNEG = wp.constant(3)
+PRIM_WALL_YPOS = wp.constant(4)
+PRIM_WALL_YNEG = wp.constant(5)
+PRIM_BODY = wp.constant(6)
+PRIM_HEAD = wp.constant(7)
+
+
+@wp.struct
+class CameraParams:
+    width: int
+    height: int
+    u_scale: float  # u = j * u_scale + u_first: the ray's sideways slope at column j
+    u_first: float
+    v_scale: float  # v = i * v_scale + v_first: the ray's upward slope at row i (row 0 at the top)
+    v_first: float
+    tan_half_width: float
+    tan_half_height: float
+    pixel_margin: float  # screen boxes are widened by this much (one pixel) against rounding
+    room_half_size: float
+    light: wp.vec3  # unit direction towards the light
+    sky_rgb: wp.vec3  # background colours, already shaded (0..255 floats)
+    floor_rgb: wp.vec3
+    wall_xpos_rgb: wp.vec3
+    wall_xneg_rgb: wp.vec3
+    wall_ypos_rgb: wp.vec3
+    wall_yneg_rgb: wp.vec3
+    hit_cone: float  # sphere tracing stops at distance < t * hit_cone (a fraction of a pixel's footprint)
+    max_steps: int
+    max_depth: float
+
+
+# ---- per-env view setup and frustum culling ------------------------------------------------------
+
+
+@wp.func
+def tangent_slope(angle: float, side: float) -> float:
+    """tan(angle) for a screen-edge direction, or +-BIG once the tangent ray points backwards."""
+    if angle <= -0.5 * wp.pi + 1.0e-4:
+        return -BIG
+    if angle >= 0.5 * wp.pi - 1.0e-4:
+        return BIG
+    return wp.tan(angle) + side * 0.0
+
+
+@wp.kernel
+def view_setup_kernel(
+    params: CameraParams,
+    robot_pos: wp.array(dtype=wp.vec2),
+    robot_forward: wp.array(dtype=wp.vec2),
+    human_pos: wp.array2d(dtype=wp.vec2),
+    human_heading: wp.array2d(dtype=wp.float32),
+    mask: wp.array(dtype=wp.uint8),
+    use_mask: int,
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+):
+    """Per env: camera (eye_x, eye_y, f_x, f_y) and the humans whose bounding cylinder meets the frustum."""
+    n = wp.tid()
+    if use_mask != 0:
+        if mask[n] == wp.uint8(0):
+            visible_count[n] = -1  # the pixel kernels leave this env's frame untouched
+            return
+    f = robot_forward[n]
+    length = wp.length(f)
+    if length > 1.0e-6:
+        f = f / length
+    else:
+        f = wp.vec2(1.0, 0.0)
+    eye = robot_pos[n] + CAMERA_AHEAD * f
+    camera[n] = wp.vec4(eye[0], eye[1], f[0], f[1])
+
+    count = int(0)
+    for k in range(human_pos.shape[1]):
+        rel = human_pos[n, k] - eye
+        depth = wp.dot(rel, f)
+        side = rel[0] * f[1] - rel[1] * f[0]  # along s = (f_y, -f_x), the image's right
+        dist = wp.length(rel)
+        u_low = -BIG
+        u_high = BIG
+        v_low = -BIG
+        v_high = BIG
+        if dist > HUMAN_RADIUS + 1.0e-4:
+            # Exact horizontal extent of the bounding circle: the two tangent directions from the eye.
+            centre = wp.atan2(side, depth)
+            half = wp.asin(HUMAN_RADIUS / dist)
+            u_low = tangent_slope(centre - half, -1.0)
+            u_high = tangent_slope(centre + half, 1.0)
+            nearest = depth - HUMAN_RADIUS
+            if nearest > 1.0e-4:
+                v_low = -CAMERA_HEIGHT / nearest
+                v_high = (HUMAN_HEIGHT - CAMERA_HEIGHT) / nearest
+        if depth > -HUMAN_RADIUS and u_high >= -params.tan_half_width and u_low <= params.tan_half_width:
+            m = params.pixel_margin
+            visible_box[n, count] = wp.vec4(u_low - m, u_high + m, v_low - m, v_high + m)
+            h = human_heading[n, k]
+            visible_human[n, count] = wp.vec4(human_pos[n, k][0], human_pos[n, k][1], wp.cos(h), wp.sin(h))
+            visible_index[n, count] = k
+            count += 1
+    visible_count[n] = count
+
+
+# ---- shared shading ------------------------------------------------------------------------------
+
+
+@wp.func
+def lambert(base: wp.vec3, normal: wp.vec3, light: wp.vec3) -> wp.vec3:
+    return base * (AMBIENT + DIFFUSE * wp.max(wp.dot(normal, light), 0.0))
+
+
+@wp.func
+def shade_hit(prim: int, local: wp.vec3, heading: wp.vec2, base: wp.vec3, params: CameraParams) -> wp.vec3:
+    """Colour of a hit; ``local`` is the hit point relative to the human's floor centre (humans only)."""
+    if prim == PRIM_SKY:
+        return params.sky_rgb
+    if prim == PRIM_FLOOR:
+        return params.floor_rgb
+    if prim == PRIM_WALL_XPOS:
+        return params.wall_xpos_rgb
+    if prim == PRIM_WALL_XNEG:
+        return params.wall_xneg_rgb
+    if prim == PRIM_WALL_YPOS:
+        return params.wall_ypos_rgb
+    if prim == PRIM_WALL_YNEG:
+        return params.wall_yneg_rgb
+    radial = wp.vec2(local[0], local[1])
+    radial_len = wp.max(wp.length(radial), 1.0e-6)
+    if prim == PRIM_HEAD:
+        normal = wp.normalize(local - wp.vec3(0.0, 0.0, HEAD_Z))
+        colour = lambert(base, normal, params.light)
+        if normal[0] * heading[0] + normal[1] * heading[1] > FACE_COS:
+            colour = colour * PATCH_DARKNESS
+        return colour
+    if local[2] > BODY_TOP - 1.0e-3 and radial_len < BODY_TOP_RADIUS - 1.0e-3:
+        return lambert(base, wp.vec3(0.0, 0.0, 1.0), params.light)  # the top of the body
+    normal = wp.normalize(wp.vec3(radial[0] / radial_len, radial[1] / radial_len, -BODY_SLOPE))
+    colour = lambert(base, normal, params.light)
+    if local[2] > TABLET_LOW and local[2] < TABLET_HIGH:
+        if wp.dot(radial, heading) > TABLET_COS * radial_len:
+            colour = colour * PATCH_DARKNESS
+    return colour
+
+
+@wp.func
+def to_byte(x: float) -> wp.uint8:
+    return wp.uint8(int(wp.clamp(x + 0.5, 0.0, 255.0)))
+
+
+@wp.func
+def write_pixel(frames: wp.array4d(dtype=wp.uint8), n: int, i: int, j: int, rgb: wp.vec3):
+    frames[n, i, j, 0] = to_byte(rgb[0])
+    frames[n, i, j, 1] = to_byte(rgb[1])
+    frames[n, i, j, 2] = to_byte(rgb[2])
+
+
+@wp.func
+def in_box(box: wp.vec4, u: float, v: float) -> bool:
+    return u >= box[0] and u <= box[1] and v >= box[2] and v <= box[3]
+
+
+# ---- analytic traversal ----------------------------------------------------------------------------
+
+
+@wp.func
+def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
+    """Nearest of floor, walls and sky for a ray from (ox, oy, CAMERA_HEIGHT): returns (t, prim)."""
+    tx = BIG
+    wall_x = PRIM_WALL_XPOS
+    if d[0] > 1.0e-9:
+        tx = (half - ox) / d[0]
+    elif d[0] < -1.0e-9:
+        tx = (-half - ox) / d[0]
+        wall_x = PRIM_WALL_XNEG
+    ty = BIG
+    wall_y = PRIM_WALL_YPOS
+    if d[1] > 1.0e-9:
+        ty = (half - oy) / d[1]
+    elif d[1] < -1.0e-9:
+        ty = (-half - oy) / d[1]
+        wall_y = PRIM_WALL_YNEG
+    t_wall = tx
+    wall = wall_x
+    if ty < tx:
+        t_wall = ty
+        wall = wall_y
+    if d[2] < 0.0:
+        t_floor = -CAMERA_HEIGHT / d[2]
+        if t_floor < t_wall:
+            return t_floor, PRIM_FLOOR
+    if CAMERA_HEIGHT + d[2] * t_wall <= WALL_HEIGHT:
+        return t_wall, wall
+    return BIG, PRIM_SKY
+
+
+@wp.func
+def intersect_human(px: float, py: float, d: wp.vec3, t_best: float):
+    """Nearest hit closer than t_best on one human, ray origin (px, py, CAMERA_HEIGHT) relative to its
+    floor centre: returns (t, prim), prim = PRIM_SKY when there is none."""
+    t_hit = t_best
+    prim = PRIM_SKY
+    # Head: a sphere.
+    oz = CAMERA_HEIGHT - HEAD_Z
+    a = wp.dot(d, d)
+    b = px * d[0] + py * d[1] + oz * d[2]
+    c = px * px + py * py + oz * oz - HEAD_RADIUS * HEAD_RADIUS
+    disc = b * b - a * c
+    if disc >= 0.0:
+        t = (-b - wp.sqrt(disc)) / a
+        if t > 0.0 and t < t_hit:
+            t_hit = t
+            prim = PRIM_HEAD
+    # Body side: radius(z) = HUMAN_RADIUS + BODY_SLOPE z, so along the ray radius = ra + rb t.
+    ra = HUMAN_RADIUS + BODY_SLOPE * CAMERA_HEIGHT
+    rb = BODY_SLOPE * d[2]
+    qa = d[0] * d[0] + d[1] * d[1] - rb * rb
+    qb = px * d[0] + py * d[1] - ra * rb
+    qc = px * px + py * py - ra * ra
+    disc = qb * qb - qa * qc
+    if disc >= 0.0 and qa > 1.0e-9:
+        t = (-qb - wp.sqrt(disc)) / qa
+        z = CAMERA_HEIGHT + t * d[2]
+        if t > 0.0 and t < t_hit and z >= 0.0 and z <= BODY_TOP:
+            t_hit = t
+            prim = PRIM_BODY
+    # Body top: the disc z = BODY_TOP, seen from the camera above it.
+    if d[2] < 0.0:
+        t = (BODY_TOP - CAMERA_HEIGHT) / d[2]
+        x = px + t * d[0]
+        y = py + t * d[1]
+        if t < t_hit and x * x + y * y <= BODY_TOP_RADIUS * BODY_TOP_RADIUS:
+            t_hit = t
+            prim = PRIM_BODY
+    return t_hit, prim
+
+
+@wp.kernel
+def render_analytic_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+):
+    """One pixel: closed-form ray intersection with the background and the listed humans."""
+    n, i, j = wp.tid()
+    count = visible_count[n]
+    if count < 0:
+        return
+    cam = camera[n]
+    u = float(j) * params.u_scale + params.u_first
+    v = float(i) * params.v_scale + params.v_first
+    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
+    t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
+    slot = int(-1)
+    for c in range(count):
+        if in_box(visible_box[n, c], u, v):
+            h = visible_human[n, c]
+            t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
+            if p != PRIM_SKY:
+                t_best = t
+                prim = p
+                slot = c
+    if slot < 0:
+        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
+        return
+    h = visible_human[n, slot]
+    local = wp.vec3(cam[0] - h[0] + t_best * d[0], cam[1] - h[1] + t_best * d[1], CAMERA_HEIGHT + t_best * d[2])
+    base = palette[visible_index[n, slot]]
+    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+
+
+# ---- sphere tracing ---------------------------------------------------------------------------------
+
+
+@wp.func
+def sdf_body(p: wp.vec3) -> float:
+    """Exact distance to the truncated-cone body (Quilez's capped cone in the (radius, z) half-plane)."""
+    half_h = 0.5 * BODY_TOP
+    q = wp.vec2(wp.sqrt(p[0] * p[0] + p[1] * p[1]), p[2] - half_h)
+    k1 = wp.vec2(BODY_TOP_RADIUS, half_h)
+    k2 = wp.vec2(BODY_TOP_RADIUS - HUMAN_RADIUS, 2.0 * half_h)
+    cap_r = BODY_TOP_RADIUS
+    if q[1] < 0.0:
+        cap_r = HUMAN_RADIUS
+    ca = wp.vec2(q[0] - wp.min(q[0], cap_r), wp.abs(q[1]) - half_h)
+    cb = q - k1 + k2 * wp.clamp(wp.dot(k1 - q, k2) / wp.dot(k2, k2), 0.0, 1.0)
+    s = 1.0
+    if cb[0] < 0.0 and ca[1] < 0.0:
+        s = -1.0
+    return s * wp.sqrt(wp.min(wp.dot(ca, ca), wp.dot(cb, cb)))
+
+
+@wp.func
+def sdf_head(p: wp.vec3) -> float:
+    return wp.length(p - wp.vec3(0.0, 0.0, HEAD_Z)) - HEAD_RADIUS
+
+
+@wp.func
+def sdf_walls(p: wp.vec3, half: float) -> float:
+    """Distance from a point inside the room to the wall slabs |x| >= L or |y| >= L, 0 <= z <= WALL_HEIGHT."""
+    gap = half - wp.max(wp.abs(p[0]), wp.abs(p[1]))
+    above = p[2] - WALL_HEIGHT
+    if above <= 0.0:
+        return gap
+    g = wp.max(gap, 0.0)
+    return wp.sqrt(g * g + above * above)
+
+
+@wp.func
+def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, visible_human: wp.array2d(dtype=wp.vec4)) -> float:
+    d = BIG
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = visible_human[n, c]
+            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+            d = wp.min(d, wp.min(sdf_body(local), sdf_head(local)))
+    return d
+
+
+@wp.kernel
+def render_sphere_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+):
+    """One pixel: sphere tracing of min(floor, walls, listed humans), then shading of the nearest primitive."""
+    n, i, j = wp.tid()
+    count = visible_count[n]
+    if count < 0:
+        return
+    cam = camera[n]
+    u = float(j) * params.u_scale + params.u_first
+    v = float(i) * params.v_scale + params.v_first
+    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
+    inv_len = 1.0 / wp.length(d)
+    # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
+    candidates = int(0)
+    for c in range(count):
+        if in_box(visible_box[n, c], u, v):
+            candidates = candidates | (1 << c)
+
+    half = params.room_half_size
+    origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
+    dn = d * inv_len
+    t = float(0.0)  # metres along the normalised ray
+    escaped = bool(False)
+    for step in range(params.max_steps):
+        p = origin + t * dn
+        if p[2] > WALL_HEIGHT and dn[2] >= 0.0:
+            escaped = True  # above everything and rising
+            break
+        dist = wp.min(p[2], sdf_walls(p, half))
+        if candidates != 0:
+            dist = wp.min(dist, sdf_humans(p, candidates, count, n, visible_human))
+        if dist < t * params.hit_cone:
+            break
+        t += dist
+        if t > params.max_depth:
+            escaped = True
+            break
+    if escaped:
+        write_pixel(frames, n, i, j, params.sky_rgb)
+        return
+
+    # Name the primitive nearest to where the march stopped.
+    p = origin + t * dn
+    prim = PRIM_FLOOR
+    best = p[2]
+    dw = sdf_walls(p, half)
+    if dw < best:
+        best = dw
+        if wp.abs(p[0]) >= wp.abs(p[1]):
+            prim = PRIM_WALL_XPOS
+            if p[0] < 0.0:
+                prim = PRIM_WALL_XNEG
+        else:
+            prim = PRIM_WALL_YPOS
+            if p[1] < 0.0:
+                prim = PRIM_WALL_YNEG
+    slot = int(-1)
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = visible_human[n, c]
+            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+            db = sdf_body(local)
+            dh = sdf_head(local)
+            if db < best:
+                best = db
+                prim = PRIM_BODY
+                slot = c
+            if dh < best:
+                best = dh
+                prim = PRIM_HEAD
+                slot = c
+    if slot < 0:
+        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
+        return
+    h = visible_human[n, slot]
+    local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+    base = palette[visible_index[n, slot]]
+    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+
+
+# ---- observation helpers ------------------------------------------------------------------------------
+
+
+@wp.kernel
+def robot_speed_kernel(
+    robot_vel: wp.array(dtype=wp.vec2),
+    robot_forward: wp.array(dtype=wp.vec2),
+    speed: wp.array(dtype=wp.vec2),
+):
+    """(v . f, v . s) with s = (f_y, -f_x): forward and sideways speed in m/s."""
+    n = wp.tid()
+    v = robot_vel[n]
+    f = robot_forward[n]
+    speed[n] = wp.vec2(v[0] * f[0] + v[1] * f[1], v[0] * f[1] - v[1] * f[0])
+
+
+@wp.kernel
+def keep_final_kernel(
+    done: wp.array(dtype=wp.uint8),
+    frame_words: wp.array2d(dtype=wp.int32),
+    speed: wp.array(dtype=wp.vec2),
+    final_words: wp.array2d(dtype=wp.int32),
+    final_speed: wp.array(dtype=wp.vec2),
+):
+    """Copy the frames (as 4-byte words) and speeds of finished envs into the final-observation buffers."""
+    n, w = wp.tid()
+    if done[n] == wp.uint8(0):
+        return
+    final_words[n, w] = frame_words[n, w]
+    if w == 0:
+        final_speed[n] = speed[n]

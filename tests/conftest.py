@@ -1,0 +1,37 @@
+"""Shared fixtures: the devices to test on (CPU always, CUDA when present) and random scenes."""
+
+import numpy as np
+import pytest
+import torch
+
+import gj_warp.warp_runtime  # noqa: F401  (quiets Warp before anything imports it)
+
+DEVICES = ["cpu"] + (["cuda:0"] if torch.cuda.is_available() else [])
+
+
+@pytest.fixture(params=DEVICES)
+def device(request):
+    return request.param
+
+
+def random_scenes(n: int, k: int, seed: int = 0, room: float = 24.5) -> dict:
+    """Scenes that reach every branch: intrusions, overlaps, walls, settled humans, fast robots."""
+    rng = np.random.default_rng(seed)
+    center = rng.uniform(-6, 6, (n, 2))
+    kind = np.arange(n) % 5
+    center[kind == 4] = np.array([room - 0.6, -room + 0.7]) + rng.uniform(-0.3, 0.3, (int((kind == 4).sum()), 2))
+    theta = rng.uniform(0, 2 * np.pi, n)
+    ang = theta[:, None] + 2 * np.pi * np.arange(k)[None] / k
+    ring = np.stack([np.cos(ang), np.sin(ang)], -1)
+    human = center[:, None] + ring * 1.0
+    perturb = rng.normal(0, 0.4, (n, k, 2))
+    human[kind == 1] += perturb[kind == 1]  # off the ring
+    human[kind == 2] = center[kind == 2, None] + rng.uniform(-1.5, 1.5, (int((kind == 2).sum()), k, 2))  # crowded
+    human[kind == 0] += rng.uniform(-0.05, 0.05, (int((kind == 0).sum()), k, 2))  # inside the settled band
+    robot = center + rng.uniform(-9, 9, (n, 2))
+    near = (kind == 2) | (kind == 3) | (kind == 4)
+    robot[near] = human[near, 0] + rng.uniform(-0.6, 0.6, (int(near.sum()), 2))  # in a personal space, overlapping
+    robot_vel = rng.uniform(-3, 3, (n, 2))
+    robot_vel[kind == 3] *= 2.5  # above the soft speed cap
+    human_vel = rng.uniform(-1, 1, (n, k, 2))
+    return dict(robot_pos=robot, robot_vel=robot_vel, human_pos=human, human_vel=human_vel, center=center)
