@@ -8,7 +8,7 @@ import warp as wp
 from gj_warp.errors import ConfigError
 
 # Set before anything touches Warp (importing the kernels does), so its banner stays out of scripts and tests.
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 _initialised = False
 
 

@@ -1,0 +1,78 @@
+"""Baseline policies of SPEC §9, batched on the env's device: random, sfm (ideal group member), straight.
+
+Each is a callable ``policy(obs) -> actions`` of shape (N, 2); the scripted ones read ``env.state`` (the
+robot's velocity, forward vector and F_robot) rather than the observation, as the original's baseline did.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from gj_warp.errors import ConfigError
+
+ACCEL_PER_STEP = 0.05  # velocity change per step at |a| = 1 (SPEC §2)
+
+
+def robot_frame(env):
+    """The robot's forward and right unit vectors, (N, 2) each."""
+    f = env.state.robot_forward
+    right = torch.stack([f[:, 1], -f[:, 0]], dim=1)
+    return f, right
+
+
+def track_velocity(env, desired: torch.Tensor, gain: float) -> torch.Tensor:
+    """Proportional control of the velocity error, expressed as an action in the robot frame."""
+    f, right = robot_frame(env)
+    error = (desired - env.state.robot_vel) * (gain / (1.0 / ACCEL_PER_STEP))
+    return torch.stack([(error * f).sum(1), (error * right).sum(1)], dim=1).clamp_(-1.0, 1.0)
+
+
+class RandomPolicy:
+    """a ~ U[−1, 1]², from a generator of its own on the env's device."""
+
+    def __init__(self, env, seed: int = 0):
+        self.env = env
+        self.generator = torch.Generator(device=env.device).manual_seed(seed)
+        self.actions = torch.empty(env.num_envs, 2, device=env.device)
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        return self.actions.uniform_(-1.0, 1.0, generator=self.generator)
+
+
+class SocialForcePolicy:
+    """The robot as an ideal group member: track speed · unit(F_robot), or straight at C where F_robot = 0."""
+
+    def __init__(self, env, speed: float = 1.5, gain: float = 10.0):
+        if not 0.0 < speed <= 5.0:
+            raise ConfigError(f"sfm speed = {speed!r} is out of range; allowed: (0, 5] m/s")
+        if not 0.0 < gain <= 20.0:
+            raise ConfigError(f"sfm gain = {gain!r} is out of range; allowed: (0, 20]")
+        self.env, self.speed, self.gain = env, speed, gain
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        force = self.env.state.robot_force
+        norm = force.norm(dim=1, keepdim=True)
+        direction = torch.where(norm > 1e-6, force / norm.clamp_min(1e-6), self.env.state.robot_forward)
+        return track_velocity(self.env, self.speed * direction, self.gain)
+
+
+class StraightPolicy:
+    """Full speed straight at C: full forward thrust, sideways thrust cancelling any drift."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        f, right = robot_frame(self.env)
+        side = -(self.env.state.robot_vel * right).sum(1) / ACCEL_PER_STEP
+        return torch.stack([torch.ones_like(side), side.clamp(-1.0, 1.0)], dim=1)
+
+
+BASELINES = {"random": RandomPolicy, "sfm": SocialForcePolicy, "straight": StraightPolicy}
+
+
+def make_policy(name: str, env, **kwargs):
+    """A baseline policy by name: 'random', 'sfm' or 'straight'."""
+    if name not in BASELINES:
+        raise ConfigError(f"policy {name!r} is not a baseline; choose one of {', '.join(map(repr, BASELINES))}")
+    return BASELINES[name](env, **kwargs)

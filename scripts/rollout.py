@@ -1,0 +1,57 @@
+"""Run a named policy on a batch of envs and print success rate, return, length and return per reward term.
+
+    python scripts/rollout.py sfm --num-envs 64 --episodes 256
+    python scripts/rollout.py straight --demo
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import tyro
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.policies import make_policy
+from gj_warp.rollout import run_episodes
+
+
+@dataclass(frozen=True)
+class RolloutArgs:
+    policy: tyro.conf.Positional[str] = "sfm"
+    """'random', 'sfm', 'straight' (or a checkpoint path, once PPO exists)."""
+    num_envs: int = 64
+    """Environments stepped together."""
+    episodes: int = 256
+    """Episodes to run (with --demo: one per demo start)."""
+    demo: bool = False
+    """Run the 8 demo starts of SPEC §1 instead of random episodes."""
+    seed: int = 0
+    """Seed of the env (and of the random policy)."""
+    device: str = "cpu"
+    """'cpu' or 'cuda[:N]'."""
+    num_humans: int = 2
+    """Humans per group."""
+    log_episodes: int = 0
+    """Log this many envs' episodes to OUT/episodes.mcap (0: no log)."""
+    out: Optional[str] = None
+    """Output directory for --log-episodes."""
+
+
+def main(args: RolloutArgs) -> None:
+    num_envs = 8 if args.demo else args.num_envs
+    config = EnvConfig(num_envs=num_envs, num_humans=args.num_humans, spawn="demo" if args.demo else "random")
+    env = GroupJoinEnv(config, device=args.device)
+    env.reset(seed=args.seed)
+    policy = make_policy(args.policy, env, **({"seed": args.seed} if args.policy == "random" else {}))
+    start = time.perf_counter()
+    summary = run_episodes(env, policy, 8 if args.demo else args.episodes, first_only=args.demo)
+    wall = time.perf_counter() - start
+    where = "the 8 demo starts" if args.demo else f"{num_envs} envs, seed {args.seed}"
+    print(f"policy {args.policy} on {where} ({args.device}), {summary.env_steps:,} env-steps in {wall:.1f} s")
+    print("\n".join(summary.lines()))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(RolloutArgs))
