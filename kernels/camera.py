@@ -29,13 +29,13 @@ BODY_TOP_RADIUS = wp.constant(0.15)
 HEAD_RADIUS = wp.constant(0.17)
 HEAD_Z = wp.constant(1.10)  # HUMAN_HEIGHT - HEAD_RADIUS: the head touches 1.27 m
 BODY_SLOPE = wp.constant((0.15 - 0.28) / 0.93)  # d(radius)/dz of the body cone
-FACE_COS = wp.constant(0.6)  # head points within ~53 degrees of the heading form the face patch
+FACE_COS = wp.constant(0.7)  # head points within ~45 degrees of the heading form the face patch
 TABLET_COS = wp.constant(0.8)
 TABLET_LOW = wp.constant(0.45)
 TABLET_HIGH = wp.constant(0.72)
 PATCH_DARKNESS = wp.constant(0.3)
-AMBIENT = wp.constant(0.45)
-DIFFUSE = wp.constant(0.55)
+AMBIENT = wp.constant(0.5)
+DIFFUSE = wp.constant(0.5)
 BIG = wp.constant(1.0e30)
 
 PRIM_SKY = wp.constant(0)
@@ -70,19 +70,20 @@ class CameraParams:
     hit_cone: float  # sphere tracing stops at distance < t * hit_cone (a fraction of a pixel's footprint)
     max_steps: int
     max_depth: float
+    relaxation: float  # sphere tracing's over-relaxation factor omega in [1, 2)
 
 
 # ---- per-env view setup and frustum culling ------------------------------------------------------
 
 
 @wp.func
-def tangent_slope(angle: float, side: float) -> float:
+def tangent_slope(angle: float) -> float:
     """tan(angle) for a screen-edge direction, or +-BIG once the tangent ray points backwards."""
     if angle <= -0.5 * wp.pi + 1.0e-4:
         return -BIG
     if angle >= 0.5 * wp.pi - 1.0e-4:
         return BIG
-    return wp.tan(angle) + side * 0.0
+    return wp.tan(angle)
 
 
 @wp.kernel
@@ -129,8 +130,8 @@ def view_setup_kernel(
             # Exact horizontal extent of the bounding circle: the two tangent directions from the eye.
             centre = wp.atan2(side, depth)
             half = wp.asin(HUMAN_RADIUS / dist)
-            u_low = tangent_slope(centre - half, -1.0)
-            u_high = tangent_slope(centre + half, 1.0)
+            u_low = tangent_slope(centre - half)
+            u_high = tangent_slope(centre + half)
             nearest = depth - HUMAN_RADIUS
             if nearest > 1.0e-4:
                 v_low = -CAMERA_HEIGHT / nearest
@@ -395,7 +396,13 @@ def render_sphere_kernel(
     half = params.room_half_size
     origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
     dn = d * inv_len
+    # Over-relaxed sphere tracing (Keinert et al. 2014): step omega * distance while consecutive unbounding
+    # spheres still overlap, else step back and continue at omega = 1. Grazing rays over the floor converge
+    # geometrically at rate (1 - omega * slope), so omega near 2 nearly halves their step count.
     t = float(0.0)  # metres along the normalised ray
+    omega = params.relaxation
+    previous = float(0.0)
+    step_length = float(0.0)
     escaped = bool(False)
     for step in range(params.max_steps):
         p = origin + t * dn
@@ -405,9 +412,15 @@ def render_sphere_kernel(
         dist = wp.min(p[2], sdf_walls(p, half))
         if candidates != 0:
             dist = wp.min(dist, sdf_humans(p, candidates, count, n, visible_human))
-        if dist < t * params.hit_cone:
-            break
-        t += dist
+        if omega > 1.0 and dist + previous < step_length:
+            step_length = step_length - omega * step_length  # back into the last safe sphere
+            omega = 1.0
+        else:
+            if dist < t * params.hit_cone + 1.0e-5:
+                break
+            step_length = omega * dist
+        previous = dist
+        t += step_length
         if t > params.max_depth:
             escaped = True
             break
