@@ -21,6 +21,24 @@ _LAZY = {
 }
 
 
+def _register_gymnasium() -> None:
+    """Make gymnasium.make("gj_warp/GroupJoin-v0") work without importing Warp until it is called."""
+    try:
+        import gymnasium
+    except ImportError:  # pragma: no cover - gymnasium is a dependency
+        return
+    if "gj_warp/GroupJoin-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="gj_warp/GroupJoin-v0",
+            entry_point="gj_warp.gym_api:GroupJoinSingleEnv",
+            vector_entry_point="gj_warp.gym_api:GroupJoinVectorEnv",
+            disable_env_checker=True,
+        )
+
+
+_register_gymnasium()
+
+
 def __getattr__(name):
     if name in _LAZY:
         import importlib

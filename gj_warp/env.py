@@ -173,7 +173,9 @@ class GroupJoinEnv:
     def _setup_spaces(self) -> None:
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         if self._camera is None:
-            self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
+            # Every entry is an offset inside the room or a speed of a few m/s, divided by 10.
+            bound = 2.0 * self.config.room_half_size * 0.1 + 1.0
+            self.single_observation_space = gym.spaces.Box(-bound, bound, (self.obs_dim,), np.float32)
         else:
             self.single_observation_space = self._camera.single_observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -234,9 +236,16 @@ class GroupJoinEnv:
         return self._observation(), self._reward, self._terminated, self._truncated, self._info
 
     def _launch_step(self, autoreset: int) -> None:
-        if self.device.type == "cuda":
-            self._launch(check_actions_kernel, [self._actions_wp, self._out])
+        self._launch(check_actions_kernel, [self._actions_wp, self._out])
+        if self.device.type == "cpu":
+            self._raise_if_actions_not_finite()
         self._launch(step_kernel, [self._sim, self._out, self._actions_wp, self._demo_starts, self._params, autoreset])
+
+    def _raise_if_actions_not_finite(self) -> None:
+        bad = int(self._action_error[0])  # on the CPU reading the count costs nothing
+        if bad:
+            self._action_error.zero_()
+            raise ActionError(f"actions must be finite; {bad} of {self.num_envs} envs got NaN or inf (nothing was stepped)")
 
     def _launch_graph(self) -> None:
         if self._graph is None:
@@ -247,7 +256,7 @@ class GroupJoinEnv:
             return
         wp.capture_launch(self._graph, stream=self._stream)
 
-    # ---- deferred finiteness check on CUDA (no host sync per step) --------------------------------
+    # ---- finiteness on CUDA: counted on the device, reported without a host sync per step ---------
     def _watch_action_error(self) -> None:
         self._error_host.copy_(self._action_error, non_blocking=True)
         self._error_event = torch.cuda.Event()
@@ -258,10 +267,11 @@ class GroupJoinEnv:
         if event is None or not (wait or event.query()):
             return
         event.synchronize()
-        if int(self._error_host[0]) != 0:
+        bad = int(self._error_host[0])
+        if bad != 0:
             raise ActionError(
-                "actions must be finite; a step received NaN or inf, so that step and every later one was "
-                "refused on the device (nothing was stepped); call reset() to continue"
+                f"actions must be finite; a step received NaN or inf in {bad} of {self.num_envs} envs, so that step "
+                "and every later one was refused on the device (nothing was stepped); call reset() to continue"
             )
 
     def check_errors(self) -> None:

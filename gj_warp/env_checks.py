@@ -12,7 +12,7 @@ from gj_warp.errors import ActionError, StateError
 
 
 def check_actions(actions, num_envs: int, device: torch.device) -> None:
-    """Shape, dtype and device always; finiteness here on the CPU (on CUDA a kernel checks it, see env.step)."""
+    """Shape, dtype and device; finiteness is counted by a kernel inside env.step (no torch pass here)."""
     expected = f"a torch.Tensor of shape ({num_envs}, 2), dtype torch.float32, on {device}"
     if not isinstance(actions, torch.Tensor):
         raise ActionError(f"actions must be {expected}; got {type(actions).__name__}")
@@ -22,11 +22,6 @@ def check_actions(actions, num_envs: int, device: torch.device) -> None:
         raise ActionError(f"actions must have dtype torch.float32; got {actions.dtype}")
     if actions.device != device:
         raise ActionError(f"actions must be on device {device}; got {actions.device}")
-    if device.type == "cpu":
-        finite = torch.isfinite(actions).all(dim=1)
-        if not bool(finite.all()):
-            bad = int((~finite).sum())
-            raise ActionError(f"actions must be finite; {bad} of {num_envs} envs got NaN or inf (nothing was stepped)")
 
 
 def to_mask(mask, num_envs: int, device: torch.device) -> torch.Tensor:

@@ -38,4 +38,4 @@ class StepOutputs:
     final_human_vel: wp.array2d(dtype=wp.vec2)
     final_human_heading: wp.array2d(dtype=wp.float32)
     final_center: wp.array(dtype=wp.vec2)
-    action_error: wp.array(dtype=wp.int32)  # [0] != 0: a non-finite action arrived, nothing is stepped
+    action_error: wp.array(dtype=wp.int32)  # [0]: envs whose action was not finite; != 0 steps nothing

@@ -42,11 +42,11 @@ def start_episode(s: SimState, out: StepOutputs, env: int, demo_starts: wp.array
 
 @wp.kernel
 def check_actions_kernel(actions: wp.array(dtype=wp.vec2), out: StepOutputs):
-    """Flag non-finite actions on the device, so that CUDA needs no host sync to refuse them."""
+    """Count envs with non-finite actions; the step kernel steps nothing while the count is not 0."""
     env = wp.tid()
     a = actions[env]
     if not (wp.isfinite(a[0]) and wp.isfinite(a[1])):
-        wp.atomic_max(out.action_error, 0, 1)
+        wp.atomic_add(out.action_error, 0, 1)
 
 
 @wp.kernel

@@ -1,0 +1,64 @@
+"""Benchmarks: ``python scripts/bench.py AREA [--options]`` prints a markdown table; ``--record`` also writes
+it into BENCHMARKS.md (section per area and device, with date, commit and command).
+
+Areas are the modules of gj_warp/benchmarks (env, camera, sae, train, logging, ...).
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import pkgutil
+import platform
+import shlex
+import sys
+from dataclasses import dataclass, fields, make_dataclass
+
+import torch
+import tyro
+
+import gj_warp.benchmarks as benchmarks
+from gj_warp.results import REPO_ROOT, git_commit, markdown_table, update_section
+
+
+def areas() -> dict:
+    found = {}
+    for info in pkgutil.iter_modules(benchmarks.__path__):
+        module = importlib.import_module(f"gj_warp.benchmarks.{info.name}")
+        if hasattr(module, "Config") and hasattr(module, "run"):
+            found[info.name] = module
+    return found
+
+
+def device_name(device: str) -> str:
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        return torch.cuda.get_device_name(dev)
+    return f"{platform.processor() or platform.machine()} CPU, {torch.get_num_threads()} torch threads"
+
+
+def main() -> None:
+    modules = areas()
+    if len(sys.argv) < 2 or sys.argv[1] not in modules:
+        print(f"usage: python scripts/bench.py {{{','.join(sorted(modules))}}} [--record] [--options]")
+        sys.exit(2)
+    area = sys.argv[1]
+    module = modules[area]
+    record = "--record" in sys.argv[2:]
+    argv = [a for a in sys.argv[2:] if a != "--record"]
+    cfg = tyro.cli(module.Config, args=argv, prog=f"bench.py {area}")
+    rows = module.run(cfg)
+    table = markdown_table(rows)
+    print(table)
+    if record:
+        device = getattr(cfg, "device", "cpu")
+        kind = "cuda" if torch.device(device).type == "cuda" else "cpu"
+        command = "python scripts/bench.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        header = (f"### {getattr(module, 'TITLE', area)} — {device_name(device)}\n\n"
+                  f"{datetime.date.today().isoformat()}, commit `{git_commit()}`, `{command}`\n\n")
+        update_section(REPO_ROOT / "BENCHMARKS.md", f"{area}-{kind}", header + table, title="Benchmarks")
+        print(f"recorded in BENCHMARKS.md, section {area}-{kind}")
+
+
+if __name__ == "__main__":
+    main()
