@@ -17,7 +17,12 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 def git_commit(short: bool = True) -> str:
-    """The checkout's commit (with ``+dirty`` when the tree has changes), or ``unknown`` outside git."""
+    """The checkout's commit (with ``+dirty`` when the tree has changes), or ``unknown`` outside git.
+
+    ``GJ_WARP_COMMIT`` overrides it, for copies of the tree without .git (the GPU host).
+    """
+    if os.environ.get("GJ_WARP_COMMIT"):
+        return os.environ["GJ_WARP_COMMIT"]
     try:
         args = ["git", "rev-parse", "--short" if short else "--verify", "HEAD"]
         commit = subprocess.run(args, cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
