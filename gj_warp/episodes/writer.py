@@ -1,0 +1,259 @@
+"""The MCAP side of the recorder: episodes are buffered per env and written as a unit when they end.
+
+Runs in the recorder's writer thread. Each step's messages are serialized as the step arrives (so the
+work is spread evenly), kept with the episode, and written when the episode ends, followed by a flush
+that closes the MCAP chunk: a finished episode is on disk in complete, checksummed chunks, and a crash
+loses at most the episodes in progress.
+
+Counts are in env-steps: every step of a logged env is eventually written (with its episode) or dropped.
+A step is dropped when its packet was dropped at a full queue (non-lossless mode) or when it belongs to
+an episode that lost another step that way: a logged episode is never missing a step.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from mcap.well_known import MessageEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from gj_warp.episodes.capture import RowLayout, StepRows
+from gj_warp.episodes.foxglove import FOXGLOVE_TOPICS, TRAIL_EVERY, EnvScene
+from gj_warp.episodes.schema import (
+    END_METADATA,
+    LOG_METADATA,
+    START_METADATA,
+    STATE_FIELDS,
+    episode_messages,
+    metadata_crc,
+    topic,
+)
+from gj_warp.errors import EpisodeLogError
+
+OWN_TOPICS = ("episode_start", "step", "episode_summary")
+CHUNK_SIZE = 64 << 20
+"""Large enough that an episode is one chunk; chunks are closed explicitly when an episode ends."""
+
+
+def topics_of_env(frames: bool) -> tuple[str, ...]:
+    """The per-env topic names (the camera only when frames are logged)."""
+    names = OWN_TOPICS + ("room", "scene", "trail", "tf")
+    return names + ("camera",) if frames else names
+
+
+def signed_metadata(name: str, values: dict[str, str]) -> dict[str, str]:
+    """A metadata record's values with its crc32 key."""
+    record = dict(values)
+    record["crc32"] = metadata_crc(name, record)
+    return record
+
+
+@dataclass
+class EpisodeBuffer:
+    """One episode in progress: its header fields, running sums and its serialized messages."""
+
+    env_id: int
+    episode: int
+    seed: int
+    first_step: int
+    initial_return: float
+    start_step: int
+    initial_state: dict
+    messages: list = field(default_factory=list)
+    steps: int = 0
+    frames: int = 0
+    reward_sum: np.float32 = np.float32(0.0)
+    term_sums: dict = field(default_factory=dict)
+
+
+class EpisodeWriter:
+    """Writes episodes of the logged envs to an MCAP stream (seekable, binary, opened by the caller)."""
+
+    def __init__(self, stream, env_ids: list[int], layout: RowLayout, dt: float, room_half_size: float,
+                 ospace_radius: float, metadata: dict[str, dict[str, str]], jpeg_quality: int = 90,
+                 compression: str = "zstd"):
+        self.env_ids = list(env_ids)
+        self.layout = layout
+        self.dt = dt
+        self.ospace_radius = ospace_radius
+        self.frames = layout.frame_shape is not None
+        self.jpeg_params = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
+        self.messages = episode_messages(layout.term_names)
+        self.written = 0
+        self.dropped = 0
+        self.episodes_written = 0
+        self._mcap = Writer(stream, chunk_size=CHUNK_SIZE,
+                            compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
+        self._mcap.start(profile="", library="gj_warp episodes (mcap-python)")
+        self.channels = self._register_channels()
+        metadata = {name: dict(values) for name, values in metadata.items()}
+        metadata[LOG_METADATA]["channels"] = json.dumps(self.channels, sort_keys=True)
+        for name, values in metadata.items():
+            self._mcap.add_metadata(name, signed_metadata(name, values))
+        self._mcap.flush()
+        self.scenes = {e: EnvScene(e, slot, layout.num_humans, room_half_size) for slot, e in enumerate(env_ids)}
+        self.current: dict[int, EpisodeBuffer | None] = {e: None for e in env_ids}
+        self.broken = {e: False for e in env_ids}
+        self.pending_frame: dict[int, np.ndarray | None] = {e: None for e in env_ids}
+        self.seeds: dict[int, int] = {}
+        self.last_seq = -1
+
+    def _register_channels(self) -> dict[str, int]:
+        classes = {"episode_start": self.messages.EpisodeStart, "step": self.messages.Step,
+                   "episode_summary": self.messages.EpisodeSummary, **FOXGLOVE_TOPICS}
+        schema_ids = {name: register_schema(self._mcap, cls) for name, cls in classes.items()}
+        channels = {}
+        for env_id in self.env_ids:
+            for name in topics_of_env(self.frames):
+                channels[topic(env_id, name)] = self._mcap.register_channel(
+                    topic=topic(env_id, name), message_encoding=MessageEncoding.Protobuf, schema_id=schema_ids[name])
+        return channels
+
+    def time_ns(self, recorder_step: int) -> int:
+        return int(round(recorder_step * self.dt * 1e9))
+
+    # ---- the stream of packets ------------------------------------------------------------------
+    def start(self, seq: int, snap: dict) -> None:
+        """(Re)start every logged env's episode from the snapshot taken by EpisodeRecorder.start()."""
+        self._mcap.add_metadata(START_METADATA, signed_metadata(START_METADATA, {
+            "recorder_step": str(seq), "seed": snap["seed_metadata"],
+            "env_seeds": json.dumps([int(s) for s in snap["seed"]])}))
+        for j, env_id in enumerate(self.env_ids):
+            if self.current[env_id] is not None:
+                self._finish(env_id, seq, finished=False, success=False, episode_return=None)
+            self.broken[env_id] = False
+            self.pending_frame[env_id] = None if snap["frames"] is None else snap["frames"][j].copy()
+            self._begin(env_id, seq, snap["states"][j], int(snap["episode"][j]), int(snap["seed"][j]),
+                        int(snap["step"][j]), float(snap["episode_return"][j]))
+        self.last_seq = seq
+
+    def gap(self, seq: int) -> None:
+        """Packets before ``seq`` were dropped: the episodes in progress lost a step, so drop them whole."""
+        for env_id in self.env_ids:
+            buffer = self.current[env_id]
+            if buffer is not None:
+                self.dropped += buffer.steps
+                self.current[env_id] = None
+            self.broken[env_id] = True
+            self.pending_frame[env_id] = None
+
+    def step(self, seq: int, host_rows: np.ndarray) -> None:
+        """One step of every logged env (its packed rows on the host)."""
+        if seq != self.last_seq + 1:
+            self.gap(seq)
+        self.last_seq = seq
+        rows = self.layout.unpack(host_rows)
+        for j, env_id in enumerate(self.env_ids):
+            done = bool(rows.value("terminated", j)[0]) or bool(rows.value("truncated", j)[0])
+            if self.broken[env_id]:
+                self.dropped += 1
+            else:
+                self._add_step(env_id, seq, rows, j, done)
+            if done:
+                if not self.broken[env_id]:
+                    self._finish(env_id, seq, finished=True, success=bool(rows.value("episode_success", j)[0]),
+                                 episode_return=float(rows.value("episode_return", j)[0]))
+                self.broken[env_id] = False
+                self._begin(env_id, seq, rows.state("state", j), int(rows.value("episode", j)),
+                            self.seeds[env_id], int(rows.value("step", j)), 0.0)
+            if rows.frames is not None:
+                self.pending_frame[env_id] = rows.frames[j].copy()
+
+    def close(self, counts: dict[str, int]) -> None:
+        """Write the episodes still in progress (finished=False), the end record, the summary and footer."""
+        for env_id in self.env_ids:
+            if self.current[env_id] is not None:
+                self._finish(env_id, self.last_seq, finished=False, success=False, episode_return=None)
+        counts = dict(counts, written=self.written)
+        self._mcap.add_metadata(END_METADATA, signed_metadata(END_METADATA, 
+            {"episodes": str(self.episodes_written), "counts": json.dumps(counts, sort_keys=True)}))
+        self._mcap.finish()
+
+    # ---- episodes -------------------------------------------------------------------------------
+    def _begin(self, env_id, seq, state, episode, seed, first_step, initial_return) -> None:
+        self.seeds[env_id] = seed
+        m = self.messages
+        buffer = EpisodeBuffer(env_id, episode, seed, first_step, initial_return, seq, state,
+                               reward_sum=np.float32(initial_return),
+                               term_sums={name: 0.0 for name in self.layout.term_names})
+        t = self.time_ns(seq)
+        start = m.EpisodeStart(env_id=env_id, episode=episode, seed=seed, first_step=first_step,
+                               recorder_step=seq, initial_return=initial_return)
+        self._fill_state(start.initial_state, state)
+        scene = self.scenes[env_id]
+        buffer.messages += [
+            (topic(env_id, "episode_start"), t, start.SerializeToString()),
+            (topic(env_id, "room"), t, scene.room(t)),
+            (topic(env_id, "scene"), t, scene.scene(t, state, self.ospace_radius)),
+            (topic(env_id, "trail"), t, scene.trail(t, state["robot_pos"], restart=True)),
+            (topic(env_id, "tf"), t, scene.transforms(t, state)),
+        ]
+        self.current[env_id] = buffer
+
+    def _add_step(self, env_id: int, seq: int, rows: StepRows, j: int, done: bool) -> None:
+        buffer = self.current[env_id]
+        layout, m = self.layout, self.messages
+        step_in_episode = buffer.first_step + buffer.steps + 1
+        reported = int(rows.value("episode_length", j)) if done else int(rows.value("step", j))
+        episode = int(rows.value("episode", j)) - (1 if done else 0)
+        if reported != step_in_episode or (not done and episode != buffer.episode):
+            raise EpisodeLogError(
+                f"record_step() must follow every env.step() after start(): env {env_id} reports step "
+                f"{reported} of episode {episode}, but the log expected step {step_in_episode} of episode "
+                f"{buffer.episode} (after env.reset(), call rec.start() again)")
+        state = rows.state("final" if done else "state", j)
+        msg = m.Step(env_id=env_id, episode=buffer.episode, step=step_in_episode,
+                     terminated=bool(rows.value("terminated", j)[0]), truncated=bool(rows.value("truncated", j)[0]))
+        self._fill_state(msg.state, state)
+        msg.action.extend(rows.value("action", j).tolist())
+        reward = rows.value("reward", j)[0]
+        msg.reward = float(reward)
+        for name in layout.term_names:
+            value = float(rows.value(f"term.{name}", j)[0])
+            setattr(msg.terms, name, value)
+            buffer.term_sums[name] += value
+        buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(reward))
+        t = self.time_ns(seq)
+        scene = self.scenes[env_id]
+        buffer.messages += [
+            (topic(env_id, "step"), t, msg.SerializeToString()),
+            (topic(env_id, "scene"), t, scene.scene(t, state, self.ospace_radius)),
+            (topic(env_id, "tf"), t, scene.transforms(t, state)),
+        ]
+        if buffer.steps % TRAIL_EVERY == TRAIL_EVERY - 1 or done:
+            buffer.messages.append((topic(env_id, "trail"), t, scene.trail(t, state["robot_pos"], restart=False)))
+        frame = self.pending_frame[env_id]
+        if frame is not None:
+            # The frame the policy saw before this action: the state one step earlier.
+            ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), self.jpeg_params)
+            if not ok:
+                raise EpisodeLogError(f"OpenCV could not JPEG-encode a frame of shape {frame.shape}")
+            buffer.messages.append((topic(env_id, "camera"), self.time_ns(seq - 1), scene.image(self.time_ns(seq - 1), jpeg.tobytes())))
+            buffer.frames += 1
+        buffer.steps += 1
+
+    def _finish(self, env_id: int, seq: int, finished: bool, success: bool, episode_return: float | None) -> None:
+        buffer = self.current[env_id]
+        self.current[env_id] = None
+        m = self.messages
+        if episode_return is None:  # not ended: the env's running return, accumulated the same way
+            episode_return = float(buffer.reward_sum)
+        summary = m.EpisodeSummary(env_id=env_id, episode=buffer.episode, seed=buffer.seed, length=buffer.steps,
+                                   episode_return=episode_return, success=success, finished=finished,
+                                   serial=self.episodes_written, frames=buffer.frames)
+        for name, value in buffer.term_sums.items():
+            setattr(summary.term_returns, name, value)
+        buffer.messages.append((topic(env_id, "episode_summary"), self.time_ns(seq), summary.SerializeToString()))
+        for name, t, data in buffer.messages:
+            self._mcap.add_message(channel_id=self.channels[name], log_time=t, publish_time=t, data=data)
+        self._mcap.flush()  # closes the chunk and flushes the stream: the episode is on disk
+        self.written += buffer.steps
+        self.episodes_written += 1
+
+    def _fill_state(self, target, state: dict) -> None:
+        for name in STATE_FIELDS:
+            getattr(target, name).extend(np.asarray(state[name], dtype=np.float32).reshape(-1).tolist())

@@ -1,0 +1,76 @@
+"""Inspect an episode log: list its episodes, render one to MP4 and a PNG strip, print its metrics, re-simulate.
+
+    python scripts/replay.py runs/demo/episodes.mcap                     # list, render episode 0
+    python scripts/replay.py runs/demo/episodes.mcap --episode 3 --resimulate
+    python scripts/replay.py runs/demo/episodes.mcap --no-render --resimulate-all
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import tyro
+
+from gj_warp.episodes import read_episodes, read_metadata
+from gj_warp.episodes.metrics import episode_metrics
+from gj_warp.episodes.replay import write_strip, write_video
+from gj_warp.episodes.schema import LOG_METADATA
+from gj_warp.results import markdown_table
+
+
+@dataclass(frozen=True)
+class ReplayArgs:
+    file: tyro.conf.Positional[str]
+    """The episode log (.mcap); a damaged or unfinished (.partial) one gives what it holds."""
+    episode: int = 0
+    """Index (in the listing) of the episode to render, print and re-simulate."""
+    out: Optional[str] = None
+    """Directory for the MP4 and PNG (default: beside the log)."""
+    render: bool = True
+    """Write the MP4 and the PNG strip."""
+    columns: int = 6
+    """States shown in the PNG strip."""
+    resimulate: bool = False
+    """Replay the episode's actions from its initial state and print the largest deviations."""
+    resimulate_all: bool = False
+    """Re-simulate every episode and print one line each."""
+    device: str = "cpu"
+    """Device of the re-simulation ('cpu' or 'cuda[:N]')."""
+
+
+def main(args: ReplayArgs) -> None:
+    episodes = read_episodes(args.file, on_error="warn")
+    dt = float(read_metadata(args.file)[LOG_METADATA]["dt"])
+    rows = [{"#": i, "env": e.env_id, "episode": e.episode, "seed": e.seed, "length": e.length,
+             "return": e.summary.episode_return, "success": e.summary.success, "finished": e.summary.finished,
+             "frames": e.frames is not None} for i, e in enumerate(episodes)]
+    print(markdown_table(rows) if rows else "the log holds no complete episode")
+    if not episodes:
+        return
+    if not 0 <= args.episode < len(episodes):
+        raise SystemExit(f"--episode must be in [0, {len(episodes)}); got {args.episode}")
+    episode = episodes[args.episode]
+    print(f"\nepisode #{args.episode} (env {episode.env_id}, episode {episode.episode}):")
+    print(json.dumps(episode_metrics(episode, dt), indent=2))
+    if args.render:
+        out = Path(args.out) if args.out else Path(args.file).parent
+        stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
+        print(f"wrote {write_video(episode, out / f'{stem}.mp4', dt)}")
+        print(f"wrote {write_strip(episode, out / f'{stem}.png', dt, columns=args.columns)}")
+    if args.resimulate or args.resimulate_all:
+        from gj_warp.episodes.resimulate import config_from_log, jpeg_quality_from_log, resimulate
+
+        config, quality = config_from_log(args.file), jpeg_quality_from_log(args.file)
+        chosen = range(len(episodes)) if args.resimulate_all else [args.episode]
+        for i in chosen:
+            deviation = resimulate(episodes[i], config, device=args.device, jpeg_quality=quality)
+            verdict = "exact" if deviation.exact else "DIFFERS"
+            print(f"\nre-simulation of #{i} on {args.device}: {verdict}; largest deviations:")
+            print("\n".join(deviation.lines()))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(ReplayArgs))
