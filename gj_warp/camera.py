@@ -211,7 +211,7 @@ class CameraRenderer:
         if mask is not None:
             if not isinstance(mask, torch.Tensor) or tuple(mask.shape) != (n,) or mask.device != self.device:
                 raise StateError(f"mask must be a torch tensor of shape ({n},) on {self.device}; got "
-                                 f"{_describe(mask)}")
+                                 f"{describe(mask)}")
             self._mask.copy_(mask)
             use_mask = 1
         views = (self._camera, self._visible_count, self._visible_box, self._visible_human, self._visible_index)
@@ -242,11 +242,12 @@ class CameraRenderer:
         if (not isinstance(x, torch.Tensor) or x.dtype != torch.float32 or tuple(x.shape) != tensor_shape
                 or x.device != self.device or not x.is_contiguous()):
             raise StateError(f"{name} must be a contiguous float32 tensor of shape {tensor_shape} on {self.device}; "
-                             f"got {_describe(x)}")
+                             f"got {describe(x)}")
         return wp.from_torch(x, dtype=dtype)
 
 
-def _describe(x) -> str:
+def describe(x) -> str:
+    """A short description of an array-like for error messages: dtype, shape, device."""
     if isinstance(x, torch.Tensor):
         kind = "" if x.is_contiguous() else "non-contiguous "
         return f"{kind}{x.dtype} tensor of shape {tuple(x.shape)} on {x.device}"
@@ -263,7 +264,7 @@ def to_network(images: torch.Tensor) -> torch.Tensor:
     """
     if not isinstance(images, torch.Tensor) or images.dtype != torch.uint8 or images.dim() != 4 \
             or images.shape[-1] != 3:
-        raise StateError(f"images must be a uint8 tensor of shape (N, H, W, 3); got {_describe(images)}")
+        raise StateError(f"images must be a uint8 tensor of shape (N, H, W, 3); got {describe(images)}")
     return images.permute(0, 3, 1, 2).float().div_(255.0)
 
 

@@ -484,17 +484,24 @@ def robot_speed_kernel(
 
 
 @wp.kernel
-def keep_final_kernel(
+def keep_final_words_kernel(
     done: wp.array(dtype=wp.uint8),
     frame_words: wp.array2d(dtype=wp.int32),
-    speed: wp.array(dtype=wp.vec2),
     final_words: wp.array2d(dtype=wp.int32),
-    final_speed: wp.array(dtype=wp.vec2),
 ):
-    """Copy the frames (as 4-byte words) and speeds of finished envs into the final-observation buffers."""
+    """Copy the frames of finished envs, 4 bytes per thread, into the final-observation frames."""
     n, w = wp.tid()
-    if done[n] == wp.uint8(0):
-        return
-    final_words[n, w] = frame_words[n, w]
-    if w == 0:
-        final_speed[n] = speed[n]
+    if done[n] != wp.uint8(0):
+        final_words[n, w] = frame_words[n, w]
+
+
+@wp.kernel
+def keep_final_bytes_kernel(
+    done: wp.array(dtype=wp.uint8),
+    frame_bytes: wp.array2d(dtype=wp.uint8),
+    final_bytes: wp.array2d(dtype=wp.uint8),
+):
+    """The same copy one byte per thread, for frames whose size is not a multiple of 4 bytes."""
+    n, w = wp.tid()
+    if done[n] != wp.uint8(0):
+        final_bytes[n, w] = frame_bytes[n, w]

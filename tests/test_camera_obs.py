@@ -1,0 +1,125 @@
+"""The camera observation modes inside GroupJoinEnv: spaces, contents, final observations, and no rendering
+in the vector mode."""
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.camera import CameraRenderer
+from gj_warp.kernels import camera as camera_kernels
+from test_camera import labels
+
+SMALL = dict(camera_width=24, camera_height=16)
+
+
+def make_env(obs_mode, num_envs=6, **kw):
+    return GroupJoinEnv(EnvConfig(num_envs=num_envs, obs_mode=obs_mode, **{**SMALL, **kw}), device="cpu")
+
+
+def render_state(robot_pos, robot_forward, human_pos, human_heading, width=24, height=16):
+    n, k = human_pos.shape[:2]
+    r = CameraRenderer(n, k, width=width, height=height)
+    return r.render(*(torch.as_tensor(x, dtype=torch.float32).contiguous()
+                      for x in (robot_pos, robot_forward, human_pos, human_heading))).clone()
+
+
+def speeds(vel, forward):
+    vel, forward = np.asarray(vel, np.float64), np.asarray(forward, np.float64)
+    return np.stack([(vel * forward).sum(-1), vel[:, 0] * forward[:, 1] - vel[:, 1] * forward[:, 0]], -1)
+
+
+@pytest.mark.parametrize("mode", ["camera", "camera_speed"])
+def test_spaces_and_observation_contents(mode):
+    """The camera modes declare Dict spaces, and obs match them and a direct render of env.state."""
+    env = make_env(mode)
+    image = env.single_observation_space["image"]
+    assert image.shape == (16, 24, 3) and image.dtype == np.uint8 and image.low.min() == 0 and image.high.max() == 255
+    assert env.observation_space["image"].shape == (6, 16, 24, 3)
+    assert ("speed" in env.single_observation_space.spaces) == (mode == "camera_speed")
+    obs, _ = env.reset(seed=3)
+    buffer = obs["image"]
+    for _ in range(3):
+        obs, *_ = env.step(torch.rand(6, 2) * 2 - 1)
+    assert obs["image"] is buffer and set(obs) == set(env.single_observation_space.spaces)
+    assert env.single_observation_space["image"].contains(obs["image"][0].numpy())
+    s = env.state
+    assert torch.equal(obs["image"], render_state(s.robot_pos, s.robot_forward, s.human_pos, s.human_heading))
+    if mode == "camera_speed":
+        assert obs["speed"].shape == (6, 2) and obs["speed"].dtype == torch.float32
+        np.testing.assert_allclose(obs["speed"].numpy(), speeds(s.robot_vel, s.robot_forward), atol=1e-6)
+        assert np.abs(obs["speed"].numpy()).max() > 1e-3  # the robots really move
+
+
+def test_final_obs_is_the_terminal_frame_and_obs_the_reset_one():
+    """At truncation, final_obs holds the render of the terminal state; obs shows the fresh episode."""
+    env = make_env("camera_speed", num_envs=4, episode_steps=3)
+    env.reset(seed=5)
+    actions = torch.tensor([[1.0, 0.5]]).repeat(4, 1)
+    for _ in range(2):
+        obs, _, _, truncated, info = env.step(actions)
+        assert not truncated.any()
+    obs, _, terminated, truncated, info = env.step(actions)
+    assert truncated.all() and not terminated.any()
+    fs, s = env.final_state, env.state
+    forward = fs.center - fs.robot_pos
+    forward = forward / forward.norm(dim=-1, keepdim=True)
+    final_frames = render_state(fs.robot_pos, forward, fs.human_pos, fs.human_heading)
+    assert torch.equal(info["final_obs"]["image"], final_frames)
+    np.testing.assert_allclose(info["final_obs"]["speed"].numpy(), speeds(fs.robot_vel, forward), atol=1e-5)
+    assert torch.equal(obs["image"], render_state(s.robot_pos, s.robot_forward, s.human_pos, s.human_heading))
+    assert not torch.equal(obs["image"], final_frames)
+    assert (obs["speed"] == 0).all()  # a fresh episode starts at rest
+
+
+def test_set_state_rerenders_the_group_seen_from_the_south():
+    """After set_state, humans at (-1, 0) and (+1, 0) seen from (0, -5) show blue left and green right."""
+    env = make_env("camera", num_envs=2, camera_width=96, camera_height=96)
+    env.reset(seed=0)
+    obs = env.set_state(robot_pos=[[0.0, -5.0]], robot_vel=[[0.0, 0.0]], center=[[0.0, 0.0]],
+                        human_pos=[[[-1.0, 0.0], [1.0, 0.0]]], human_vel=np.zeros((1, 2, 2)), env_ids=[1])
+    lab = labels(obs["image"][1].numpy(), 2)
+    cols = np.arange(96)[None].repeat(96, 0)
+    assert (lab == 0).sum() > 50 and (lab == 1).sum() > 50
+    assert cols[lab == 0].max() < 48 and cols[lab == 1].min() >= 48
+
+
+def count_camera_launches(monkeypatch):
+    launched = []
+    real_launch = wp.launch
+    camera_kernels_set = {camera_kernels.render_analytic_kernel, camera_kernels.render_sphere_kernel,
+                          camera_kernels.view_setup_kernel}
+
+    def spy(kernel, *args, **kwargs):
+        if kernel in camera_kernels_set:
+            launched.append(kernel.key)
+        return real_launch(kernel, *args, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", spy)
+    return launched
+
+
+def test_vector_mode_never_launches_the_camera_kernels(monkeypatch):
+    """Stepping and resetting in vector mode launches no camera kernel; the camera mode does (control)."""
+    launched = count_camera_launches(monkeypatch)
+    env = make_env("vector", episode_steps=2)
+    env.reset(seed=1)
+    for _ in range(4):
+        env.step(torch.zeros(6, 2))
+    assert launched == [] and env._camera is None
+    camera_env = make_env("camera", episode_steps=2)
+    camera_env.reset(seed=1)
+    camera_env.step(torch.zeros(6, 2))
+    assert "render_analytic_kernel" in launched
+
+
+def test_render_camera_in_vector_mode():
+    """render_camera() renders the current state in any mode; env_ids picks envs."""
+    env = make_env("vector", num_envs=3)
+    env.reset(seed=2)
+    env.step(torch.ones(3, 2))
+    s = env.state
+    want = render_state(s.robot_pos, s.robot_forward, s.human_pos, s.human_heading)
+    assert torch.equal(env.render_camera(), want)
+    assert torch.equal(env.render_camera(env_ids=[2, 0]), want[[2, 0]])

@@ -1,0 +1,32 @@
+"""Sphere tracing of the scene's SDF against the analytic traversal of the same scene."""
+
+import numpy as np
+import torch
+
+from gj_warp.camera import CameraRenderer
+from test_camera import crowded_scenes, labels, tensors
+
+
+def test_traversals_agree_on_99_percent_of_pixels():
+    """Over random scenes, sphere tracing and the analytic traversal give the same colour (within 8/255)."""
+    scene = tensors(*crowded_scenes(32, 4, seed=11))
+    analytic = CameraRenderer(32, 4, width=64, height=64).render(*scene).numpy().astype(int)
+    sphere = CameraRenderer(32, 4, width=64, height=64, traversal="sphere").render(*scene).numpy().astype(int)
+    agree = np.abs(analytic - sphere).max(-1) <= 8
+    assert agree.mean() >= 0.99
+    # The scenes really reach the hard cases: lots of human pixels, close-ups, several humans per view.
+    lab = labels(analytic, 4)
+    assert (lab >= 0).mean() > 0.1
+    assert max((lab[n] >= 0).mean() for n in range(8)) > 0.4
+    assert sum(len(set(lab[n].ravel()) - {-1}) >= 2 for n in range(32)) >= 8
+
+
+def test_sphere_traversal_is_deterministic_and_masked():
+    """Sphere tracing repeats its bytes exactly and, with a mask, rewrites only the masked envs."""
+    scene = tensors(*crowded_scenes(4, 2, seed=12))
+    r = CameraRenderer(4, 2, width=24, height=24, traversal="sphere")
+    first = r.render(*scene).clone()
+    assert torch.equal(r.render(*scene), first)
+    r.frames.zero_()
+    r.render(*scene, mask=torch.tensor([True, False, False, True]))
+    assert torch.equal(r.frames[[0, 3]], first[[0, 3]]) and (r.frames[[1, 2]] == 0).all()
