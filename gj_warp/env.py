@@ -90,7 +90,9 @@ class GroupJoinEnv:
         self.obs_dim = config.obs_dim
         self.seed: int | None = None
         self._wp_device = wp.device_from_torch(self.device)
+        # Launch on torch's current stream, so kernels and torch ops on the env's tensors stay ordered.
         self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if self.device.type == "cuda" else None
+        self._launch_stream = self._stream
 
         def zeros(*shape, dtype=torch.float32):
             return torch.zeros(shape, dtype=dtype, device=self.device)
@@ -182,7 +184,7 @@ class GroupJoinEnv:
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
     def _launch(self, kernel, inputs) -> None:
-        wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self._wp_device, stream=self._stream)
+        wp.launch(kernel, dim=self.num_envs, inputs=inputs, device=self._wp_device, stream=self._launch_stream)
 
     # ---- the API --------------------------------------------------------------------------------
     def _observation(self):
@@ -250,8 +252,16 @@ class GroupJoinEnv:
     def _launch_graph(self) -> None:
         if self._graph is None:
             self._launch_step(autoreset=1)  # the first step also loads the module, which a capture must not do
-            with wp.ScopedCapture(device=self._wp_device, stream=self._stream) as capture:
-                self._launch_step(autoreset=1)
+            # torch's default stream cannot be captured: capture on a side stream, replay on the current one.
+            side = torch.cuda.Stream(self.device)
+            side.wait_stream(torch.cuda.current_stream(self.device))
+            self._launch_stream = wp.stream_from_torch(side)
+            try:
+                with wp.ScopedCapture(device=self._wp_device, stream=self._launch_stream) as capture:
+                    self._launch_step(autoreset=1)
+            finally:
+                self._launch_stream = self._stream
+            torch.cuda.current_stream(self.device).wait_stream(side)
             self._graph = capture.graph
             return
         wp.capture_launch(self._graph, stream=self._stream)
