@@ -1,5 +1,5 @@
 """Benchmarks: ``python scripts/bench.py AREA [--options]`` prints a markdown table; ``--record`` also writes
-it into BENCHMARKS.md (section per area and device, with date, commit and command).
+it into ./BENCHMARKS.md (run from the repo root; a section per area and device, with date, commit, command).
 
 Areas are the modules of gj_warp/benchmarks (env, camera, sae, train, logging, ...).
 """
@@ -18,7 +18,7 @@ import torch
 import tyro
 
 import gj_warp.benchmarks as benchmarks
-from gj_warp.results import REPO_ROOT, git_commit, markdown_table, update_section
+from gj_warp.results import git_commit, markdown_table, update_section
 
 
 def areas() -> dict:
@@ -56,7 +56,7 @@ def main() -> None:
         command = "python scripts/bench.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         header = (f"### {getattr(module, 'TITLE', area)} — {device_name(device)}\n\n"
                   f"{datetime.date.today().isoformat()}, commit `{git_commit()}`, `{command}`\n\n")
-        update_section(REPO_ROOT / "BENCHMARKS.md", f"{area}-{kind}", header + table, title="Benchmarks")
+        update_section("BENCHMARKS.md", f"{area}-{kind}", header + table, title="Benchmarks")
         print(f"recorded in BENCHMARKS.md, section {area}-{kind}")
 
 
