@@ -1,0 +1,122 @@
+"""Checkpoints: everything a run needs to continue exactly, written atomically (temp file + os.replace).
+
+A checkpoint holds the config, the policy and value networks (and log σ), the optimiser, the observation
+normaliser, every random generator (torch, numpy, Python, the trainer's own device generator, and the
+env's state with its RNG and episode counters), the rollout carry (current inputs, LSTM states, episode
+accumulators) and the counters. Loading checks the format and names what is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gj_warp.errors import CheckpointError
+from gj_warp.ppo.config import TrainConfig, config_from_dict, config_to_dict
+
+FORMAT = "gj_warp.ppo.checkpoint/1"
+CHECKPOINT_NAME = "checkpoint.pt"
+REQUIRED = ("format", "config", "iteration", "global_step", "agent", "optimizer", "normalizer", "rng", "env", "carry")
+
+
+def checkpoint_path(path: str | os.PathLike) -> Path:
+    """A run directory's checkpoint file, or the file itself."""
+    path = Path(path)
+    return path / CHECKPOINT_NAME if path.is_dir() else path
+
+
+def rng_state(generator: torch.Generator) -> dict:
+    """The state of every random generator the trainer draws from."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+             "generator": generator.get_state(), "generator_device": str(generator.device)}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: dict, generator: torch.Generator) -> None:
+    """Put every random generator back to a saved rng_state()."""
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if state["generator_device"] != str(generator.device):
+        raise CheckpointError(f"the checkpoint's generator lived on {state['generator_device']}, this run is on "
+                              f"{generator.device}; resume on the device the run was made on")
+    generator.set_state(state["generator"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def env_state_dict(env) -> dict:
+    """Everything that decides an env's future. GroupJoinEnv keeps its whole simulation state (positions,
+    velocities, cached forces, step and episode counters, per-env seeds: its counter-based RNG) in the
+    ``env.state`` tensors, plus the seed of unseeded resets; envs with their own state_dict() use that."""
+    if hasattr(env, "state_dict"):
+        return {"kind": "state_dict", "state": env.state_dict()}
+    return {"kind": "tensors", "state": {name: t.clone() for name, t in env.state.items()}, "seed": env.seed}
+
+
+def load_env_state(env, saved: dict) -> None:
+    """Put an env back to an env_state_dict(); CheckpointError when it does not fit."""
+    if saved["kind"] == "state_dict":
+        env.load_state_dict(saved["state"])
+        return
+    mine = dict(env.state.items())
+    if set(mine) != set(saved["state"]) or any(mine[k].shape != v.shape for k, v in saved["state"].items()):
+        shapes = {k: tuple(v.shape) for k, v in saved["state"].items()}
+        raise CheckpointError(f"the checkpoint's env state {shapes} does not fit this env "
+                              f"{ {k: tuple(v.shape) for k, v in mine.items()} }")
+    for name, tensor in saved["state"].items():
+        mine[name].copy_(tensor)
+    env.seed = saved["seed"]
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
+    """Write ``payload`` (with the keys of REQUIRED except format) atomically to ``path``."""
+    path = Path(path)
+    missing = [k for k in REQUIRED if k != "format" and k not in payload]
+    if missing:
+        raise CheckpointError(f"checkpoint payload lacks {', '.join(missing)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"format": FORMAT, **payload}, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
+    """Read a checkpoint (a file or a run directory); CheckpointError when missing, corrupt or foreign.
+    The returned dict has ``config`` as a TrainConfig."""
+    file = checkpoint_path(path)
+    if not file.is_file():
+        raise CheckpointError(f"no checkpoint at {file}")
+    try:
+        data = torch.load(file, map_location=map_location, weights_only=False)
+    except Exception as err:  # torch raises many kinds for a damaged file
+        raise CheckpointError(f"cannot read checkpoint {file}: {type(err).__name__}: {err}") from err
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise CheckpointError(f"{file} is not a gj_warp PPO checkpoint (format {found!r}, expected {FORMAT!r})")
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint {file} lacks {', '.join(missing)}")
+    data["config"] = config_from_dict(data["config"])
+    return data
+
+
+def config_payload(cfg: TrainConfig) -> dict:
+    """The config as stored in a checkpoint."""
+    return config_to_dict(cfg)

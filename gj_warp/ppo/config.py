@@ -1,0 +1,267 @@
+"""Training configuration: TrainConfig with .env, .ppo and .net nested one level (SPEC §8).
+
+Every field has a docstring (tyro turns them into --help) and ``__post_init__`` rejects bad values with
+a ConfigError that names the field, the value and what is allowed. Named presets live in presets.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Annotated, Literal
+
+import tyro
+
+from gj_warp.config import EnvConfig
+from gj_warp.errors import ConfigError
+
+Activation = Literal["tanh", "relu", "elu"]
+TruncationBootstrap = Literal["final_obs", "current_value"]
+
+
+def _number(owner: str, name: str, value, low=None, high=None, low_open=False, integer=False) -> None:
+    """Raise ConfigError unless ``value`` is a (finite) number in the range [low, high] (or (low, high])."""
+    label = f"{owner}.{name}"
+    if integer and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ConfigError(f"{label} must be an integer, got {value!r}")
+    if not integer and (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)):
+        raise ConfigError(f"{label} must be a finite number, got {value!r}")
+    if (low is not None and (value <= low if low_open else value < low)) or (high is not None and value > high):
+        lo = "-inf" if low is None else f"{low:g}"
+        hi = "inf" if high is None else f"{high:g}"
+        raise ConfigError(f"{label} = {value!r} is out of range; allowed: {'(' if low_open else '['}{lo}, {hi}]")
+
+
+def _choice(owner: str, name: str, value, choices) -> None:
+    if value not in choices:
+        raise ConfigError(f"{owner}.{name} = {value!r} is not allowed; choose one of {', '.join(map(repr, choices))}")
+
+
+def _sizes(owner: str, name: str, value, allow_empty: bool) -> None:
+    ok = isinstance(value, tuple) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)
+    if not ok or (not value and not allow_empty):
+        need = "a tuple of positive layer widths" + ("" if allow_empty else " (at least one)")
+        raise ConfigError(f"{owner}.{name} = {value!r} is not allowed; expected {need}")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """The PPO algorithm (CleanRL's ppo_continuous_action; defaults follow the original's trainer where sensible)."""
+
+    num_steps: int = 64
+    """Rollout length T per env per iteration (the original's time horizon: 64)."""
+    num_minibatches: int = 4
+    """Minibatches per epoch; T·N (or the number of sequences, when recurrent) must divide by it."""
+    update_epochs: int = 3
+    """Passes over each rollout (the original: 3)."""
+    gamma: float = 0.99
+    """Discount factor γ."""
+    gae_lambda: float = 0.95
+    """GAE λ."""
+    learning_rate: float = 3e-4
+    """Adam learning rate at the start."""
+    anneal: bool = True
+    """Decay linearly over total_steps: lr → 0, clip → clip_coef_final, entropy → ent_coef_final (the original)."""
+    clip_coef: float = 0.2
+    """Surrogate clipping ε at the start."""
+    clip_coef_final: float = 0.1
+    """ε at the end of training when annealing."""
+    ent_coef: float = 1e-3
+    """Entropy bonus weight β at the start."""
+    ent_coef_final: float = 1e-5
+    """β at the end of training when annealing."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    clip_vloss: bool = True
+    """Clip the value update to ±clip_coef around the rollout's value estimate."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    max_grad_norm: float = 0.5
+    """Clip the global gradient norm to this (0 disables)."""
+    adam_eps: float = 1e-5
+    """Adam ε."""
+    normalize_obs: bool = True
+    """Running mean/variance normalisation of the network input (the original: on)."""
+    obs_clip: float = 5.0
+    """Normalised inputs are clipped to ±obs_clip (the original: 5)."""
+    seq_len: int = 64
+    """Sequence length of recurrent training (the original: 64); num_steps must be a multiple of it."""
+    truncation_bootstrap: TruncationBootstrap = "final_obs"
+    """Truncated episodes bootstrap from V(final_obs), or, cheaper for camera modes (no second encoding per
+    step), from the value of the last state before the truncating step ('current_value', as rl_games does)."""
+
+    def __post_init__(self) -> None:
+        owner = "PPOConfig"
+        for name in ("num_steps", "num_minibatches", "update_epochs", "seq_len"):
+            _number(owner, name, getattr(self, name), 1, 1 << 20, integer=True)
+        for name in ("gamma", "gae_lambda"):
+            _number(owner, name, getattr(self, name), 0.0, 1.0)
+        _number(owner, "learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
+        for name in ("clip_coef", "clip_coef_final"):
+            _number(owner, name, getattr(self, name), 0.0, 10.0, low_open=True)
+        for name in ("ent_coef", "ent_coef_final", "vf_coef", "max_grad_norm"):
+            _number(owner, name, getattr(self, name), 0.0, 1e3)
+        _number(owner, "adam_eps", self.adam_eps, 0.0, 1.0, low_open=True)
+        _number(owner, "obs_clip", self.obs_clip, 0.0, 1e6, low_open=True)
+        _choice(owner, "truncation_bootstrap", self.truncation_bootstrap, ("final_obs", "current_value"))
+        for name in ("anneal", "clip_vloss", "norm_adv", "normalize_obs"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Policy and value networks: separate, same shape; a Gaussian policy with a state-independent log σ."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Widths of the hidden layers of each network's main branch (thesis: 3×512 vector, 3×2048 camera)."""
+    bias: bool = True
+    """Linear layers of the main branch have biases (thesis camera networks: no bias)."""
+    activation: Activation = "tanh"
+    """Nonlinearity of the hidden layers (thesis: tanh)."""
+    speed_hidden: tuple[int, ...] = (64, 64)
+    """camera_speed only: widths of the branch for the two speeds (thesis: 3×512), concatenated with the main one."""
+    lstm_size: int = 0
+    """Units of an LSTM after each network's hidden layers (thesis recurrent variants: 64); 0 = feed-forward."""
+    init_log_std: float = 0.0
+    """Initial log σ of the Gaussian policy."""
+    encoder: str = "saev-small"
+    """Camera modes: the frozen encoder, a name for gj_warp.sae.load_pretrained or a checkpoint path."""
+
+    def __post_init__(self) -> None:
+        owner = "NetConfig"
+        _sizes(owner, "hidden", self.hidden, allow_empty=False)
+        _sizes(owner, "speed_hidden", self.speed_hidden, allow_empty=False)
+        _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
+        _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
+        _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
+        if not isinstance(self.bias, bool):
+            raise ConfigError(f"{owner}.bias must be a bool, got {self.bias!r}")
+        if not isinstance(self.encoder, str) or not self.encoder:
+            raise ConfigError(f"{owner}.encoder must be a pretrained encoder name or a path, got {self.encoder!r}")
+
+    @property
+    def recurrent(self) -> bool:
+        """Whether the networks carry an LSTM state."""
+        return self.lstm_size > 0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One PPO training run: the environment batch, the algorithm, the networks and the run's bookkeeping."""
+
+    env: Annotated[EnvConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=EnvConfig)
+    """The environments (their fields are top-level flags: --num-envs, --obs-mode, ...)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """The algorithm."""
+    net: NetConfig = field(default_factory=NetConfig)
+    """The networks."""
+    preset: str = "custom"
+    """Name of the preset this config came from (recorded with the results)."""
+    total_steps: int = 1_000_000
+    """Environment steps to train for (summed over envs); rounded down to whole iterations."""
+    seed: int = 0
+    """Seed of the env resets, the network initialisation, action noise and minibatch order."""
+    device: str = "cpu"
+    """Device of the env, networks and rollout storage ('cpu', 'cuda', 'cuda:0', ...)."""
+    out: str = ""
+    """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
+    resume: str = ""
+    """Continue the run saved in this directory exactly where its last checkpoint stopped."""
+    checkpoint_every: int = 10
+    """Write the checkpoint every this many iterations (and always at the end)."""
+    stop_after_iterations: int = 0
+    """Stop (with a checkpoint) once this many iterations are done in total; 0 = train to total_steps."""
+    time_limit_s: float = 0.0
+    """Stop (with a checkpoint) after this much wall time in this process; 0 = no limit."""
+    log_episodes: int = 0
+    """Record this many envs' episodes to <out>/episodes.mcap (0 = off)."""
+    log_every: int = 10
+    """With log_episodes: record the episodes of one iteration out of this many."""
+    tensorboard: bool = False
+    """Also write TensorBoard scalars (needs the optional tensorboard package)."""
+    cpu_threads: int = 1
+    """On the CPU, torch's intra-op threads (0 = torch's default). One is fastest for these small networks
+    and never oversubscribes a shared machine (measured: 2 threads ran 5-50× slower on a busy 2-core CPU)."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    record: bool = False
+    """At the end, write the run's summary into section train-<preset> of RESULTS.md."""
+
+    def __post_init__(self) -> None:
+        owner = "TrainConfig"
+        _number(owner, "total_steps", self.total_steps, 1, 1 << 50, integer=True)
+        _number(owner, "seed", self.seed, 0, (1 << 31) - 1, integer=True)
+        for name in ("checkpoint_every", "log_every"):
+            _number(owner, name, getattr(self, name), 1, 1 << 30, integer=True)
+        for name in ("stop_after_iterations", "log_episodes", "cpu_threads"):
+            _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
+        _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
+        if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.startswith("cuda")):
+            raise ConfigError(f"TrainConfig.device = {self.device!r} is not allowed; expected 'cpu' or 'cuda[:i]'")
+        if self.log_episodes > self.env.num_envs:
+            raise ConfigError(
+                f"TrainConfig.log_episodes = {self.log_episodes} is out of range; allowed: [0, num_envs={self.env.num_envs}]"
+            )
+        if self.net.recurrent and self.ppo.num_steps % self.ppo.seq_len:
+            raise ConfigError(
+                f"PPOConfig.num_steps = {self.ppo.num_steps} is not allowed with an LSTM; "
+                f"expected a multiple of seq_len = {self.ppo.seq_len}"
+            )
+        units = self.num_sequences if self.net.recurrent else self.batch_size
+        if units % self.ppo.num_minibatches:
+            what = "sequences (num_envs·num_steps/seq_len)" if self.net.recurrent else "samples (num_envs·num_steps)"
+            raise ConfigError(
+                f"PPOConfig.num_minibatches = {self.ppo.num_minibatches} does not divide the {units} {what}; "
+                f"choose a divisor of {units}"
+            )
+        if self.num_iterations < 1:
+            raise ConfigError(
+                f"TrainConfig.total_steps = {self.total_steps} is less than one iteration "
+                f"(num_envs·num_steps = {self.batch_size}); allowed: >= {self.batch_size}"
+            )
+
+    @property
+    def batch_size(self) -> int:
+        """Samples per iteration, T·N."""
+        return self.ppo.num_steps * self.env.num_envs
+
+    @property
+    def num_sequences(self) -> int:
+        """Recurrent training: sequences of seq_len steps per iteration."""
+        return self.batch_size // self.ppo.seq_len
+
+    @property
+    def num_iterations(self) -> int:
+        """Rollout-and-update iterations: total_steps // (T·N)."""
+        return self.total_steps // self.batch_size
+
+    @property
+    def run_dir(self) -> str:
+        """Where the run writes its files."""
+        return self.out or f"runs/{self.preset}-seed{self.seed}"
+
+    def replace(self, **changes) -> "TrainConfig":
+        """A copy with some top-level fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def config_to_dict(cfg: TrainConfig) -> dict:
+    """A JSON-ready dict of the config (tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(data: dict) -> TrainConfig:
+    """The TrainConfig saved by config_to_dict (also from JSON); ConfigError when it does not fit."""
+    try:
+        env = EnvConfig(**data["env"])
+        ppo = PPOConfig(**data["ppo"])
+        net_fields = dict(data["net"])
+        for name in ("hidden", "speed_hidden"):
+            net_fields[name] = tuple(net_fields[name])
+        net = NetConfig(**net_fields)
+        top = {k: v for k, v in data.items() if k not in ("env", "ppo", "net")}
+        return TrainConfig(env=env, ppo=ppo, net=net, **top)
+    except (KeyError, TypeError) as err:
+        raise ConfigError(f"saved training config does not fit TrainConfig: {err}") from err

@@ -1,0 +1,116 @@
+"""Policy and value networks of SPEC §8: separate, the same shape, a Gaussian policy with a state-independent log σ.
+
+Each network is a ``Stream``: hidden layers on the network input (for camera_speed, a main branch on
+the encoder features beside a branch on the two speeds, concatenated), then optionally an LSTM, then a
+linear head. The thesis' shapes are presets (vector 3×512 tanh; camera 3×2048 tanh without bias; speeds
+3×512 tanh; LSTM 64 per stream); NetConfig's defaults are smaller and faster.
+
+Recurrent state is a pair ``(h, c)`` of (N, lstm_size) tensors per stream. ``sequence`` replays stored
+sequences step by step from their initial states, zeroing the state where a new episode starts, which is
+what the rollout did.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from gj_warp.ppo.config import NetConfig
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+Hidden = tuple[torch.Tensor, torch.Tensor]
+
+
+def _mlp(input_dim: int, widths: tuple[int, ...], bias: bool, activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in widths:
+        linear = nn.Linear(input_dim, width, bias=bias)
+        nn.init.orthogonal_(linear.weight, math.sqrt(2.0))
+        if bias:
+            nn.init.zeros_(linear.bias)
+        layers += [linear, ACTIVATIONS[activation]()]
+        input_dim = width
+    return nn.Sequential(*layers)
+
+
+class Stream(nn.Module):
+    """Input (…, input_dim) → head (…, head_dim); the last ``speed_dim`` inputs go through their own branch."""
+
+    def __init__(self, input_dim: int, speed_dim: int, head_dim: int, head_gain: float, net: NetConfig):
+        super().__init__()
+        self.speed_dim = speed_dim
+        self.body = _mlp(input_dim - speed_dim, net.hidden, net.bias, net.activation)
+        width = net.hidden[-1]
+        if speed_dim:
+            self.speed_body = _mlp(speed_dim, net.speed_hidden, True, net.activation)
+            width += net.speed_hidden[-1]
+        self.lstm = nn.LSTMCell(width, net.lstm_size) if net.lstm_size else None
+        self.head = nn.Linear(net.lstm_size or width, head_dim)
+        nn.init.orthogonal_(self.head.weight, head_gain)
+        nn.init.zeros_(self.head.bias)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """The hidden layers (before any LSTM), on inputs of any leading shape."""
+        if not self.speed_dim:
+            return self.body(x)
+        return torch.cat([self.body(x[..., : -self.speed_dim]), self.speed_body(x[..., -self.speed_dim:])], dim=-1)
+
+    def step(self, x: torch.Tensor, hidden: Hidden | None) -> tuple[torch.Tensor, Hidden | None]:
+        """One step for a batch x (N, input_dim) from the state ``hidden`` → (head (N, head_dim), next state)."""
+        z = self.encode(x)
+        if self.lstm is None:
+            return self.head(z), None
+        h, c = self.lstm(z, hidden)
+        return self.head(h), (h, c)
+
+    def sequence(self, x: torch.Tensor, episode_starts: torch.Tensor, hidden: Hidden | None) -> torch.Tensor:
+        """Replay sequences: x [L, B, input_dim], episode_starts [L, B] (1 where obs t opens an episode),
+        hidden ((B, H), (B, H)) at the first step → head [L, B, head_dim]."""
+        z = self.encode(x)
+        if self.lstm is None:
+            return self.head(z)
+        h, c = hidden
+        outputs = []
+        for t in range(x.shape[0]):
+            keep = (1.0 - episode_starts[t]).unsqueeze(-1)
+            h, c = self.lstm(z[t], (h * keep, c * keep))
+            outputs.append(h)
+        return self.head(torch.stack(outputs))
+
+    def initial_state(self, batch: int, device: torch.device) -> Hidden | None:
+        """Zero LSTM state for ``batch`` envs (None when feed-forward)."""
+        if self.lstm is None:
+            return None
+        zeros = torch.zeros(batch, self.lstm.hidden_size, device=device)
+        return zeros, zeros.clone()
+
+
+class Agent(nn.Module):
+    """Separate policy and value streams; the policy is N(mean(x), exp(log_std)) with a learned log_std vector."""
+
+    def __init__(self, input_dim: int, action_dim: int, net: NetConfig, speed_dim: int = 0):
+        super().__init__()
+        self.input_dim, self.action_dim, self.speed_dim = input_dim, action_dim, speed_dim
+        self.policy = Stream(input_dim, speed_dim, action_dim, 0.01, net)
+        self.value = Stream(input_dim, speed_dim, 1, 1.0, net)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(net.init_log_std)))
+
+    @property
+    def recurrent(self) -> bool:
+        return self.policy.lstm is not None
+
+    def log_prob(self, mean: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Log density of actions (…, A) under N(mean, σ²), summed over the action dimensions → (…)."""
+        z = (actions - mean) * torch.exp(-self.log_std)
+        return (-0.5 * z * z - self.log_std - 0.5 * math.log(2.0 * math.pi)).sum(dim=-1)
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy of the Gaussian (state-independent), a scalar."""
+        return (0.5 + 0.5 * math.log(2.0 * math.pi) + self.log_std).sum()
+
+    def sample(self, mean: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Actions mean + σ·ε with ε from ``generator`` (so a resumed run draws the same noise)."""
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        return mean + torch.exp(self.log_std) * noise

@@ -1,0 +1,91 @@
+"""A run's metrics: one JSON line per iteration (cut back to the checkpoint on resume), optional TensorBoard
+scalars, and the learning-curve PNG drawn from the JSONL."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+from gj_warp.errors import ConfigError
+from gj_warp.results import atomic_write_text
+
+METRICS_NAME = "metrics.jsonl"
+CURVE_NAME = "learning_curve.png"
+
+
+def read_metrics(path: str | os.PathLike) -> list[dict]:
+    """Every row of a metrics.jsonl (a file or a run directory); a torn last line is skipped."""
+    path = Path(path)
+    path = path / METRICS_NAME if path.is_dir() else path
+    rows = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                break
+    return rows
+
+
+class MetricsLog:
+    """Appends iteration rows to <run_dir>/metrics.jsonl (and TensorBoard when asked)."""
+
+    def __init__(self, run_dir: str | os.PathLike, keep_until_iteration: int, tensorboard: bool = False):
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / METRICS_NAME
+        # A resumed run continues from its checkpoint: rows written after it (before a crash) are redone.
+        kept = [r for r in read_metrics(self.path) if r["iteration"] <= keep_until_iteration]
+        atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in kept))
+        self.rows = kept
+        self._file = open(self.path, "a")
+        self._writer = None
+        if tensorboard:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as err:
+                raise ConfigError(f"TrainConfig.tensorboard = True needs the tensorboard package: {err}") from err
+            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
+
+    def append(self, row: dict) -> None:
+        """Write one iteration's row (NaN becomes null)."""
+        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+        self._file.write(json.dumps(clean) + "\n")
+        self._file.flush()
+        self.rows.append(clean)
+        if self._writer is not None:
+            for key, value in clean.items():
+                if isinstance(value, (int, float)) and key not in ("iteration", "global_step"):
+                    self._writer.add_scalar(key, value, row["global_step"])
+
+    def close(self) -> None:
+        self._file.close()
+        if self._writer is not None:
+            self._writer.close()
+
+
+def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = "") -> None:
+    """Success rate and mean episode return against env steps (iterations without finished episodes skipped)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [r for r in rows if r.get("episodes")]
+    steps = [r["global_step"] for r in done]
+    fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax_success.plot(steps, [100.0 * r["success_rate"] for r in done])
+    ax_success.set(xlabel="env steps", ylabel="success rate (%)", ylim=(-2, 102))
+    ax_return.plot(steps, [r["return_mean"] for r in done])
+    ax_return.set(xlabel="env steps", ylabel="mean episode return")
+    for ax in (ax_success, ax_return):
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)

@@ -1,0 +1,60 @@
+"""Rollout storage, preallocated once on the env's device and overwritten every iteration ([T, N] layout)."""
+
+from __future__ import annotations
+
+import torch
+
+from gj_warp.ppo.networks import Hidden
+
+
+class RolloutStorage:
+    """Everything one rollout of T steps over N envs produces, plus what GAE derives from it.
+
+    ``inputs`` are the normalised network inputs the policy saw (for camera modes the frozen encoder's
+    features, never images); ``raw_inputs`` the same before normalisation, for the normaliser update.
+    Recurrent runs also keep, for every sequence of seq_len steps, both streams' LSTM state at its start.
+    """
+
+    def __init__(self, num_steps: int, num_envs: int, input_dim: int, action_dim: int, device: torch.device,
+                 lstm_size: int = 0, seq_len: int = 1, keep_raw: bool = True):
+        shape, dev = (num_steps, num_envs), device
+        self.num_steps, self.num_envs, self.seq_len = num_steps, num_envs, seq_len
+        self.inputs = torch.zeros(*shape, input_dim, device=dev)
+        self.raw_inputs = torch.zeros(*shape, input_dim, device=dev) if keep_raw else None
+        self.actions = torch.zeros(*shape, action_dim, device=dev)
+        self.logprobs = torch.zeros(shape, device=dev)
+        self.values = torch.zeros(shape, device=dev)
+        self.rewards = torch.zeros(shape, device=dev)
+        self.dones = torch.zeros(shape, device=dev)
+        self.truncation_values = torch.zeros(shape, device=dev)
+        self.episode_starts = torch.zeros(shape, device=dev)
+        self.advantages = torch.zeros(shape, device=dev)
+        self.returns = torch.zeros(shape, device=dev)
+        # [S, 4, N, H]: (policy h, policy c, value h, value c) at the start of each of the S = T / seq_len sequences
+        self.initial_hidden = (torch.zeros(num_steps // seq_len, 4, num_envs, lstm_size, device=dev)
+                               if lstm_size else None)
+
+    def store_initial_hidden(self, step: int, policy_hidden: Hidden, value_hidden: Hidden) -> None:
+        """Keep the LSTM states at ``step`` if it opens a training sequence."""
+        if self.initial_hidden is not None and step % self.seq_len == 0:
+            self.initial_hidden[step // self.seq_len].copy_(torch.stack([*policy_hidden, *value_hidden]))
+
+    def flat(self) -> dict[str, torch.Tensor]:
+        """Feed-forward training: every tensor with [T, N] merged into [T·N]."""
+        batch = self.num_steps * self.num_envs
+        return {name: getattr(self, name).reshape(batch, *getattr(self, name).shape[2:])
+                for name in ("inputs", "actions", "logprobs", "values", "advantages", "returns")}
+
+    def sequences(self) -> dict[str, torch.Tensor]:
+        """Recurrent training: [T, N] split into S sequences per env → [L, S·N] (sequence index = s·N + env),
+        with the initial states as [4, S·N, H]."""
+        length, count = self.seq_len, (self.num_steps // self.seq_len) * self.num_envs
+        out = {}
+        for name in ("inputs", "actions", "logprobs", "values", "advantages", "returns", "episode_starts"):
+            tensor = getattr(self, name)
+            # [T, N, ...] → [S, L, N, ...] → [L, S, N, ...] → [L, S·N, ...]
+            split = tensor.reshape(-1, length, *tensor.shape[1:]).transpose(0, 1)
+            out[name] = split.reshape(length, count, *tensor.shape[2:])
+        # [S, 4, N, H] → [4, S, N, H] → [4, S·N, H]
+        out["initial_hidden"] = self.initial_hidden.transpose(0, 1).reshape(4, count, -1)
+        return out

@@ -1,0 +1,342 @@
+"""Batched PPO for every configuration of SPEC §8, in one ``train()`` that reads in the order of the algorithm.
+
+Per iteration: (1) roll out T steps of all N envs with the policy (actions sampled on the device, episode
+statistics accumulated on the device: no host round trip inside the rollout), (2) GAE, (3) fold the
+rollout into the observation normaliser, (4) ``update_epochs`` passes of minibatch PPO updates (sequences
+of seq_len steps from their stored initial LSTM states when recurrent), (5) one host read of the metrics
+and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_continuous_action.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gj_warp.errors import ConfigError
+from gj_warp.ppo.checkpoint import (
+    CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
+    save_checkpoint,
+)
+from gj_warp.ppo.config import TrainConfig, config_to_dict
+from gj_warp.ppo.gae import compute_gae
+from gj_warp.ppo.loss import ppo_loss
+from gj_warp.ppo.nan_guard import NanGuard
+from gj_warp.ppo.networks import Agent
+from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
+from gj_warp.ppo.observations import make_observation_transform
+from gj_warp.ppo.run_log import CURVE_NAME, MetricsLog, plot_learning_curve
+from gj_warp.ppo.storage import RolloutStorage
+from gj_warp.ppo.sync import LocalSync
+
+LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
+# Fields that may differ between a run and its resumption: they steer this process, not the learning.
+RUN_CONTROL_FIELDS = ("resume", "stop_after_iterations", "time_limit_s", "progress", "record", "checkpoint_every",
+                      "cpu_threads", "out")
+
+
+@dataclass
+class RolloutCarry:
+    """What a rollout hands to the next one (and a checkpoint keeps): the current raw network input of
+    every env, whether it opens an episode, both LSTM states, and the running per-episode reward terms."""
+
+    raw: torch.Tensor
+    episode_start: torch.Tensor
+    policy_hidden: tuple | None
+    value_hidden: tuple | None
+    episode_terms: torch.Tensor | None = None
+    term_names: tuple[str, ...] = ()
+
+
+@dataclass
+class TrainResult:
+    """What train() did: where, how far, and the last iteration's metrics."""
+
+    run_dir: Path
+    iteration: int
+    global_step: int
+    finished: bool
+    wall_s: float
+    last_metrics: dict = field(default_factory=dict)
+    episode_window: dict = field(default_factory=dict)
+
+
+def _schedule(cfg: TrainConfig, iteration: int) -> tuple[float, float, float]:
+    """(learning rate, clip ε, entropy β) of an iteration: linear decay over the run when annealing."""
+    ppo = cfg.ppo
+    if not ppo.anneal:
+        return ppo.learning_rate, ppo.clip_coef, ppo.ent_coef
+    frac = 1.0 - (iteration - 1.0) / cfg.num_iterations
+    return (frac * ppo.learning_rate, ppo.clip_coef_final + frac * (ppo.clip_coef - ppo.clip_coef_final),
+            ppo.ent_coef_final + frac * (ppo.ent_coef - ppo.ent_coef_final))
+
+
+def _check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
+    mine, theirs = config_to_dict(cfg), config_to_dict(saved)
+    differ = []
+    for section in theirs:
+        if section in RUN_CONTROL_FIELDS:
+            continue
+        if isinstance(theirs[section], dict):
+            differ += [f"{section}.{k} ({mine[section][k]!r} here, {v!r} saved)"
+                       for k, v in theirs[section].items() if mine[section][k] != v]
+        elif mine[section] != theirs[section]:
+            differ.append(f"{section} ({mine[section]!r} here, {theirs[section]!r} saved)")
+    if differ:
+        raise ConfigError("--resume continues the saved run exactly, so its config must match; differs: "
+                          + "; ".join(differ))
+
+
+def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
+    """Zero the LSTM state of envs whose episode just ended."""
+    if hidden is None:
+        return None
+    keep = (1.0 - done).unsqueeze(-1)
+    return hidden[0] * keep, hidden[1] * keep
+
+
+def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainResult:
+    """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device."""
+    sync = sync or LocalSync()
+    run_dir = Path(cfg.resume or cfg.run_dir)
+    device = torch.device(cfg.device)
+    ppo = cfg.ppo
+    if env is None:
+        from gj_warp.env import GroupJoinEnv
+
+        env = GroupJoinEnv(cfg.env, device=device)
+    if env.num_envs != cfg.env.num_envs:
+        raise ConfigError(f"the env has {env.num_envs} envs but EnvConfig.num_envs = {cfg.env.num_envs}")
+    num_envs, num_steps = env.num_envs, ppo.num_steps
+
+    # ---- setup: networks, optimiser, normaliser, storage, one generator for action noise and minibatches
+    if device.type == "cpu" and cfg.cpu_threads:
+        torch.set_num_threads(cfg.cpu_threads)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    transform = make_observation_transform(env, cfg.net)
+    action_dim = int(env.single_action_space.shape[0])
+    agent = Agent(transform.input_dim, action_dim, cfg.net, speed_dim=transform.speed_dim).to(device)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=ppo.learning_rate, eps=ppo.adam_eps)
+    normalizer_cls = RunningNormalizer if ppo.normalize_obs else IdentityNormalizer
+    normalizer = normalizer_cls(transform.input_dim, device, clip=ppo.obs_clip)
+    storage = RolloutStorage(num_steps, num_envs, transform.input_dim, action_dim, device,
+                             cfg.net.lstm_size, ppo.seq_len, keep_raw=ppo.normalize_obs)
+    generator = torch.Generator(device=device)
+    generator.manual_seed(cfg.seed)
+    named_params = list(agent.named_parameters())
+    params = [p for _, p in named_params]
+    guard = NanGuard(named_params, ppo.num_minibatches, device)
+
+    if cfg.resume:
+        saved = load_checkpoint(run_dir, map_location=device)
+        _check_resume_config(cfg, saved["config"])
+        agent.load_state_dict(saved["agent"])
+        optimizer.load_state_dict(saved["optimizer"])
+        normalizer.load_state_dict(saved["normalizer"])
+        restore_rng(saved["rng"], generator)
+        load_env_state(env, saved["env"])
+        carry = RolloutCarry(**saved["carry"])
+        start_iteration, global_step, wall_before = saved["iteration"], saved["global_step"], saved["wall_s"]
+    else:
+        obs, _ = env.reset(seed=cfg.seed)
+        carry = RolloutCarry(raw=transform(obs), episode_start=torch.ones(num_envs, device=device),
+                             policy_hidden=agent.policy.initial_state(num_envs, device),
+                             value_hidden=agent.value.initial_state(num_envs, device))
+        start_iteration, global_step, wall_before = 0, 0, 0.0
+    if sync.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+        log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
+    window: deque = deque(maxlen=max(1, 20))  # recent iterations' (episodes, successes, return sum) for display
+    progress = None
+    if cfg.progress and sync.is_main:
+        from tqdm import tqdm
+
+        progress = tqdm(total=cfg.num_iterations * cfg.batch_size, initial=global_step, unit="step",
+                        unit_scale=True, dynamic_ncols=True, desc=cfg.preset)
+
+    def save(iteration: int, wall_s: float) -> None:
+        carry_state = {k: getattr(carry, k) for k in RolloutCarry.__dataclass_fields__}
+        save_checkpoint(run_dir / CHECKPOINT_NAME, {
+            "config": config_payload(cfg), "iteration": iteration, "global_step": global_step, "wall_s": wall_s,
+            "agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "normalizer": normalizer.state_dict(),
+            "rng": rng_state(generator), "env": env_state_dict(env), "carry": carry_state,
+            "transform": transform.description,
+        })
+
+    process_start = time.monotonic()
+    iteration, finished, row = start_iteration, start_iteration >= cfg.num_iterations, {}
+    while iteration < cfg.num_iterations:
+        iteration += 1
+        iteration_start = time.perf_counter()
+        learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration)
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate
+
+        # ---- 1. rollout: T steps of every env; statistics of finished episodes summed on the device
+        episode_stats = None
+        with torch.no_grad():
+            for step in range(num_steps):
+                inputs = normalizer(carry.raw)
+                storage.inputs[step] = inputs
+                if storage.raw_inputs is not None:
+                    storage.raw_inputs[step] = carry.raw
+                storage.episode_starts[step] = carry.episode_start
+                storage.store_initial_hidden(step, carry.policy_hidden, carry.value_hidden)
+                mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
+                value, value_hidden = agent.value.step(inputs, carry.value_hidden)
+                value = value.squeeze(-1)
+                actions = agent.sample(mean, generator)
+                storage.actions[step] = actions
+                storage.logprobs[step] = agent.log_prob(mean, actions)
+                storage.values[step] = value
+
+                # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
+                obs, reward, terminated, truncated, info = env.step(torch.nan_to_num(actions).clamp_(-1.0, 1.0))
+                done = (terminated | truncated).float()
+                storage.rewards[step] = reward
+                storage.dones[step] = done
+                # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
+                if ppo.truncation_bootstrap == "final_obs":
+                    final_inputs = normalizer(transform(info["final_obs"]))
+                    bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
+                else:
+                    bootstrap = value
+                storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
+
+                terms = info.get("reward_terms") or {}
+                if carry.episode_terms is None:
+                    carry.term_names = tuple(terms)
+                    carry.episode_terms = torch.zeros(num_envs, len(terms), device=device)
+                if terms:
+                    carry.episode_terms += torch.stack([terms[name] for name in carry.term_names], dim=1)
+                per_env = torch.cat([
+                    torch.ones_like(done)[:, None], info["episode_return"].float()[:, None],
+                    info["episode_success"].float()[:, None], info["episode_length"].float()[:, None],
+                    carry.episode_terms,
+                ], dim=1)
+                finished_now = done @ per_env
+                episode_stats = finished_now if episode_stats is None else episode_stats + finished_now
+                carry.episode_terms *= (1.0 - done)[:, None]
+
+                carry.raw = transform(obs)
+                carry.policy_hidden = _reset_where(policy_hidden, done)
+                carry.value_hidden = _reset_where(value_hidden, done)
+                carry.episode_start = done
+            next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
+        global_step += cfg.batch_size
+
+        # ---- 2. advantages and returns (GAE with truncation bootstrapping)
+        advantages, returns = compute_gae(storage.rewards, storage.values, storage.dones, storage.truncation_values,
+                                          next_value, ppo.gamma, ppo.gae_lambda)
+        storage.advantages.copy_(advantages)
+        storage.returns.copy_(returns)
+
+        # ---- 3. the observation normaliser folds in this rollout (frozen during it, so training sees what acting saw)
+        if storage.raw_inputs is not None:
+            normalizer.merge(*sync.moments(*normalizer.moments(storage.raw_inputs.reshape(-1, transform.input_dim))))
+
+        # ---- 4. PPO update: update_epochs passes over the rollout in num_minibatches minibatches
+        guard.begin_iteration()
+        data = storage.sequences() if agent.recurrent else storage.flat()
+        units = cfg.num_sequences if agent.recurrent else cfg.batch_size
+        minibatch_size = units // ppo.num_minibatches
+        metric_sums = torch.zeros(len(LOSS_METRICS), device=device)
+        for epoch in range(ppo.update_epochs):
+            order = torch.randperm(units, generator=generator, device=device)
+            for minibatch in range(ppo.num_minibatches):
+                index = order[minibatch * minibatch_size:(minibatch + 1) * minibatch_size]
+                if agent.recurrent:
+                    mb = {k: v[:, index] for k, v in data.items() if k != "initial_hidden"}
+                    h0 = data["initial_hidden"][:, index]
+                    mean = agent.policy.sequence(mb["inputs"], mb["episode_starts"], (h0[0], h0[1]))
+                    new_value = agent.value.sequence(mb["inputs"], mb["episode_starts"], (h0[2], h0[3])).squeeze(-1)
+                else:
+                    mb = {k: v[index] for k, v in data.items()}
+                    mean = agent.policy.step(mb["inputs"], None)[0]
+                    new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
+                new_logprob = agent.log_prob(mean, mb["actions"])
+                loss, metrics = ppo_loss(new_logprob, mb["logprobs"], mb["advantages"], new_value, mb["values"],
+                                         mb["returns"], agent.entropy(), clip_coef, ent_coef, ppo.vf_coef,
+                                         ppo.clip_vloss, ppo.norm_adv)
+                optimizer.zero_grad(set_to_none=False)
+                loss.backward()
+                sync.gradients(params)
+                grads = [p.grad for p in params]
+                # what clip_grad_norm_ computes, kept per parameter so the guard can name a bad one
+                grad_norms = torch.stack(torch._foreach_norm(grads))
+                grad_norm = torch.linalg.vector_norm(grad_norms)
+                guard.watch_minibatch(epoch * ppo.num_minibatches + minibatch,
+                                      torch.stack([metrics["pg_loss"], metrics["v_loss"], metrics["entropy"]]),
+                                      grad_norms)
+                if ppo.max_grad_norm > 0:
+                    torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
+                optimizer.step()
+                metric_sums += torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm])
+
+        # ---- 5. one host read: episode statistics, loss metrics, NaN guard flags
+        flat_values, flat_returns = storage.values.reshape(-1), storage.returns.reshape(-1)
+        explained_variance = 1.0 - (flat_returns - flat_values).var() / flat_returns.var().clamp(min=1e-12)
+        observations = storage.raw_inputs if storage.raw_inputs is not None else storage.inputs
+        episode_stats = sync.statistics(episode_stats)
+        host = torch.cat([episode_stats, metric_sums / (ppo.update_epochs * ppo.num_minibatches),
+                          explained_variance[None], agent.log_std.detach().mean()[None],
+                          guard.flags(observations, storage.rewards)]).tolist()
+        guard.check(host[-5:], iteration, observations, storage.rewards)
+
+        # ---- 6. bookkeeping: metrics row, progress, checkpoint
+        wall_s = wall_before + time.monotonic() - process_start
+        episodes, return_sum, success_sum, length_sum = host[:4]
+        num_terms = len(carry.term_names)
+        term_sums = host[4:4 + num_terms]
+        losses = host[4 + num_terms:4 + num_terms + len(LOSS_METRICS)]
+        explained, log_std_mean = host[4 + num_terms + len(LOSS_METRICS):-5]
+        per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
+        row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
+               "sps": round(cfg.batch_size / (time.perf_counter() - iteration_start), 1),
+               "episodes": int(episodes), "success_rate": per_episode(success_sum),
+               "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
+               **{f"term/{name}": per_episode(v) for name, v in zip(carry.term_names, term_sums)},
+               **dict(zip(LOSS_METRICS, losses)), "explained_variance": explained, "log_std_mean": log_std_mean,
+               "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
+        window.append((episodes, success_sum, return_sum))
+        finished = iteration >= cfg.num_iterations
+        stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
+            cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
+        if sync.is_main:
+            log.append(row)
+            if iteration % cfg.checkpoint_every == 0 or stop:
+                save(iteration, wall_s)
+                plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
+            if progress is not None:
+                recent = _window_summary(window)
+                progress.update(cfg.batch_size)
+                progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
+                                     ret=f"{recent['return_mean']:.3f}", refresh=False)
+        if stop:
+            break
+
+    if progress is not None:
+        progress.close()
+    if sync.is_main:
+        log.close()
+    wall_s = wall_before + time.monotonic() - process_start
+    return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, _window_summary(window))
+
+
+def _window_summary(window: deque) -> dict:
+    """Success rate and mean return over the episodes finished in the last few iterations."""
+    episodes = sum(w[0] for w in window)
+    if not episodes:
+        return {"episodes": 0, "success_rate": math.nan, "return_mean": math.nan}
+    return {"episodes": int(episodes), "success_rate": sum(w[1] for w in window) / episodes,
+            "return_mean": sum(w[2] for w in window) / episodes}

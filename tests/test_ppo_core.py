@@ -1,0 +1,129 @@
+"""GAE, the clipped PPO loss and the observation normaliser against Python loops and hand-worked numbers."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from gj_warp.ppo.gae import compute_gae
+from gj_warp.ppo.loss import ppo_loss
+from gj_warp.ppo.normalizer import RunningNormalizer
+
+
+def gae_loop(rewards, values, terminated, truncated, final_values, next_value, gamma, lam):
+    """Per-env, per-step GAE written the slow obvious way: an episode boundary cuts the recursion; a
+    truncated step's target bootstraps from V(final_obs), a terminated one's from 0."""
+    steps, envs = rewards.shape
+    adv = np.zeros((steps, envs))
+    for n in range(envs):
+        running = 0.0
+        for t in reversed(range(steps)):
+            if terminated[t, n]:
+                target, running = rewards[t, n], 0.0
+            elif truncated[t, n]:
+                target, running = rewards[t, n] + gamma * final_values[t, n], 0.0
+            else:
+                following = next_value[n] if t == steps - 1 else values[t + 1, n]
+                target = rewards[t, n] + gamma * following
+            running = target - values[t, n] + gamma * lam * running
+            adv[t, n] = running
+    return adv
+
+
+def test_gae_matches_python_loop_on_random_rollouts():
+    """compute_gae equals a per-env Python loop on random rollouts with terminations and truncations."""
+    rng = np.random.default_rng(0)
+    steps, envs = 17, 5
+    rewards, values = rng.normal(size=(steps, envs)), rng.normal(size=(steps, envs))
+    ends = rng.random((steps, envs))
+    terminated, truncated = ends < 0.15, (ends >= 0.15) & (ends < 0.3)
+    final_values = rng.normal(size=(steps, envs))
+    next_value = rng.normal(size=envs)
+    as_t = lambda a: torch.tensor(a, dtype=torch.float64)
+    adv, ret = compute_gae(as_t(rewards), as_t(values), as_t(terminated | truncated),
+                           as_t(np.where(truncated, final_values, 0.0)), as_t(next_value), 0.97, 0.9)
+    expected = gae_loop(rewards, values, terminated, truncated, final_values, next_value, 0.97, 0.9)
+    assert terminated.any() and truncated.any()
+    np.testing.assert_allclose(adv.numpy(), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ret.numpy(), expected + values, rtol=1e-12, atol=1e-12)
+
+
+def test_gae_hand_worked_terminated_versus_truncated():
+    """Three steps, an episode ending at t = 1: terminated bootstraps from 0, truncated from V(final_obs) = 6."""
+    # γ = λ = 0.5, rewards (1, 2, 3), values (0.5, 1, 2), next_value 4.
+    # t = 2: δ = 3 + 0.5·4 − 2 = 3                        → A2 = 3
+    # t = 1 terminated: δ = 2 − 1 = 1                      → A1 = 1
+    #        truncated:  δ = 2 + 0.5·6 − 1 = 4             → A1 = 4
+    # t = 0: δ = 1 + 0.5·1 − 0.5 = 1, A0 = 1 + 0.25·A1     → 1.25 (terminated), 2.0 (truncated)
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [2.0]])
+    dones = torch.tensor([[0.0], [1.0], [0.0]])
+    next_value = torch.tensor([4.0])
+    adv, ret = compute_gae(rewards, values, dones, torch.zeros(3, 1), next_value, 0.5, 0.5)
+    assert adv[:, 0].tolist() == [1.25, 1.0, 3.0]
+    assert ret[:, 0].tolist() == [1.75, 2.0, 5.0]
+    adv, _ = compute_gae(rewards, values, dones, torch.tensor([[0.0], [6.0], [0.0]]), next_value, 0.5, 0.5)
+    assert adv[:, 0].tolist() == [2.0, 4.0, 3.0]
+
+
+def test_clipped_loss_hand_worked():
+    """The clipped surrogate, clipped value loss, entropy bonus, KL and clip fraction on two samples."""
+    # ε = 0.2. Sample 1: ratio 1.5, A = +1: max(−1.5, −1.2) = −1.2 (clipped at 1.2).
+    #          Sample 2: ratio 0.5, A = −2: max(1.0, 1.6) = 1.6 (clipped at 0.8).   pg_loss = (−1.2 + 1.6)/2 = 0.2
+    # Values: old (1, 0), new (1.5, −0.1), returns (2, 0); clipped new = (1.2, −0.1).
+    #   unclipped squares (0.25, 0.01), clipped (0.64, 0.01) → max (0.64, 0.01) → v_loss = 0.5·0.325 = 0.1625
+    #   without clipping: v_loss = 0.5·(0.25 + 0.01)/2 = 0.065
+    # entropy 1.0, β = 0.01, vf 0.5: loss = 0.2 − 0.01 + 0.5·0.1625 = 0.27125
+    # approx_kl = mean((r − 1) − ln r) = mean(0.5 − ln 1.5, −0.5 + ln 2) = (0.0945349 + 0.1931472)/2 = 0.1438410
+    # clipfrac: |r − 1| = 0.5 > 0.2 for both → 1.0
+    new_logprob = torch.tensor([math.log(1.5), math.log(0.5)], dtype=torch.float64)
+    args = dict(new_logprob=new_logprob, old_logprob=torch.zeros(2, dtype=torch.float64),
+                advantages=torch.tensor([1.0, -2.0], dtype=torch.float64),
+                new_value=torch.tensor([1.5, -0.1], dtype=torch.float64),
+                old_value=torch.tensor([1.0, 0.0], dtype=torch.float64),
+                returns=torch.tensor([2.0, 0.0], dtype=torch.float64),
+                entropy=torch.tensor(1.0, dtype=torch.float64), clip_coef=0.2, ent_coef=0.01, vf_coef=0.5,
+                norm_adv=False)
+    loss, m = ppo_loss(**args, clip_vloss=True)
+    assert loss.item() == pytest.approx(0.27125, abs=1e-12)
+    assert m["pg_loss"].item() == pytest.approx(0.2, abs=1e-12)
+    assert m["v_loss"].item() == pytest.approx(0.1625, abs=1e-12)
+    assert m["approx_kl"].item() == pytest.approx(0.1438410, abs=1e-7)
+    assert m["clipfrac"].item() == 1.0
+    loss, m = ppo_loss(**args, clip_vloss=False)
+    assert m["v_loss"].item() == pytest.approx(0.065, abs=1e-12)
+    assert loss.item() == pytest.approx(0.2 - 0.01 + 0.5 * 0.065, abs=1e-12)
+
+
+def test_loss_gradient_vanishes_where_clipped():
+    """A sample whose ratio is past the clip in the advantage's direction contributes no policy gradient."""
+    new_logprob = torch.tensor([math.log(1.5), math.log(1.1)], requires_grad=True)
+    loss, _ = ppo_loss(new_logprob, torch.zeros(2), torch.tensor([1.0, 1.0]), torch.zeros(2), torch.zeros(2),
+                       torch.zeros(2), torch.tensor(0.0), 0.2, 0.0, 0.5, norm_adv=False)
+    loss.backward()
+    # d/dlogp of −A·r/2 = −r/2 for the unclipped sample (r = 1.1), 0 for the clipped one
+    assert new_logprob.grad.tolist() == pytest.approx([0.0, -0.55])
+
+
+def test_normalizer_matches_numpy_over_batches_and_clips():
+    """Mean/var over several merged batches equal NumPy's over their concatenation; outputs clip at ±5."""
+    rng = np.random.default_rng(1)
+    batches = [rng.normal(3.0, 2.0, size=(n, 3)) for n in (5, 50, 7)]
+    norm = RunningNormalizer(3, "cpu", clip=5.0)
+    x0 = torch.tensor(batches[0], dtype=torch.float32)
+    assert torch.equal(norm(x0), x0.clamp(-5, 5))  # before any update: identity (mean 0, var 1)
+    for b in batches:
+        norm.update(torch.tensor(b, dtype=torch.float32))
+    allx = np.concatenate(batches)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-5)
+    assert norm.count.item() == 62
+    probe = torch.tensor([[3.0, 3.0, 3.0], [1e6, -1e6, 3.0 + 2.0]])
+    out = norm(probe)
+    expected = (probe.double() - torch.tensor(allx.mean(0))) / torch.sqrt(torch.tensor(allx.var(0)) + 1e-8)
+    assert torch.allclose(out[0], expected[0].float(), atol=1e-5)
+    assert out[1, :2].tolist() == [5.0, -5.0]
+    restored = RunningNormalizer(3, "cpu")
+    restored.load_state_dict(norm.state_dict())
+    assert torch.equal(restored(probe), out)

@@ -1,0 +1,164 @@
+"""The PPO trainer on PointGoalEnv (a tiny env with GroupJoinEnv's contract): learning, truncation
+bootstrapping, exact resume, the NaN guard and config errors."""
+
+import json
+import re
+
+import pytest
+import torch
+
+import gj_warp.ppo.trainer as trainer_module
+from gj_warp.config import EnvConfig
+from gj_warp.errors import CheckpointError, ConfigError, TrainingError
+from gj_warp.ppo.checkpoint import load_checkpoint
+from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
+from gj_warp.ppo.nan_guard import NanGuard
+from gj_warp.ppo.networks import Agent
+from gj_warp.ppo.point_env import PointGoalEnv
+from gj_warp.ppo.trainer import train
+
+TIMING_KEYS = ("wall_s", "sps")
+
+
+def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **ppo):
+    ppo_fields = dict(num_steps=num_steps, num_minibatches=4, update_epochs=2, learning_rate=3e-3,
+                      seq_len=num_steps if lstm else 64, **ppo)
+    return TrainConfig(env=EnvConfig(num_envs=num_envs), ppo=PPOConfig(**ppo_fields),
+                       net=NetConfig(hidden=(32, 32), lstm_size=lstm), total_steps=num_envs * num_steps * iterations,
+                       out=str(tmp_path / "run"), progress=False, checkpoint_every=1000)
+
+
+def without_timing(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+
+
+def test_ppo_learns_point_goal_env(tmp_path):
+    """Within 60 iterations of 32 envs × 32 steps, success goes from < 60% to ≥ 95% and episodes get twice as short."""
+    cfg = small_config(tmp_path, num_envs=32, num_steps=32, iterations=60, anneal=False)
+    result = train(cfg, env=PointGoalEnv(32, episode_steps=50))
+    rows = [json.loads(line) for line in (result.run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 60 and result.finished and result.global_step == 60 * 32 * 32
+    early = rows[:4]
+    early_success = sum(r["success_rate"] * r["episodes"] for r in early) / sum(r["episodes"] for r in early)
+    assert early_success < 0.6
+    assert result.episode_window["success_rate"] >= 0.95
+    assert rows[-1]["length_mean"] < 0.5 * min(r["length_mean"] for r in early)
+    assert (result.run_dir / "learning_curve.png").stat().st_size > 1000
+
+
+class ConstantRewardEnv(PointGoalEnv):
+    """Reward 1 every step, never terminated, truncated every 4 steps: V = 1/(1 − γ) at every state, which
+    only bootstrapping the truncated steps from V(final_obs) can learn (without it, V ≈ 1.53 for γ = 0.5)."""
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = super().step(actions)
+        reward.fill_(1.0)
+        terminated.zero_()
+        truncated.copy_(self.step_count == 0)  # respawned this step: the previous episode ran out of time
+        self.pos.zero_()
+        obs.copy_(self._observe(self._obs))
+        info["final_obs"].copy_(obs)
+        return obs, reward, terminated, truncated, info
+
+
+@pytest.mark.parametrize("bootstrap", ["final_obs", "current_value"])
+def test_truncated_episodes_bootstrap_their_value(tmp_path, bootstrap):
+    """With γ = 0.5 and a reward of 1 per step, the learned value approaches 2 (not the 1.53 of cutting at truncation)."""
+    cfg = small_config(tmp_path, num_envs=8, num_steps=16, iterations=40, gamma=0.5, gae_lambda=1.0,
+                       clip_vloss=False, anneal=False, truncation_bootstrap=bootstrap, normalize_obs=False)
+    env = ConstantRewardEnv(8, episode_steps=4, goal_radius=0.0)
+    train(cfg, env=env)
+    saved = load_checkpoint(tmp_path / "run")
+    agent = Agent(4, 2, cfg.net)
+    agent.load_state_dict(saved["agent"])
+    value = agent.value.step(torch.zeros(1, 4), None)[0].item()
+    assert value == pytest.approx(2.0, abs=0.1)
+
+
+@pytest.mark.parametrize("lstm", [0, 8])
+def test_resume_continues_exactly(tmp_path, lstm):
+    """A run stopped after 2 of 4 iterations and resumed gives the same metrics and weights as an uninterrupted one."""
+    whole = small_config(tmp_path / "whole", lstm=lstm)
+    train(whole, env=PointGoalEnv(16, episode_steps=12))
+    part = small_config(tmp_path / "part", lstm=lstm)
+    first = train(part.replace(stop_after_iterations=2), env=PointGoalEnv(16, episode_steps=12))
+    assert first.iteration == 2 and not first.finished
+    resumed = train(part.replace(resume=str(tmp_path / "part" / "run")), env=PointGoalEnv(16, episode_steps=12))
+    assert resumed.finished and resumed.iteration == 4
+    rows_whole = [json.loads(x) for x in (tmp_path / "whole/run/metrics.jsonl").read_text().splitlines()]
+    rows_part = [json.loads(x) for x in (tmp_path / "part/run/metrics.jsonl").read_text().splitlines()]
+    assert len(rows_part) == 4 and rows_whole[-1]["episodes"] > 0
+    assert without_timing(rows_part) == without_timing(rows_whole)
+    a, b = load_checkpoint(tmp_path / "whole/run"), load_checkpoint(tmp_path / "part/run")
+    for name, tensor in a["agent"].items():
+        assert torch.equal(tensor, b["agent"][name]), name
+    assert torch.equal(a["normalizer"]["var"], b["normalizer"]["var"])
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    """Resuming with a changed learning setting raises ConfigError naming the field."""
+    cfg = small_config(tmp_path, iterations=2)
+    train(cfg.replace(stop_after_iterations=1), env=PointGoalEnv(16))
+    changed = cfg.replace(seed=3, resume=str(tmp_path / "run"))
+    with pytest.raises(ConfigError, match=re.escape("config must match; differs: seed (3 here, 0 saved)")):
+        train(changed, env=PointGoalEnv(16))
+
+
+def test_nan_observation_stops_training_and_keeps_last_checkpoint(tmp_path):
+    """A NaN observation in iteration 3 raises TrainingError saying where; the iteration-2 checkpoint still loads."""
+    cfg = small_config(tmp_path, iterations=6).replace(checkpoint_every=2)
+    env = PointGoalEnv(16, nan_after_steps=2 * 16 + 5)  # the 5th step of iteration 3 returns NaN: input at step 5
+    message = "non-finite observation from the environment in the rollout of iteration 3 (first at step 5, env 0)"
+    with pytest.raises(TrainingError, match=re.escape(message)):
+        train(cfg, env=env)
+    saved = load_checkpoint(tmp_path / "run")
+    assert saved["iteration"] == 2
+    assert all(torch.isfinite(t).all() for t in saved["agent"].values())
+
+
+def test_nan_loss_is_reported_with_its_minibatch(tmp_path, monkeypatch):
+    """A loss that turns NaN in iteration 2 (epoch 1, minibatch 3) is named, before any checkpoint of iteration 2."""
+    calls = {"n": 0}
+    real_loss = trainer_module.ppo_loss
+
+    def poisoned(*args, **kwargs):
+        loss, metrics = real_loss(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 8 + 4 + 4:  # iteration 2 (8 minibatches each), epoch 1, minibatch 3
+            metrics["v_loss"] = metrics["v_loss"] * float("nan")
+            loss = loss * float("nan")
+        return loss, metrics
+
+    monkeypatch.setattr(trainer_module, "ppo_loss", poisoned)
+    cfg = small_config(tmp_path, iterations=3).replace(checkpoint_every=1)
+    with pytest.raises(TrainingError, match=re.escape("non-finite loss in the update of iteration 2 (epoch 1, minibatch 3)")):
+        train(cfg, env=PointGoalEnv(16))
+    assert load_checkpoint(tmp_path / "run")["iteration"] == 1
+
+
+def test_nan_guard_names_the_parameter_with_a_bad_gradient():
+    """The guard's gradient report names the parameter whose gradient norm is not finite."""
+    params = [("policy.head.weight", torch.zeros(2)), ("log_std", torch.zeros(2))]
+    guard = NanGuard(params, num_minibatches=4, device=torch.device("cpu"))
+    guard.watch_minibatch(1, torch.zeros(3), torch.tensor([0.5, 1.0]))
+    guard.watch_minibatch(6, torch.zeros(3), torch.tensor([1.0, float("inf")]))
+    guard.watch_minibatch(7, torch.zeros(3), torch.tensor([float("nan"), float("nan")]))
+    flags = guard.flags(torch.zeros(2, 2, 1), torch.zeros(2, 2)).tolist()
+    with pytest.raises(TrainingError, match=re.escape(
+            "non-finite gradient in the update of iteration 9 (epoch 1, minibatch 2) in log_std")):
+        guard.check(flags, 9, torch.zeros(2, 2, 1), torch.zeros(2, 2))
+
+
+def test_config_errors_name_field_value_and_range(tmp_path):
+    """Bad PPO settings raise ConfigError naming the field, the value and what is allowed."""
+    with pytest.raises(ConfigError, match=re.escape("PPOConfig.gamma = 1.5 is out of range; allowed: [0, 1]")):
+        PPOConfig(gamma=1.5)
+    with pytest.raises(ConfigError, match=re.escape("PPOConfig.num_minibatches = 3 does not divide the 256 samples")):
+        TrainConfig(env=EnvConfig(num_envs=16), ppo=PPOConfig(num_steps=16, num_minibatches=3))
+    with pytest.raises(ConfigError, match=re.escape("PPOConfig.num_steps = 32 is not allowed with an LSTM; "
+                                                    "expected a multiple of seq_len = 64")):
+        TrainConfig(ppo=PPOConfig(num_steps=32), net=NetConfig(lstm_size=64))
+    with pytest.raises(ConfigError, match=re.escape("NetConfig.hidden = () is not allowed")):
+        NetConfig(hidden=())
+    with pytest.raises(CheckpointError, match=re.escape("no checkpoint at")):
+        load_checkpoint(tmp_path / "nothing")
