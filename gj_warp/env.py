@@ -149,7 +149,8 @@ class GroupJoinEnv:
         self._graph = None
         self._use_graph = self.device.type == "cuda" and config.use_cuda_graph and self._camera is None
         self._error_host = torch.zeros(1, dtype=torch.int32, pin_memory=self.device.type == "cuda")
-        self._error_event = None
+        self._error_event = torch.cuda.Event() if self.device.type == "cuda" else None
+        self._error_pending = False
         self.reset(seed=None)
 
     # ---- construction helpers -------------------------------------------------------------------
@@ -210,7 +211,7 @@ class GroupJoinEnv:
         else:
             self.state.episode[env_mask] += 1
         self._action_error.zero_()
-        self._error_event = None
+        self._error_pending = False
         self._mask.copy_(env_mask)
         self._launch(reset_kernel, [self._sim, self._out, self._mask_wp, self._demo_starts, self._params])
         if self._camera is not None:
@@ -269,14 +270,13 @@ class GroupJoinEnv:
     # ---- finiteness on CUDA: counted on the device, reported without a host sync per step ---------
     def _watch_action_error(self) -> None:
         self._error_host.copy_(self._action_error, non_blocking=True)
-        self._error_event = torch.cuda.Event()
         self._error_event.record(torch.cuda.current_stream(self.device))
+        self._error_pending = True
 
     def _raise_deferred_action_error(self, wait: bool = False) -> None:
-        event = self._error_event
-        if event is None or not (wait or event.query()):
+        if not self._error_pending or not (wait or self._error_event.query()):
             return
-        event.synchronize()
+        self._error_event.synchronize()
         bad = int(self._error_host[0])
         if bad != 0:
             raise ActionError(
