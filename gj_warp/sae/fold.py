@@ -1,0 +1,135 @@
+"""The inference encoder: an eval-mode encoder with every BatchNorm folded into a convolution.
+
+In eval mode a BatchNorm is the per-channel affine map ``a·x + b`` (a = γ/√(var + ε), b = β − a·μ).
+The encoder applies it *after* an ELU, so it cannot fold backwards into the convolution that precedes
+it; it folds *forwards* into the next one instead: ``W ∗ (a·x + b) + c = (W·a) ∗ x + (c + Σ W·b)``.
+That is exact only because the convolutions use valid padding (no zero border that would see ``b``
+missing). The BatchNorm after SAEV's third convolution folds backwards, and so does the softmax
+temperature (``softmax(h/α)``: divide the third convolution by α). What remains is three plain
+convolutions, two ELUs and the soft-argmax.
+
+The folded encoder runs channels-last (the memory order of the env's NHWC uint8 images, and the
+faster layout for oneDNN on the CPU and for cuDNN on tensor cores), and optionally under bf16
+autocast on CUDA. On the CPU it runs float32 only; nothing in it needs CUDA.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from gj_warp.errors import ConfigError
+from gj_warp.sae.models import ConvAE, EncoderConvs, Finn, SAEV
+from gj_warp.sae.spatial import flatten_keypoints, spatial_keypoints
+
+
+def batchnorm_affine(bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    """The eval-mode BatchNorm as (scale a, shift b) per channel."""
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return scale, bn.bias - scale * bn.running_mean
+
+
+def fold_affine_into_next_conv(scale: torch.Tensor, shift: torch.Tensor, conv: nn.Conv2d) -> nn.Conv2d:
+    """A copy of conv that computes conv(scale·x + shift) for per-input-channel scale and shift."""
+    if conv.padding not in ((0, 0), "valid"):
+        raise ValueError("folding an affine map forwards into a convolution is exact only with valid padding")
+    folded = copy.deepcopy(conv)
+    weight = conv.weight
+    folded.weight.copy_(weight * scale.view(1, -1, 1, 1))
+    folded.bias.copy_(conv.bias + (weight * shift.view(1, -1, 1, 1)).sum(dim=(1, 2, 3)))
+    return folded
+
+
+def fold_affine_into_conv_output(conv: nn.Conv2d, scale: torch.Tensor, shift: torch.Tensor) -> nn.Conv2d:
+    """A copy of conv that computes scale·conv(x) + shift for per-output-channel scale and shift."""
+    folded = copy.deepcopy(conv)
+    folded.weight.copy_(conv.weight * scale.view(-1, 1, 1, 1))
+    folded.bias.copy_(conv.bias * scale + shift)
+    return folded
+
+
+@torch.no_grad()
+def fold_encoder_convs(encoder: EncoderConvs, temperature: torch.Tensor | None = None) -> nn.ModuleList:
+    """The three convolutions of an encoder with its BatchNorms (and 1/temperature) folded in."""
+    conv1 = copy.deepcopy(encoder.conv1)
+    conv2 = fold_affine_into_next_conv(*batchnorm_affine(encoder.bn1), encoder.conv2)
+    conv3 = fold_affine_into_next_conv(*batchnorm_affine(encoder.bn2), encoder.conv3)
+    if encoder.bn3 is not None:
+        conv3 = fold_affine_into_conv_output(conv3, *batchnorm_affine(encoder.bn3))
+    if temperature is not None:
+        inverse = (1.0 / temperature).expand(conv3.out_channels)
+        conv3 = fold_affine_into_conv_output(conv3, inverse, torch.zeros_like(inverse))
+    return nn.ModuleList([conv1, conv2, conv3])
+
+
+class InferenceEncoder(nn.Module):
+    """The eval-mode ``encode`` of a SAEV, ConvAE or Finn, folded, channels-last, frozen.
+
+    ``InferenceEncoder(model)(images)`` equals ``model.eval().encode(images)`` up to float rounding.
+    ``bf16=True`` runs the convolutions under bf16 autocast when the input is on CUDA (the soft-argmax
+    and the dense layer's output stay float32); on the CPU it has no effect.
+    """
+
+    def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False):
+        super().__init__()
+        if not isinstance(model, (SAEV, ConvAE, Finn)):
+            raise ConfigError(f"InferenceEncoder needs a SAEV, ConvAE or Finn model; got {type(model).__name__}")
+        self.model_name = model.name
+        self.image_size = model.image_size
+        self.feature_dim = model.feature_dim
+        self.bf16 = bool(bf16)
+        self.spatial = not isinstance(model, ConvAE)
+        temperature = model.temperature.detach() if self.spatial else None
+        self.convs = fold_encoder_convs(model.encoder, temperature)
+        self.dense = None
+        if not self.spatial:
+            self.dense = self._dense_for_channels_last(model)
+        self.to(next(model.parameters()).device)
+        self.to(memory_format=torch.channels_last)
+        self.requires_grad_(False)
+        self.eval()
+
+    @staticmethod
+    @torch.no_grad()
+    def _dense_for_channels_last(model: ConvAE) -> nn.Linear:
+        """ConvAE's dense layer with its inputs reordered from (C, H, W) to (H, W, C).
+
+        A channels-last map flattens in (H, W, C) order without a copy; permuting the weight's columns
+        once saves a 430 kB transposition per image.
+        """
+        side = model.image_size - 14
+        dense = copy.deepcopy(model.enc_dense)
+        weight = model.enc_dense.weight.view(-1, 16, side, side).permute(0, 2, 3, 1)
+        dense.weight.copy_(weight.reshape(dense.weight.shape))
+        return dense
+
+    @property
+    def device(self) -> torch.device:
+        return self.convs[0].weight.device
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """[B, 3, H, W] float in [0, 1] -> [B, feature_dim] float32."""
+        size = self.image_size
+        if images.ndim != 4 or tuple(images.shape[1:]) != (3, size, size) or not images.is_floating_point():
+            raise ConfigError(
+                f"InferenceEncoder expects images of shape (B, 3, {size}, {size}), float in [0, 1]; "
+                f"got {tuple(images.shape)} {images.dtype}"
+            )
+        images = images.contiguous(memory_format=torch.channels_last)
+        use_bf16 = self.bf16 and images.is_cuda
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_bf16):
+            h = F.elu(self.convs[0](images))
+            h = F.elu(self.convs[1](h))
+            h = self.convs[2](h)
+            if not self.spatial:
+                h = F.elu(h)
+        if self.spatial:
+            return flatten_keypoints(spatial_keypoints(h, 1.0))
+        # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing.
+        flat = h.permute(0, 2, 3, 1).reshape(h.shape[0], -1)
+        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_bf16):
+            code = F.elu(self.dense(flat))
+        return code.float()
