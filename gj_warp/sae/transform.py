@@ -1,0 +1,124 @@
+"""The frozen encoder as an observation transform: camera observations -> feature vectors for PPO.
+
+    encoder = FrozenEncoder.for_env(load_pretrained("saev-small", env.device), env)
+    features = encoder(obs)          # obs = {"image": uint8 [N, H, W, 3], "speed": float32 [N, 2]}
+
+``camera`` observations give [N, F] features, ``camera_speed`` ones [N, F + 2]: the features with the
+forward and sideways speeds appended unchanged (SPEC §6: unnormalised m/s).
+
+Devices. The encoder runs where it was put (``device``; by default where the model's weights are).
+When that is the env's device, the whole transform stays there: the uint8 images become float
+network input on the device and never visit the host. When the encoder sits elsewhere (the CPU
+while the env is on CUDA, say), the transform copies explicitly: the uint8 images go to the encoder
+(27,648 bytes per 96×96 image, 7 MB for 256 envs: well under a millisecond over PCIe) and the float
+features come back (192 bytes per env for SAEV). Each call then synchronises the two devices, and on
+a 2-core CPU the encoder itself (~10 ms per image) costs far more than the copies.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from gj_warp.errors import ConfigError
+from gj_warp.sae.fold import InferenceEncoder
+from gj_warp.sae.models import ConvAE, Finn, SAEV
+
+SPEED_DIM = 2
+OBS_MODES = ("camera", "camera_speed")
+
+
+def images_to_network(images: torch.Tensor) -> torch.Tensor:
+    """uint8 [N, H, W, 3] -> float32 [N, 3, H, W] in [0, 1]: the camera's canonical network form.
+
+    gj_warp.camera.to_network is a permute (so the result is channels-last in memory, what the folded
+    encoder wants) and one uint8 -> float conversion. Imported on first use, so that importing
+    gj_warp.sae does not import Warp.
+    """
+    from gj_warp.camera import to_network
+
+    return to_network(images)
+
+
+class FrozenEncoder:
+    """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients."""
+
+    def __init__(
+        self,
+        model: SAEV | ConvAE | Finn | InferenceEncoder,
+        device: str | torch.device | None = None,
+        *,
+        obs_mode: str = "camera",
+        bf16: bool = False,
+    ):
+        if obs_mode not in OBS_MODES:
+            raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
+        if isinstance(model, InferenceEncoder):
+            encoder = model
+        elif isinstance(model, (SAEV, ConvAE, Finn)):
+            encoder = InferenceEncoder(model, bf16=bf16)
+        else:
+            raise ConfigError(f"FrozenEncoder needs a SAEV, ConvAE, Finn or InferenceEncoder; got {type(model).__name__}")
+        if device is not None:
+            encoder = encoder.to(torch.device(device))
+        self.encoder = encoder
+        self.obs_mode = obs_mode
+        self.image_size = encoder.image_size
+        self.feature_dim = encoder.feature_dim
+        self.speed_dim = SPEED_DIM if obs_mode == "camera_speed" else 0
+
+    @classmethod
+    def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False) -> "FrozenEncoder":
+        """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
+        obs_mode = env.config.obs_mode
+        if obs_mode not in OBS_MODES:
+            raise ConfigError(f"FrozenEncoder needs a camera env; env.config.obs_mode = {obs_mode!r}")
+        return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the encoder runs."""
+        return self.encoder.device
+
+    @property
+    def output_dim(self) -> int:
+        """Length of one transformed observation: feature_dim + speed_dim."""
+        return self.feature_dim + self.speed_dim
+
+    @property
+    def single_observation_space(self) -> gym.spaces.Box:
+        """The space of one transformed observation, for a policy built on it."""
+        return gym.spaces.Box(-np.inf, np.inf, (self.output_dim,), np.float32)
+
+    def _check(self, obs) -> tuple[torch.Tensor, torch.Tensor | None]:
+        if not isinstance(obs, dict) or "image" not in obs:
+            raise ConfigError(f"FrozenEncoder expects an obs dict with key 'image'; got {type(obs).__name__}")
+        images = obs["image"]
+        size = self.image_size
+        if (
+            not isinstance(images, torch.Tensor)
+            or images.dtype != torch.uint8
+            or images.ndim != 4
+            or tuple(images.shape[1:]) != (size, size, 3)
+        ):
+            got = f"{tuple(images.shape)} {images.dtype}" if isinstance(images, torch.Tensor) else type(images).__name__
+            raise ConfigError(f"FrozenEncoder expects obs['image'] as uint8 (N, {size}, {size}, 3); got {got}")
+        if self.speed_dim == 0:
+            return images, None
+        speed = obs.get("speed")
+        if not isinstance(speed, torch.Tensor) or tuple(speed.shape) != (images.shape[0], SPEED_DIM):
+            got = tuple(speed.shape) if isinstance(speed, torch.Tensor) else type(speed).__name__
+            raise ConfigError(f"FrozenEncoder (obs_mode='camera_speed') expects obs['speed'] of shape (N, 2); got {got}")
+        return images, speed
+
+    def __call__(self, obs: dict) -> torch.Tensor:
+        """Features [N, output_dim] float32 on the device of obs['image']."""
+        images, speed = self._check(obs)
+        source = images.device
+        with torch.no_grad():
+            features = self.encoder(images_to_network(images.to(self.device)))
+        features = features.to(source)
+        if speed is not None:
+            features = torch.cat((features, speed.to(device=source, dtype=features.dtype)), dim=1)
+        return features

@@ -1,0 +1,98 @@
+"""The frozen encoder as an observation transform on the env's camera observations."""
+
+import re
+
+import pytest
+import torch
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.errors import ConfigError
+from gj_warp.sae import SAEV, ConvAE, FrozenEncoder
+from gj_warp.sae.transform import images_to_network
+
+
+@pytest.fixture(scope="module")
+def saev():
+    torch.manual_seed(0)
+    return SAEV().eval()
+
+
+def camera_env(obs_mode: str, device: str = "cpu") -> GroupJoinEnv:
+    return GroupJoinEnv(EnvConfig(num_envs=3, obs_mode=obs_mode, episode_steps=20), device=device)
+
+
+def test_network_form_is_a_channels_last_view_scaled_to_unit_range():
+    """uint8 NHWC -> float NCHW in [0, 1] whose memory is channels-last (no reordering copy)."""
+    images = torch.randint(0, 256, (2, 5, 7, 3), dtype=torch.uint8)
+    x = images_to_network(images)
+    assert x.shape == (2, 3, 5, 7) and x.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(x, images.permute(0, 3, 1, 2).float() / 255.0)
+
+
+def test_camera_observations_become_the_model_features(saev):
+    """On a camera env the transform gives (N, 48) features equal to model.encode of the frames."""
+    env = camera_env("camera")
+    obs, _ = env.reset(seed=3)
+    obs, *_ = env.step(torch.zeros(3, 2))
+    transform = FrozenEncoder.for_env(saev, env)
+    assert (transform.feature_dim, transform.speed_dim, transform.output_dim) == (48, 0, 48)
+    features = transform(obs)
+    assert features.shape == (3, 48) and features.device == env.device and not features.requires_grad
+    with torch.no_grad():
+        expected = saev.encode(obs["image"].permute(0, 3, 1, 2).float() / 255.0)
+    torch.testing.assert_close(features, expected, rtol=1e-4, atol=2e-5)
+    assert transform.single_observation_space.shape == (48,)
+
+
+def test_camera_speed_appends_the_two_speeds(saev):
+    """camera_speed gives (N, 50): the features, then forward and sideways speed unchanged."""
+    env = camera_env("camera_speed")
+    env.reset(seed=1)
+    for _ in range(5):
+        obs, *_ = env.step(torch.ones(3, 2))
+    transform = FrozenEncoder.for_env(saev, env)
+    out = transform(obs)
+    assert out.shape == (3, 50) and transform.speed_dim == 2
+    torch.testing.assert_close(out[:, 48:], obs["speed"])
+    torch.testing.assert_close(out[:, :48], FrozenEncoder(saev)({"image": obs["image"]}))
+    assert obs["speed"].abs().max() > 0  # the speeds checked are not all zero
+
+
+def test_convae_code_transform():
+    """A ConvAE transform gives its 512-D code."""
+    model = ConvAE(image_size=24).eval()
+    images = torch.randint(0, 256, (4, 24, 24, 3), dtype=torch.uint8)
+    out = FrozenEncoder(model)({"image": images})
+    with torch.no_grad():
+        torch.testing.assert_close(out, model.encode(images_to_network(images)), rtol=1e-4, atol=1e-5)
+
+
+def test_bad_observations_are_clear_errors(saev):
+    """Wrong dtype, wrong size, no image, no speed, a vector env: each error says what was expected."""
+    transform = FrozenEncoder(saev, obs_mode="camera_speed")
+    images = torch.zeros(2, 96, 96, 3, dtype=torch.uint8)
+    with pytest.raises(ConfigError, match=re.escape("expects obs['image'] as uint8 (N, 96, 96, 3); got (2, 96, 96, 3) torch.float32")):
+        transform({"image": images.float(), "speed": torch.zeros(2, 2)})
+    with pytest.raises(ConfigError, match=re.escape("expects obs['image'] as uint8 (N, 96, 96, 3); got (2, 64, 64, 3) torch.uint8")):
+        transform({"image": images[:, :64, :64], "speed": torch.zeros(2, 2)})
+    with pytest.raises(ConfigError, match=re.escape("expects an obs dict with key 'image'; got Tensor")):
+        transform(images)
+    with pytest.raises(ConfigError, match=re.escape("(obs_mode='camera_speed') expects obs['speed'] of shape (N, 2); got NoneType")):
+        transform({"image": images})
+    with pytest.raises(ConfigError, match=re.escape("FrozenEncoder needs a camera env; env.config.obs_mode = 'vector'")):
+        FrozenEncoder.for_env(saev, GroupJoinEnv(EnvConfig(num_envs=1), device="cpu"))
+    with pytest.raises(ConfigError, match=re.escape("obs_mode = 'image' is not allowed")):
+        FrozenEncoder(saev, obs_mode="image")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_encoder_on_the_cpu_for_a_cuda_env(saev):
+    """A CPU encoder on a CUDA env copies explicitly and returns features on the env's device."""
+    env = camera_env("camera", device="cuda")
+    obs, _ = env.reset(seed=0)
+    on_cpu = FrozenEncoder.for_env(saev, env, device="cpu")
+    on_gpu = FrozenEncoder.for_env(saev, env)
+    assert on_cpu.device.type == "cpu" and on_gpu.device.type == "cuda"
+    a, b = on_cpu(obs), on_gpu(obs)
+    assert a.device == b.device == env.device
+    torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4)
