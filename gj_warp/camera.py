@@ -22,9 +22,18 @@ import warp as wp
 
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera as kernels
+from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
+Layout = Literal["auto", "pixel", "row"]
+
+_PIXEL_KERNELS = {
+    ("analytic", "pixel"): kernels.render_analytic_kernel,
+    ("analytic", "row"): kernels.render_analytic_rows_kernel,
+    ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
+    ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
+}
 
 CAMERA_HEIGHT = 1.0
 """Height of the camera above the floor, metres (SPEC §1)."""
@@ -146,13 +155,16 @@ class CameraRenderer:
 
     def __init__(self, num_envs: int, num_humans: int, width: int = 96, height: int = 96, fov_deg: float = 26.5,
                  traversal: Traversal = "analytic", room_half_size: float = 24.5, device: str | torch.device = "cpu",
-                 max_steps: int = 256, hit_fraction: float = 0.05, relaxation: float = 1.6):
+                 max_steps: int = 256, hit_fraction: float = 0.05, relaxation: float = 1.6,
+                 layout: Layout = "auto"):
         for name, value, high in (("num_envs", num_envs, 1 << 24), ("num_humans", num_humans, len(HUMAN_COLOURS))):
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
                 raise ConfigError(f"CameraRenderer {name} must be an integer in [1, {high}]; got {value!r}")
         self.config = CameraConfig(width=width, height=height, fov_deg=fov_deg, traversal=traversal,
                                    room_half_size=room_half_size, max_steps=max_steps, hit_fraction=hit_fraction,
                                    relaxation=relaxation)
+        if layout not in ("auto", "pixel", "row"):
+            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel' or 'row'; got {layout!r}")
         init_warp()
         self.device = resolve_device(device)
         self.num_envs, self.num_humans = num_envs, num_humans
@@ -173,8 +185,10 @@ class CameraRenderer:
         self._visible_index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
-        self._pixel_kernel = (kernels.render_analytic_kernel if traversal == "analytic"
-                              else kernels.render_sphere_kernel)
+        # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
+        self.layout = ("pixel" if self.device.type == "cuda" else "row") if layout == "auto" else layout
+        self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
+        self._pixel_dim = (n, h, w) if self.layout == "pixel" else (n, h)
         self.render_count = 0
         """How many times render() has launched the kernels (a probe for tests and benchmarks)."""
 
@@ -217,7 +231,7 @@ class CameraRenderer:
         views = (self._camera, self._visible_count, self._visible_box, self._visible_human, self._visible_index)
         wp.launch(kernels.view_setup_kernel, dim=n, inputs=[self._params, *inputs, self._mask_wp, use_mask, *views],
                   device=self._wp_device, stream=self._stream)
-        wp.launch(self._pixel_kernel, dim=(n, self.height, self.width),
+        wp.launch(self._pixel_kernel, dim=self._pixel_dim,
                   inputs=[self._params, self._palette, *views, self.frames_wp],
                   device=self._wp_device, stream=self._stream)
         self.render_count += 1

@@ -1,16 +1,15 @@
-"""First-person camera: per-env view setup with frustum culling, and two per-pixel traversals of one scene.
+"""First-person camera: per-env view setup with frustum culling, and the analytic per-pixel traversal.
 
 The scene of every env: the floor z = 0, four walls |x| = L or |y| = L from z = 0 to WALL_HEIGHT, the sky,
 and K Pepper-like humans (a truncated-cone body, a spherical head, a dark face patch on the head and a dark
 chest tablet on the heading side). ``view_setup_kernel`` runs once per env: it builds the camera frame and
 writes the list of humans inside the view frustum, each with a conservative screen-space box. The pixel
-kernels run one thread per pixel over (N, H, W) and test only the listed humans whose box holds the pixel.
+kernels then test only the listed humans whose box holds the pixel.
 
-Both traversals share the same primitives and the same shading function (``shade_hit``), so they can only
-disagree where a ray passes within a fraction of a pixel of an edge:
-- ``render_analytic_kernel`` intersects the ray with each primitive in closed form;
-- ``render_sphere_kernel`` sphere-traces the signed distance field of the same scene, then names the
-  primitive nearest to the point where it stopped.
+Two traversals share these primitives, the culled lists and the shading function (``shade_hit``), so they
+can only disagree where a ray passes within a fraction of a pixel of an edge:
+- ``analytic_pixel`` (here) intersects the ray with each primitive in closed form;
+- ``sphere_pixel`` (kernels/camera_sdf.py) sphere-traces the signed distance field of the same scene.
 
 Ray directions are left unnormalised with forward component 1, so a ray parameter t is a depth in metres.
 """
@@ -279,25 +278,23 @@ def intersect_human(px: float, py: float, d: wp.vec3, t_best: float):
     return t_hit, prim
 
 
-@wp.kernel
-def render_analytic_kernel(
+@wp.func
+def analytic_pixel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
+    cam: wp.vec4,
+    count: int,
     visible_box: wp.array2d(dtype=wp.vec4),
     visible_human: wp.array2d(dtype=wp.vec4),
     visible_index: wp.array2d(dtype=wp.int32),
     frames: wp.array4d(dtype=wp.uint8),
+    n: int,
+    i: int,
+    j: int,
+    v: float,
 ):
     """One pixel: closed-form ray intersection with the background and the listed humans."""
-    n, i, j = wp.tid()
-    count = visible_count[n]
-    if count < 0:
-        return
-    cam = camera[n]
     u = float(j) * params.u_scale + params.u_first
-    v = float(i) * params.v_scale + params.v_first
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
     t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
     slot = int(-1)
@@ -318,56 +315,13 @@ def render_analytic_kernel(
     write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
 
 
-# ---- sphere tracing ---------------------------------------------------------------------------------
-
-
-@wp.func
-def sdf_body(p: wp.vec3) -> float:
-    """Exact distance to the truncated-cone body (Quilez's capped cone in the (radius, z) half-plane)."""
-    half_h = 0.5 * BODY_TOP
-    q = wp.vec2(wp.sqrt(p[0] * p[0] + p[1] * p[1]), p[2] - half_h)
-    k1 = wp.vec2(BODY_TOP_RADIUS, half_h)
-    k2 = wp.vec2(BODY_TOP_RADIUS - HUMAN_RADIUS, 2.0 * half_h)
-    cap_r = BODY_TOP_RADIUS
-    if q[1] < 0.0:
-        cap_r = HUMAN_RADIUS
-    ca = wp.vec2(q[0] - wp.min(q[0], cap_r), wp.abs(q[1]) - half_h)
-    cb = q - k1 + k2 * wp.clamp(wp.dot(k1 - q, k2) / wp.dot(k2, k2), 0.0, 1.0)
-    s = 1.0
-    if cb[0] < 0.0 and ca[1] < 0.0:
-        s = -1.0
-    return s * wp.sqrt(wp.min(wp.dot(ca, ca), wp.dot(cb, cb)))
-
-
-@wp.func
-def sdf_head(p: wp.vec3) -> float:
-    return wp.length(p - wp.vec3(0.0, 0.0, HEAD_Z)) - HEAD_RADIUS
-
-
-@wp.func
-def sdf_walls(p: wp.vec3, half: float) -> float:
-    """Distance from a point inside the room to the wall slabs |x| >= L or |y| >= L, 0 <= z <= WALL_HEIGHT."""
-    gap = half - wp.max(wp.abs(p[0]), wp.abs(p[1]))
-    above = p[2] - WALL_HEIGHT
-    if above <= 0.0:
-        return gap
-    g = wp.max(gap, 0.0)
-    return wp.sqrt(g * g + above * above)
-
-
-@wp.func
-def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, visible_human: wp.array2d(dtype=wp.vec4)) -> float:
-    d = BIG
-    for c in range(count):
-        if (candidates >> c) & 1 != 0:
-            h = visible_human[n, c]
-            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
-            d = wp.min(d, wp.min(sdf_body(local), sdf_head(local)))
-    return d
+# The GPU launches one thread per pixel over (N, H, W): consecutive threads take consecutive pixels of a row,
+# so a warp's byte writes are contiguous and its rays alike. Warp runs a CPU launch serially, where a thread
+# per image row over (N, H) does the same work with a fraction of the per-thread overhead.
 
 
 @wp.kernel
-def render_sphere_kernel(
+def render_analytic_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     camera: wp.array(dtype=wp.vec4),
@@ -377,94 +331,31 @@ def render_sphere_kernel(
     visible_index: wp.array2d(dtype=wp.int32),
     frames: wp.array4d(dtype=wp.uint8),
 ):
-    """One pixel: sphere tracing of min(floor, walls, listed humans), then shading of the nearest primitive."""
     n, i, j = wp.tid()
     count = visible_count[n]
-    if count < 0:
-        return
-    cam = camera[n]
-    u = float(j) * params.u_scale + params.u_first
-    v = float(i) * params.v_scale + params.v_first
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
-    inv_len = 1.0 / wp.length(d)
-    # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
-    candidates = int(0)
-    for c in range(count):
-        if in_box(visible_box[n, c], u, v):
-            candidates = candidates | (1 << c)
+    if count >= 0:
+        v = float(i) * params.v_scale + params.v_first
+        analytic_pixel(params, palette, camera[n], count, visible_box, visible_human, visible_index, frames, n, i, j, v)
 
-    half = params.room_half_size
-    origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
-    dn = d * inv_len
-    # Over-relaxed sphere tracing (Keinert et al. 2014): step omega * distance while consecutive unbounding
-    # spheres still overlap, else step back and continue at omega = 1. Grazing rays over the floor converge
-    # geometrically at rate (1 - omega * slope), so omega near 2 nearly halves their step count.
-    t = float(0.0)  # metres along the normalised ray
-    omega = params.relaxation
-    previous = float(0.0)
-    step_length = float(0.0)
-    escaped = bool(False)
-    for step in range(params.max_steps):
-        p = origin + t * dn
-        if p[2] > WALL_HEIGHT and dn[2] >= 0.0:
-            escaped = True  # above everything and rising
-            break
-        dist = wp.min(p[2], sdf_walls(p, half))
-        if candidates != 0:
-            dist = wp.min(dist, sdf_humans(p, candidates, count, n, visible_human))
-        if omega > 1.0 and dist + previous < step_length:
-            step_length = step_length - omega * step_length  # back into the last safe sphere
-            omega = 1.0
-        else:
-            if dist < t * params.hit_cone + 1.0e-5:
-                break
-            step_length = omega * dist
-        previous = dist
-        t += step_length
-        if t > params.max_depth:
-            escaped = True
-            break
-    if escaped:
-        write_pixel(frames, n, i, j, params.sky_rgb)
-        return
 
-    # Name the primitive nearest to where the march stopped.
-    p = origin + t * dn
-    prim = PRIM_FLOOR
-    best = p[2]
-    dw = sdf_walls(p, half)
-    if dw < best:
-        best = dw
-        if wp.abs(p[0]) >= wp.abs(p[1]):
-            prim = PRIM_WALL_XPOS
-            if p[0] < 0.0:
-                prim = PRIM_WALL_XNEG
-        else:
-            prim = PRIM_WALL_YPOS
-            if p[1] < 0.0:
-                prim = PRIM_WALL_YNEG
-    slot = int(-1)
-    for c in range(count):
-        if (candidates >> c) & 1 != 0:
-            h = visible_human[n, c]
-            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
-            db = sdf_body(local)
-            dh = sdf_head(local)
-            if db < best:
-                best = db
-                prim = PRIM_BODY
-                slot = c
-            if dh < best:
-                best = dh
-                prim = PRIM_HEAD
-                slot = c
-    if slot < 0:
-        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
-        return
-    h = visible_human[n, slot]
-    local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
-    base = palette[visible_index[n, slot]]
-    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+@wp.kernel
+def render_analytic_rows_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+):
+    n, i = wp.tid()
+    count = visible_count[n]
+    if count >= 0:
+        cam = camera[n]
+        v = float(i) * params.v_scale + params.v_first
+        for j in range(params.width):
+            analytic_pixel(params, palette, cam, count, visible_box, visible_human, visible_index, frames, n, i, j, v)
 
 
 # ---- observation helpers ------------------------------------------------------------------------------

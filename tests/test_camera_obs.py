@@ -9,6 +9,7 @@ import warp as wp
 from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.camera import CameraRenderer
 from gj_warp.kernels import camera as camera_kernels
+from gj_warp.kernels import camera_sdf
 from test_camera import labels
 
 SMALL = dict(camera_width=24, camera_height=16)
@@ -88,11 +89,10 @@ def test_set_state_rerenders_the_group_seen_from_the_south():
 def count_camera_launches(monkeypatch):
     launched = []
     real_launch = wp.launch
-    camera_kernels_set = {camera_kernels.render_analytic_kernel, camera_kernels.render_sphere_kernel,
-                          camera_kernels.view_setup_kernel}
+    camera_modules = {camera_kernels.__name__, camera_sdf.__name__}
 
     def spy(kernel, *args, **kwargs):
-        if kernel in camera_kernels_set:
+        if kernel.module.name in camera_modules:
             launched.append(kernel.key)
         return real_launch(kernel, *args, **kwargs)
 
@@ -111,7 +111,7 @@ def test_vector_mode_never_launches_the_camera_kernels(monkeypatch):
     camera_env = make_env("camera", episode_steps=2)
     camera_env.reset(seed=1)
     camera_env.step(torch.zeros(6, 2))
-    assert "render_analytic_kernel" in launched
+    assert {"view_setup_kernel", "render_analytic_rows_kernel"} <= set(launched)
 
 
 def test_render_camera_in_vector_mode():

@@ -30,3 +30,12 @@ def test_sphere_traversal_is_deterministic_and_masked():
     r.frames.zero_()
     r.render(*scene, mask=torch.tensor([True, False, False, True]))
     assert torch.equal(r.frames[[0, 3]], first[[0, 3]]) and (r.frames[[1, 2]] == 0).all()
+
+
+def test_pixel_and_row_layouts_render_the_same_bytes():
+    """The per-pixel (GPU) and per-row (CPU) thread layouts give identical frames for both traversals."""
+    scene = tensors(*crowded_scenes(8, 3, seed=13))
+    for traversal in ("analytic", "sphere"):
+        rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
+        pixels = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="pixel").render(*scene)
+        assert torch.equal(rows, pixels) and (rows != rows[0, 0, 0]).any()

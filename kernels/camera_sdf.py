@@ -1,0 +1,217 @@
+"""Sphere tracing of the camera scene's signed distance field: the reference traversal of kernels/camera.py.
+
+It marches min(floor, walls, humans) with the same primitives, culled lists and shading as the analytic
+traversal, stops within a fraction of a pixel's footprint of a surface, and shades the primitive nearest to
+where it stopped. Shapes without a closed-form intersection only need an SDF here.
+"""
+
+import warp as wp
+
+from .camera import (
+    BIG,
+    BODY_TOP,
+    BODY_TOP_RADIUS,
+    CAMERA_HEIGHT,
+    HEAD_RADIUS,
+    HEAD_Z,
+    HUMAN_RADIUS,
+    PRIM_BODY,
+    PRIM_FLOOR,
+    PRIM_HEAD,
+    PRIM_WALL_XNEG,
+    PRIM_WALL_XPOS,
+    PRIM_WALL_YNEG,
+    PRIM_WALL_YPOS,
+    WALL_HEIGHT,
+    CameraParams,
+    in_box,
+    shade_hit,
+    write_pixel,
+)
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def sdf_body(p: wp.vec3) -> float:
+    """Exact distance to the truncated-cone body (Quilez's capped cone in the (radius, z) half-plane)."""
+    half_h = 0.5 * BODY_TOP
+    q = wp.vec2(wp.sqrt(p[0] * p[0] + p[1] * p[1]), p[2] - half_h)
+    k1 = wp.vec2(BODY_TOP_RADIUS, half_h)
+    k2 = wp.vec2(BODY_TOP_RADIUS - HUMAN_RADIUS, 2.0 * half_h)
+    cap_r = BODY_TOP_RADIUS
+    if q[1] < 0.0:
+        cap_r = HUMAN_RADIUS
+    ca = wp.vec2(q[0] - wp.min(q[0], cap_r), wp.abs(q[1]) - half_h)
+    cb = q - k1 + k2 * wp.clamp(wp.dot(k1 - q, k2) / wp.dot(k2, k2), 0.0, 1.0)
+    s = 1.0
+    if cb[0] < 0.0 and ca[1] < 0.0:
+        s = -1.0
+    return s * wp.sqrt(wp.min(wp.dot(ca, ca), wp.dot(cb, cb)))
+
+
+@wp.func
+def sdf_head(p: wp.vec3) -> float:
+    return wp.length(p - wp.vec3(0.0, 0.0, HEAD_Z)) - HEAD_RADIUS
+
+
+@wp.func
+def sdf_walls(p: wp.vec3, half: float) -> float:
+    """Distance from a point inside the room to the wall slabs |x| >= L or |y| >= L, 0 <= z <= WALL_HEIGHT."""
+    gap = half - wp.max(wp.abs(p[0]), wp.abs(p[1]))
+    above = p[2] - WALL_HEIGHT
+    if above <= 0.0:
+        return gap
+    g = wp.max(gap, 0.0)
+    return wp.sqrt(g * g + above * above)
+
+
+@wp.func
+def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, visible_human: wp.array2d(dtype=wp.vec4)) -> float:
+    d = BIG
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = visible_human[n, c]
+            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+            d = wp.min(d, wp.min(sdf_body(local), sdf_head(local)))
+    return d
+
+
+@wp.func
+def sphere_pixel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    cam: wp.vec4,
+    count: int,
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+    n: int,
+    i: int,
+    j: int,
+    v: float,
+):
+    """One pixel: sphere tracing of min(floor, walls, listed humans), then shading of the nearest primitive."""
+    u = float(j) * params.u_scale + params.u_first
+    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
+    inv_len = 1.0 / wp.length(d)
+    # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
+    candidates = int(0)
+    for c in range(count):
+        if in_box(visible_box[n, c], u, v):
+            candidates = candidates | (1 << c)
+
+    half = params.room_half_size
+    origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
+    dn = d * inv_len
+    # Over-relaxed sphere tracing (Keinert et al. 2014): step omega * distance while consecutive unbounding
+    # spheres still overlap, else step back and continue at omega = 1. Grazing rays over the floor converge
+    # geometrically at rate (1 - omega * slope), so omega near 2 nearly halves their step count.
+    t = float(0.0)  # metres along the normalised ray
+    omega = params.relaxation
+    previous = float(0.0)
+    step_length = float(0.0)
+    escaped = bool(False)
+    for step in range(params.max_steps):
+        p = origin + t * dn
+        if p[2] > WALL_HEIGHT and dn[2] >= 0.0:
+            escaped = True  # above everything and rising
+            break
+        dist = wp.min(p[2], sdf_walls(p, half))
+        if candidates != 0:
+            dist = wp.min(dist, sdf_humans(p, candidates, count, n, visible_human))
+        if omega > 1.0 and dist + previous < step_length:
+            step_length = step_length - omega * step_length  # back into the last safe sphere
+            omega = 1.0
+        else:
+            if dist < t * params.hit_cone + 1.0e-5:
+                break
+            step_length = omega * dist
+        previous = dist
+        t += step_length
+        if t > params.max_depth:
+            escaped = True
+            break
+    if escaped:
+        write_pixel(frames, n, i, j, params.sky_rgb)
+        return
+
+    # Name the primitive nearest to where the march stopped.
+    p = origin + t * dn
+    prim = PRIM_FLOOR
+    best = p[2]
+    dw = sdf_walls(p, half)
+    if dw < best:
+        best = dw
+        if wp.abs(p[0]) >= wp.abs(p[1]):
+            prim = PRIM_WALL_XPOS
+            if p[0] < 0.0:
+                prim = PRIM_WALL_XNEG
+        else:
+            prim = PRIM_WALL_YPOS
+            if p[1] < 0.0:
+                prim = PRIM_WALL_YNEG
+    slot = int(-1)
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = visible_human[n, c]
+            local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+            db = sdf_body(local)
+            dh = sdf_head(local)
+            if db < best:
+                best = db
+                prim = PRIM_BODY
+                slot = c
+            if dh < best:
+                best = dh
+                prim = PRIM_HEAD
+                slot = c
+    if slot < 0:
+        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
+        return
+    h = visible_human[n, slot]
+    local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
+    base = palette[visible_index[n, slot]]
+    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+
+
+# Thread layouts as in kernels/camera.py: a thread per pixel on the GPU, a thread per row on the CPU.
+
+
+@wp.kernel
+def render_sphere_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+):
+    n, i, j = wp.tid()
+    count = visible_count[n]
+    if count >= 0:
+        v = float(i) * params.v_scale + params.v_first
+        sphere_pixel(params, palette, camera[n], count, visible_box, visible_human, visible_index, frames, n, i, j, v)
+
+
+@wp.kernel
+def render_sphere_rows_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    frames: wp.array4d(dtype=wp.uint8),
+):
+    n, i = wp.tid()
+    count = visible_count[n]
+    if count >= 0:
+        cam = camera[n]
+        v = float(i) * params.v_scale + params.v_first
+        for j in range(params.width):
+            sphere_pixel(params, palette, cam, count, visible_box, visible_human, visible_index, frames, n, i, j, v)
