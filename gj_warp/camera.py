@@ -128,7 +128,7 @@ def make_params(config: CameraConfig) -> kernels.CameraParams:
     p = kernels.CameraParams()
     w, h = config.width, config.height
     tw, th = config.tan_half_width, config.tan_half_height
-    p.width, p.height = w, h
+    p.width, p.height, p.pixels_per_env = w, h, w * h
     p.u_scale, p.u_first = 2.0 * tw / w, -tw + tw / w
     p.v_scale, p.v_first = -2.0 * th / h, th - th / h
     p.tan_half_width, p.tan_half_height = tw, th
@@ -186,9 +186,14 @@ class CameraRenderer:
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
         # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
-        self.layout = ("pixel" if self.device.type == "cuda" else "row") if layout == "auto" else layout
+        # The pixel layout numbers pixels with 32-bit ints; beyond that, rows are the fallback.
+        fits = n * h * w < 2**31
+        if layout == "pixel" and not fits:
+            raise ConfigError(f"CameraRenderer layout 'pixel' needs num_envs * height * width < 2**31; got "
+                              f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
+        self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
-        self._pixel_dim = (n, h, w) if self.layout == "pixel" else (n, h)
+        self._pixel_dim = n * h * w if self.layout == "pixel" else (n, h)
         self.render_count = 0
         """How many times render() has launched the kernels (a probe for tests and benchmarks)."""
 

@@ -51,6 +51,7 @@ PRIM_HEAD = wp.constant(7)
 class CameraParams:
     width: int
     height: int
+    pixels_per_env: int  # width * height
     u_scale: float  # u = j * u_scale + u_first: the ray's sideways slope at column j
     u_first: float
     v_scale: float  # v = i * v_scale + v_first: the ray's upward slope at row i (row 0 at the top)
@@ -315,9 +316,20 @@ def analytic_pixel(
     write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
 
 
-# The GPU launches one thread per pixel over (N, H, W): consecutive threads take consecutive pixels of a row,
-# so a warp's byte writes are contiguous and its rays alike. Warp runs a CPU launch serially, where a thread
-# per image row over (N, H) does the same work with a fraction of the per-thread overhead.
+# The GPU launches one thread per pixel of the (N, H, W) frames: consecutive threads take consecutive pixels
+# of a row, so a warp's byte writes are contiguous and its rays alike. The launch is 1-D and the pixel is
+# unravelled here in 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU
+# about as much as the pixel's ray. Warp runs a CPU launch serially, where a thread per image row over (N, H)
+# does the same work with a fraction of the per-thread overhead.
+
+
+@wp.func
+def unravel_pixel(t: int, params: CameraParams):
+    """(n, i, j) of the t-th pixel of the (N, H, W) frames."""
+    n = t // params.pixels_per_env
+    r = t - n * params.pixels_per_env
+    i = r // params.width
+    return n, i, r - i * params.width
 
 
 @wp.kernel
@@ -331,7 +343,7 @@ def render_analytic_kernel(
     visible_index: wp.array2d(dtype=wp.int32),
     frames: wp.array4d(dtype=wp.uint8),
 ):
-    n, i, j = wp.tid()
+    n, i, j = unravel_pixel(wp.tid(), params)
     count = visible_count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first

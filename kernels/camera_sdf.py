@@ -25,6 +25,7 @@ from .camera import (
     WALL_HEIGHT,
     CameraParams,
     in_box,
+    unravel_pixel,
     shade_hit,
     write_pixel,
 )
@@ -176,7 +177,7 @@ def sphere_pixel(
     write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
 
 
-# Thread layouts as in kernels/camera.py: a thread per pixel on the GPU, a thread per row on the CPU.
+# Thread layouts as in kernels/camera.py: a thread per pixel (1-D launch) on the GPU, per row on the CPU.
 
 
 @wp.kernel
@@ -190,7 +191,7 @@ def render_sphere_kernel(
     visible_index: wp.array2d(dtype=wp.int32),
     frames: wp.array4d(dtype=wp.uint8),
 ):
-    n, i, j = wp.tid()
+    n, i, j = unravel_pixel(wp.tid(), params)
     count = visible_count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
