@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Chunk, Message, Metadata
 
@@ -32,8 +32,10 @@ from gj_warp.errors import EpisodeLogError
 MAGIC = b"\x89MCAP0\r\n"
 RECORD_HEADER = struct.Struct("<BQ")
 KNOWN_UNUSED = {Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
-                Opcode.STATISTICS, Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET, Opcode.DATA_END}
+                Opcode.STATISTICS, Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET}
 """Records a gj_warp log holds that the episodes do not need (indexes, summary repeats)."""
+MAX_CHUNK_BYTES = 1 << 32
+DECOMPRESS_PIECE = 1 << 20
 
 
 class LogDamage(Exception):
@@ -60,18 +62,39 @@ def _parse(record_type, body: bytes, *args):
         raise LogDamage(f"a {record_type.__name__} record cannot be parsed ({type(exc).__name__})") from exc
 
 
+def _parse_metadata(body: bytes) -> Metadata:
+    """A metadata record, which must serialize back to exactly its bytes (the parser reads strings 'up to')."""
+    record = _parse(Metadata, body)
+    builder = RecordBuilder()
+    record.write(builder)
+    if builder.end()[RECORD_HEADER.size:] != body:
+        raise LogDamage("a metadata record's lengths do not match its bytes")
+    return record
+
+
 def _chunk_records(chunk: Chunk) -> bytes:
     """The chunk's records, decompressed and checked against its CRC-32 (bounded by uncompressed_size)."""
     if chunk.uncompressed_crc == 0:
         raise LogDamage("a chunk has no CRC")
     size = chunk.uncompressed_size
+    if size > MAX_CHUNK_BYTES:
+        raise LogDamage(f"a chunk claims {size} bytes uncompressed")
     if chunk.compression == "zstd":
         import zstandard
 
+        # In pieces: a damaged size field must not make us allocate it; memory follows the real output.
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+        pieces, total = [], 0
         try:
-            data = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)).read(size + 1)
+            while total <= size:
+                piece = reader.read(min(DECOMPRESS_PIECE, size + 1 - total))
+                if not piece:
+                    break
+                pieces.append(piece)
+                total += len(piece)
         except zstandard.ZstdError as exc:
             raise LogDamage(f"a chunk does not decompress ({exc})") from exc
+        data = b"".join(pieces)
     elif chunk.compression == "":
         data = chunk.data
     else:
@@ -79,6 +102,14 @@ def _chunk_records(chunk: Chunk) -> bytes:
     if len(data) != size or zlib.crc32(data) != chunk.uncompressed_crc:
         raise LogDamage("a chunk fails its CRC check")
     return data
+
+
+def _check_chunk_framing(chunk: Chunk, body: bytes) -> None:
+    """The chunk's declared data length must be exactly what its record holds (the parser reads 'up to')."""
+    offset = 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode())
+    (declared,) = struct.unpack_from("<Q", body, offset)
+    if declared != len(body) - offset - 8 or declared != len(chunk.data):
+        raise LogDamage("a chunk's data length does not match its record")
 
 
 def _records(data: bytes, start: int):
@@ -106,6 +137,7 @@ class _LogWalk:
         self.metadata: dict[str, list[dict[str, str]]] = {}
         self.recovered: list = []
         self.footer_seen = False
+        self.data_end_seen = False
 
     def episodes(self) -> Iterator:
         try:
@@ -127,7 +159,11 @@ class _LogWalk:
             raise LogDamage("it does not start with the MCAP magic bytes (not an MCAP file)")
         self.good_bytes = len(MAGIC)
         for opcode, body, end in _records(data, len(MAGIC)):
+            start = self.good_bytes
             if opcode == Opcode.FOOTER:
+                self._check_footer(body, start)
+                if len(data) - end < len(MAGIC):
+                    raise LogDamage("the file ends inside its closing magic bytes (truncated)")
                 if data[end:] != MAGIC:
                     raise LogDamage("the footer is not followed by the closing magic bytes")
                 self.footer_seen = True
@@ -135,14 +171,38 @@ class _LogWalk:
                 return
             if opcode == Opcode.HEADER:
                 pass
+            elif opcode == Opcode.DATA_END:
+                self._check_data_section(body, start)
             elif opcode == Opcode.METADATA:
-                self._metadata(_parse(Metadata, body))
+                self._metadata(_parse_metadata(body))
             elif opcode == Opcode.CHUNK:
-                yield from self._chunk(_parse(Chunk, body))
+                yield from self._chunk(_parse(Chunk, body), body)
             elif opcode not in KNOWN_UNUSED:
                 raise LogDamage(f"an unexpected record (opcode {opcode:#04x}) sits at byte {self.good_bytes}")
             self.good_bytes = end
         raise LogDamage(f"the file ends after {len(data)} bytes without a footer (truncated)")
+
+    def _check_data_section(self, body: bytes, start: int) -> None:
+        """The data section (magic to DataEnd) against its CRC-32: catches damage no other check sees."""
+        if len(body) != 4:
+            raise LogDamage("the DataEnd record has the wrong size")
+        (crc,) = struct.unpack("<I", body)
+        self.data_end_seen = True
+        if crc == 0 or zlib.crc32(self.data[:start]) != crc:
+            self.problems.append("the data section fails its CRC check")
+
+    def _check_footer(self, body: bytes, start: int) -> None:
+        """The summary section and the footer against the footer's CRC-32."""
+        if len(body) != 20:
+            raise LogDamage("the footer record has the wrong size")
+        summary_start, _, crc = struct.unpack("<QQI", body)
+        if not self.data_end_seen:
+            self.problems.append("the file has no DataEnd record before its footer")
+        if not 0 <= summary_start <= start:
+            raise LogDamage("the footer points outside the file")
+        covered = self.data[(summary_start or start):start + RECORD_HEADER.size + 16]
+        if crc == 0 or zlib.crc32(covered) != crc:
+            self.problems.append("the summary section fails its CRC check")
 
     def _metadata(self, record: Metadata) -> None:
         values = dict(record.metadata)
@@ -160,10 +220,11 @@ class _LogWalk:
             except (KeyError, ValueError, TypeError) as exc:
                 raise LogDamage(f"the {LOG_METADATA} record is incomplete ({type(exc).__name__})") from exc
 
-    def _chunk(self, chunk: Chunk) -> Iterator:
+    def _chunk(self, chunk: Chunk, body: bytes) -> Iterator:
         if self.assembler is None:
             raise LogDamage(f"a chunk comes before the {LOG_METADATA} record (not a gj_warp episode log)")
         try:
+            _check_chunk_framing(chunk, body)
             records = _chunk_records(chunk)
         except LogDamage as exc:  # the framing around it is intact: note it and read on
             self.problems.append(f"{exc} at byte {self.good_bytes}")
@@ -235,7 +296,7 @@ def read_metadata(source) -> dict[str, dict[str, str]]:
             raise LogDamage("it does not start with the MCAP magic bytes (not an MCAP file)")
         for opcode, body, _ in _records(data, len(MAGIC)):
             if opcode == Opcode.METADATA:
-                walk._metadata(_parse(Metadata, body))
+                walk._metadata(_parse_metadata(body))
             elif opcode == Opcode.FOOTER:
                 break
     except LogDamage as exc:

@@ -86,7 +86,8 @@ class EpisodeWriter:
         self.written = 0
         self.dropped = 0
         self.episodes_written = 0
-        self._mcap = Writer(stream, chunk_size=CHUNK_SIZE,
+        # Data-section and summary CRCs too, so the reader catches damage the chunk CRCs cannot see.
+        self._mcap = Writer(stream, chunk_size=CHUNK_SIZE, enable_crcs=True, enable_data_crcs=True,
                             compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
         self._mcap.start(profile="", library="gj_warp episodes (mcap-python)")
         self.channels = self._register_channels()
@@ -239,6 +240,8 @@ class EpisodeWriter:
     def _finish(self, env_id: int, seq: int, finished: bool, success: bool, episode_return: float | None) -> None:
         buffer = self.current[env_id]
         self.current[env_id] = None
+        if buffer.steps == 0:  # stopped (or restarted) right after it began: nothing to log
+            return
         m = self.messages
         if episode_return is None:  # not ended: the env's running return, accumulated the same way
             episode_return = float(buffer.reward_sum)

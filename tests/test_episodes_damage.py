@@ -1,0 +1,170 @@
+"""Damaged episode logs: cut files give their intact prefix, byte flips give only documented errors, crashes."""
+
+import io
+import re
+import threading
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.episodes import EpisodeRecorder, iter_episodes, read_episodes
+from gj_warp.episodes.reader import _records
+from gj_warp.errors import EpisodeLogError
+
+CHUNK = 0x06
+FOOTER = 0x02
+
+
+def record(output, steps=50, env_ids=(0, 1)):
+    """A small log: 2 envs, 20-step episodes under constant actions (finished episodes, then 2 unfinished)."""
+    env = GroupJoinEnv(EnvConfig(num_envs=2, episode_steps=20), device="cpu")
+    actions = torch.tensor([[0.6, -0.2], [-0.3, 0.8]])
+    with EpisodeRecorder(output, env, env_ids=list(env_ids)) as rec:
+        env.reset(seed=11)
+        rec.start()
+        for _ in range(steps):
+            rec.record_step(actions, *env.step(actions)[1:])
+        rec.flush()
+        snapshot = output.getvalue() if isinstance(output, io.BytesIO) else None
+    return rec, snapshot
+
+
+@pytest.fixture(scope="module")
+def log():
+    buf = io.BytesIO()
+    record(buf)
+    data = buf.getvalue()
+    return data, read_episodes(data)
+
+
+def chunk_bounds(data):
+    """(start, end) offsets of every chunk record, and the offset where the footer starts."""
+    bounds, footer = [], None
+    pos = 8
+    for opcode, body, end in _records(data, 8):
+        if opcode == CHUNK:
+            bounds.append((pos, end))
+        if opcode == FOOTER:
+            footer = pos
+            break
+        pos = end
+    return bounds, footer
+
+
+def same_episode(a, b):
+    return (a.env_id, a.episode, a.length, a.summary) == (b.env_id, b.episode, b.length, b.summary) and all(
+        np.array_equal(a.states[k], b.states[k]) for k in a.states) and np.array_equal(a.actions, b.actions) and \
+        np.array_equal(a.rewards, b.rewards)
+
+
+def test_a_file_cut_anywhere_yields_the_episodes_of_its_complete_chunks(log):
+    """Cut inside a chunk, after a chunk, and in the summary: the prefix's episodes, a warning, a pinned error."""
+    data, episodes = log
+    bounds, footer = chunk_bounds(data)
+    ends = [end for _, end in bounds]
+    assert len(ends) == len(episodes) == 6  # one chunk per episode
+    cuts = [ends[0] - 10, ends[1], ends[2] + 5, ends[-1] + 3, footer + 4, len(data) - 1]
+    for cut in cuts:
+        complete = sum(end <= cut for end in ends)
+        steps = sum(e.length for e in episodes[:complete])
+        with pytest.warns(UserWarning) as warned, pytest.raises(EpisodeLogError) as raised:
+            read_episodes(data[:cut])
+        message = str(raised.value)
+        assert re.fullmatch(
+            r"episode log <bytes> is damaged: .*\(truncated\).*; recovered "
+            + re.escape(f"{complete} complete episodes ({steps} steps) from the first ") + r"\d+" + re.escape(f" of {cut} bytes"),
+            message), message
+        assert str(warned[0].message) == message
+        recovered = raised.value.episodes
+        assert len(recovered) == complete
+        assert all(same_episode(a, b) for a, b in zip(recovered, episodes))
+
+
+def test_cut_messages_are_pinned(log):
+    """The error for a cut inside the second chunk names the record, the recovery and the bytes."""
+    data, episodes = log
+    bounds, _ = chunk_bounds(data)
+    start, end = bounds[1]
+    cut = end - 7
+    expected = (f"episode log <bytes> is damaged: a record at byte {start} runs past the end of the file "
+                f"(truncated); recovered 1 complete episodes ({episodes[0].length} steps) from the first "
+                f"{start} of {cut} bytes")
+    with pytest.warns(UserWarning, match=re.escape(expected)), pytest.raises(EpisodeLogError, match=re.escape(expected)):
+        read_episodes(data[:cut])
+    with pytest.warns(UserWarning):
+        assert len(read_episodes(data[:cut], on_error="warn")) == 1
+    with pytest.raises(EpisodeLogError, match=re.escape("is damaged: it does not start with the MCAP magic bytes (not an MCAP file); recovered 0")):
+        with pytest.warns(UserWarning):
+            read_episodes(b"not an mcap file at all")
+
+
+def test_iter_episodes_yields_before_it_raises(log):
+    """The generator hands over each intact episode before the error of the damaged tail."""
+    data, episodes = log
+    bounds, _ = chunk_bounds(data)
+    ends = [end for _, end in bounds]
+    got = []
+    with pytest.warns(UserWarning), pytest.raises(EpisodeLogError):
+        for episode in iter_episodes(data[: ends[2] + 1]):
+            got.append(episode)
+    assert len(got) == 3
+
+
+def test_random_byte_flips_give_an_episode_log_error_and_only_intact_episodes(log):
+    """Flipped bytes anywhere: never a hang, never another exception, every recovered episode unchanged.
+
+    Chunks, metadata records, the data section and the summary each carry a CRC-32, so a damaged complete
+    file is always reported, and what is handed back is exactly what was written.
+    """
+    data, episodes = log
+    rng = np.random.default_rng(0)
+    recovered_counts = []
+    failures = []
+
+    def run():
+        try:
+            for trial in range(300):
+                damaged = bytearray(data)
+                for position in rng.integers(0, len(data), size=1 + trial % 3):
+                    damaged[position] ^= int(rng.integers(1, 256))
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    with pytest.raises(EpisodeLogError) as raised:
+                        read_episodes(bytes(damaged))
+                recovered = raised.value.episodes
+                assert all(any(same_episode(e, o) for o in episodes) for e in recovered)
+                recovered_counts.append(len(recovered))
+        except BaseException as exc:  # noqa: BLE001  (reported below with its type)
+            failures.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(timeout=120)  # a hang guard, not a speed check: 300 reads of a small file take about a second
+    assert not worker.is_alive(), "reading a damaged log hung"
+    assert not failures, repr(failures[0])
+    assert min(recovered_counts) < len(episodes) and max(recovered_counts) == len(episodes)
+
+
+def test_a_crash_leaves_the_finished_episodes_readable(log, tmp_path):
+    """A log never closed (the process died) holds every finished episode; the .partial name marks it."""
+    data, episodes = log
+    buf = io.BytesIO()
+    _, snapshot = record(buf)  # the bytes on 'disk' after the last finished episode, before close()
+    finished = [e for e in episodes if e.summary.finished]
+    expected = (f"without a footer (truncated); recovered {len(finished)} complete episodes "
+                f"({sum(e.length for e in finished)} steps) from the first {len(snapshot)} of {len(snapshot)} bytes")
+    with pytest.warns(UserWarning, match=re.escape(expected)):
+        recovered = read_episodes(snapshot, on_error="warn")
+    assert len(recovered) == len(finished) and all(same_episode(a, b) for a, b in zip(recovered, finished))
+    path = tmp_path / "run" / "episodes.mcap"
+    env = GroupJoinEnv(EnvConfig(num_envs=1, episode_steps=20), device="cpu")
+    rec = EpisodeRecorder(path, env)
+    assert (tmp_path / "run" / "episodes.mcap.partial").exists() and not path.exists()
+    env.reset(seed=0)
+    rec.start()
+    rec.close()
+    assert path.exists() and not (tmp_path / "run" / "episodes.mcap.partial").exists()
+    assert read_episodes(path) == []  # an episode without steps is not logged
