@@ -1,0 +1,33 @@
+"""Train a state-representation autoencoder (SPEC §7) on frames streamed from the simulator.
+
+    python scripts/train_sae.py --model saev                          # GPU: converges in minutes
+    python scripts/train_sae.py --model convae --batch-size 64
+    python scripts/train_sae.py --model saev --device cpu --max-minutes 14 --batch-size 16 \
+        --checkpoint-path gj_warp/checkpoints/saev-small.pt --results-section sae-saev-small
+
+Writes the best checkpoint (atomically), a loss-curve PNG, a figure of inputs, reconstructions and
+feature points, and the run's section of RESULTS.md. The options and their defaults are
+gj_warp.sae.train.SAETrainConfig (its module docstring says why the defaults are what they are).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+
+import tyro
+
+from gj_warp.sae.run import run_training
+from gj_warp.sae.train import SAETrainConfig
+
+
+def main() -> None:
+    cfg = tyro.cli(SAETrainConfig)
+    command = "python scripts/train_sae.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = run_training(cfg, command=command.strip(), results_path="RESULTS.md")
+    print(json.dumps(summary, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
