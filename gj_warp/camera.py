@@ -194,8 +194,6 @@ class CameraRenderer:
         self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = n * h * w if self.layout == "pixel" else (n, h)
-        self.render_count = 0
-        """How many times render() has launched the kernels (a probe for tests and benchmarks)."""
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:
@@ -239,7 +237,6 @@ class CameraRenderer:
         wp.launch(self._pixel_kernel, dim=self._pixel_dim,
                   inputs=[self._params, self._palette, *views, self.frames_wp],
                   device=self._wp_device, stream=self._stream)
-        self.render_count += 1
         return self.frames
 
     def env_mask(self, env_ids) -> torch.Tensor:
