@@ -170,3 +170,12 @@ def test_tiny_saev_overfits_eight_frames(one_cpu_thread):
     mean_image_mse = (triplet[1] - triplet[1].mean(0)).pow(2).mean().item()  # the best the output bias alone can do
     assert mse[-1] < mse[0] / 10
     assert mse[-1] < 0.8 * mean_image_mse  # the points carry where the blobs are
+
+
+def test_fresh_saev_decodes_to_its_output_bias():
+    """The decoder's last convolution starts at zero, so a fresh SAEV outputs exactly its bias."""
+    model = SAEV(image_size=24)
+    with torch.no_grad():
+        model.output_bias.uniform_()
+        out = model.decode(torch.rand(2, 48))
+    torch.testing.assert_close(out, model.output_bias.expand(2, 3, 24, 24))

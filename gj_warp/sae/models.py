@@ -108,6 +108,10 @@ class SAEV(_Autoencoder):
         self.dec_conv2 = nn.Conv2d(16, 32, 5, padding=2)
         self.dec_bn2 = nn.BatchNorm2d(32)
         self.dec_conv3 = nn.Conv2d(32, 3, 7, padding=3)
+        # A fresh decoder outputs exactly its bias (which the trainer sets to the mean frame), so learning
+        # starts from the mean image instead of from tanh noise of ±0.5 over it.
+        nn.init.zeros_(self.dec_conv3.weight)
+        nn.init.zeros_(self.dec_conv3.bias)
         self.output_bias = nn.Parameter(torch.zeros(3, image_size, image_size))
 
     @property
