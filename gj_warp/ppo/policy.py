@@ -1,0 +1,63 @@
+"""A trained checkpoint as a policy callable ``policy(obs) -> actions``, like the baselines of gj_warp.policies.
+
+The policy acts with the mean of its Gaussian (deterministic), normalises its input with the frozen
+training statistics and, when recurrent, keeps an LSTM state per env that ``episode_ended(done)`` zeroes
+for the envs whose episode just ended (gj_warp.evaluation calls it after every step).
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+
+from gj_warp.errors import CheckpointError, ConfigError
+from gj_warp.ppo.checkpoint import load_checkpoint
+from gj_warp.ppo.networks import Agent
+from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
+from gj_warp.ppo.observations import make_observation_transform
+
+
+class LearnedPolicy:
+    """Deterministic actions of a trained agent on a batch of envs."""
+
+    def __init__(self, agent: Agent, normalizer, transform, num_envs: int, device: torch.device, name: str = ""):
+        self.agent, self.normalizer, self.transform = agent.eval(), normalizer, transform
+        self.num_envs, self.device, self.name = num_envs, device, name
+        self.hidden = agent.policy.initial_state(num_envs, device)
+
+    def __call__(self, obs) -> torch.Tensor:
+        with torch.no_grad():
+            inputs = self.normalizer(self.transform(obs))
+            mean, self.hidden = self.agent.policy.step(inputs, self.hidden)
+            return mean.clamp(-1.0, 1.0)
+
+    def episode_ended(self, done: torch.Tensor) -> None:
+        """Start a fresh LSTM state in the envs where ``done``."""
+        if self.hidden is not None:
+            keep = (~done).float().unsqueeze(-1)
+            self.hidden = (self.hidden[0] * keep, self.hidden[1] * keep)
+
+
+def load_policy(path: str | os.PathLike, env) -> LearnedPolicy:
+    """The policy saved in a checkpoint (file or run directory), acting on ``env``, which must have the
+    checkpoint's observation mode and number of humans."""
+    saved = load_checkpoint(path, map_location=env.device)
+    cfg = saved["config"]
+    env_config = getattr(env, "config", None)
+    if env_config is not None:
+        for name in ("obs_mode", "num_humans"):
+            if getattr(env_config, name) != getattr(cfg.env, name):
+                raise ConfigError(f"the checkpoint {path} was trained with {name} = {getattr(cfg.env, name)!r}; "
+                                  f"this env has {name} = {getattr(env_config, name)!r}")
+    transform = make_observation_transform(env, cfg.net)
+    agent = Agent(transform.input_dim, int(env.single_action_space.shape[0]), cfg.net, speed_dim=transform.speed_dim)
+    try:
+        agent.load_state_dict(saved["agent"])
+    except RuntimeError as err:
+        raise CheckpointError(f"checkpoint {path} does not fit the networks its config describes: {err}") from err
+    agent = agent.to(env.device)
+    normalizer = (RunningNormalizer if cfg.ppo.normalize_obs else IdentityNormalizer)(
+        transform.input_dim, env.device, clip=cfg.ppo.obs_clip)
+    normalizer.load_state_dict(saved["normalizer"])
+    return LearnedPolicy(agent, normalizer, transform, env.num_envs, env.device, name=str(path))

@@ -1,0 +1,53 @@
+"""The RESULTS.md section of a training run: how it was made (device, steps, wall time, seed, command,
+commit) and what it achieved (evaluation of the final policy next to the baselines on the same config)."""
+
+from __future__ import annotations
+
+import datetime
+import math
+import platform
+
+import torch
+
+from gj_warp.evaluation import evaluate_suite, results_table
+from gj_warp.ppo.config import TrainConfig
+from gj_warp.results import git_commit, markdown_table, update_section
+
+BASELINES = ("sfm", "straight", "random")
+
+
+def device_name(device: str) -> str:
+    """A readable name of the device a run used."""
+    if device.startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"CPU ({platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s))"
+
+
+def training_summary(cfg: TrainConfig, result, command: str) -> str:
+    """A small markdown table of how the run went."""
+    window = result.episode_window
+    row = {"preset": cfg.preset, "device": device_name(cfg.device), "env steps": result.global_step,
+           "iterations": result.iteration, "wall time (s)": round(result.wall_s, 1),
+           "env-steps/s": round(result.global_step / max(result.wall_s, 1e-9)), "seed": cfg.seed,
+           "num_envs": cfg.env.num_envs, "training success (last iters)": window.get("success_rate", math.nan),
+           "training return (last iters)": window.get("return_mean", math.nan)}
+    return markdown_table([row]) + f"\n\nCommand: `{command}`  \nCommit: {git_commit()}, " \
+                                   f"{datetime.date.today().isoformat()}"
+
+
+def record_training(cfg: TrainConfig, result, command: str, results_path: str = "RESULTS.md",
+                    episodes: int = 1000, vector_reference: str = "") -> str:
+    """Evaluate the run's final checkpoint and the baselines on the run's env config (1000 random episodes
+    and the 8 demo starts) and write section ``train-<preset>`` of RESULTS.md; returns the markdown."""
+    specs = [str(result.run_dir), *BASELINES]
+    suite = evaluate_suite(specs, cfg.env, episodes=episodes, device=cfg.device,
+                           vector_reference=vector_reference or (str(result.run_dir) if cfg.env.obs_mode == "vector"
+                                                                 else ""))
+    parts = [f"### Training run `{cfg.preset}`", training_summary(cfg, result, command)]
+    for label, results in suite.items():
+        parts += [f"**Evaluation, {label}** (deterministic policy; relative performance against random and "
+                  f"{'this run' if not vector_reference else vector_reference} on the same config):",
+                  results_table(results)]
+    markdown = "\n\n".join(parts)
+    update_section(results_path, f"train-{cfg.preset}", markdown, title="Results")
+    return markdown

@@ -1,0 +1,42 @@
+"""Train PPO from a named preset; every field can be overridden.
+
+    python scripts/train.py quick                          # a small vector run for a CPU (minutes)
+    python scripts/train.py vector-ff --device cuda --seed 1 --out runs/vff-1
+    python scripts/train.py quick --total-steps 200000 --num-envs 64 --ppo.learning-rate 3e-4
+    python scripts/train.py quick --resume runs/quick-seed0    # continue exactly where it stopped
+    python scripts/train.py quick --record                     # also evaluate and write RESULTS.md
+
+Presets: vector-ff, vector-lstm, camera-saev-ff, camera-saev-lstm, camera-convae-ff, camera-convae-lstm,
+camera_speed-saev-ff, camera_speed-saev-lstm, quick. Writes <out>/checkpoint.pt, metrics.jsonl,
+learning_curve.png and config.json.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+import tyro
+
+from gj_warp.ppo.presets import PRESETS
+from gj_warp.ppo.trainer import train
+
+
+def main() -> None:
+    configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
+    cfg = tyro.extras.overridable_config_cli(configs, use_underscores=False)
+    result = train(cfg)
+    window = result.episode_window
+    state = "finished" if result.finished else "stopped (resume with --resume)"
+    print(f"{cfg.preset}: {state} after {result.iteration} iterations, {result.global_step:,} env steps in "
+          f"{result.wall_s:.1f} s ({result.global_step / max(result.wall_s, 1e-9):,.0f} env-steps/s); last iterations: "
+          f"success {window['success_rate']:.3f}, return {window['return_mean']:.3f}; files in {result.run_dir}")
+    if cfg.record and result.finished:
+        from gj_warp.ppo.report import record_training
+
+        command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        print(record_training(cfg, result, command))
+
+
+if __name__ == "__main__":
+    main()

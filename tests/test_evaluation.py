@@ -1,0 +1,133 @@
+"""Evaluation metrics (hand-worked cases) and evaluate() against a step-by-step NumPy reference."""
+
+import math
+import re
+
+import numpy as np
+import pytest
+import torch
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.errors import ConfigError
+from gj_warp.evaluation import (
+    evaluate, evaluate_spec, gap_balance, human_displacement, personal_space_intrusion, relative_performance,
+    results_table,
+)
+from gj_warp.policies import make_policy
+
+
+def polar(angles_deg, radius=1.0):
+    a = np.radians(angles_deg)
+    return np.stack([radius * np.cos(a), radius * np.sin(a)], -1)
+
+
+def test_gap_balance_hand_worked():
+    """K = 2 humans at 0° and 180°: 1 at 90°, 0.5 at 45°, 0 at a human's angle; K = 3 gaps of 90°, 90°, 180°."""
+    # Robot at 90°: 90° ahead (to 180°) and 90° behind (to 0°) → 1 − 0/180 = 1.
+    # Robot at 45°: 135° ahead, 45° behind → 1 − 90/180 = 0.5. Robot at 0°: 0 ahead → 1 − 180/180 = 0.
+    # K = 3 at 0°, 90°, 180°: robot at 45° → 1; at 270° (mid of the 180° gap) → 1; at 200°: 160° ahead,
+    # 20° behind → 1 − 140/180 = 0.2222.
+    center = torch.tensor([[2.0, -1.0]])
+    two = torch.tensor(polar([0, 180]), dtype=torch.float32)[None] + center[:, None]
+    for robot_deg, expected in ((90, 1.0), (45, 0.5), (0, 0.0), (-90, 1.0), (135, 0.5)):
+        robot = torch.tensor(polar([robot_deg], 0.4), dtype=torch.float32) + center
+        assert gap_balance(robot, two, center).item() == pytest.approx(expected, abs=1e-5), robot_deg
+    three = torch.tensor(polar([0, 90, 180]), dtype=torch.float32)[None] + center[:, None]
+    for robot_deg, expected in ((45, 1.0), (270, 1.0), (200, 1 - 140 / 180)):
+        robot = torch.tensor(polar([robot_deg], 0.7), dtype=torch.float32) + center
+        assert gap_balance(robot, three, center).item() == pytest.approx(expected, abs=1e-5), robot_deg
+
+
+def test_personal_space_intrusion_and_displacement_hand_worked():
+    """Within 1.2 m of any human centre counts, 1.21 m does not; displacement sums |v_i|·dt over humans."""
+    robot = torch.zeros(3, 2)
+    humans = torch.tensor([[[1.19, 0.0], [0.0, -5.0]], [[1.21, 0.0], [0.0, -2.0]], [[9.0, 9.0], [0.0, 0.5]]])
+    assert personal_space_intrusion(robot, humans).tolist() == [True, False, True]
+    velocities = torch.tensor([[[3.0, 4.0], [0.0, 0.0]], [[0.0, 1.0], [-1.0, 0.0]]])
+    # |(3, 4)| = 5 → 5·0.5 = 2.5; 1 + 1 = 2 → 1.0
+    assert human_displacement(velocities, 0.5).tolist() == [2.5, 1.0]
+
+
+def test_relative_performance_hand_worked():
+    """100·(R − R_random)/(R_vector − R_random): halfway is 50, the random policy 0, the reference 100."""
+    assert relative_performance(0.0, -1.0, 1.0) == 50.0
+    assert relative_performance(-1.18, -1.18, 0.88) == 0.0
+    assert relative_performance(0.88, -1.18, 0.88) == pytest.approx(100.0)
+    assert math.isnan(relative_performance(0.3, 0.5, 0.5))
+
+
+def reference_metrics(config, policy_name, episodes, seed):
+    """The metrics the slow way: read every env's state to NumPy after every step and keep per-episode lists."""
+    env = GroupJoinEnv(config, device="cpu")
+    policy = make_policy(policy_name, env)
+    n = env.num_envs
+    quota = [episodes // n + (i < episodes % n) for i in range(n)]
+    obs, _ = env.reset(seed=seed)
+    prev = env.state.robot_pos.numpy().copy()
+    running = [dict(path=0.0, intrusion=0, displacement=0.0) for _ in range(n)]
+    finished = [[] for _ in range(n)]
+    while any(len(finished[i]) < quota[i] for i in range(n)):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        done = (terminated | truncated).numpy()
+        for i in range(n):
+            src = info["final_state"] if done[i] else env.state
+            robot, humans, vel = src["robot_pos"][i].numpy(), src["human_pos"][i].numpy(), src["human_vel"][i].numpy()
+            running[i]["path"] += float(np.linalg.norm(robot - prev[i]))
+            running[i]["intrusion"] += int((np.linalg.norm(humans - robot, axis=1) < 1.2).any())
+            running[i]["displacement"] += float(np.linalg.norm(vel, axis=1).sum() * config.dt)
+            if done[i]:
+                if len(finished[i]) < quota[i]:
+                    c = info["final_state"]["center"][i].numpy()
+                    angles = np.degrees(np.arctan2(*(humans - c).T[::-1]))
+                    robot_angle = np.degrees(np.arctan2(*(robot - c)[::-1]))
+                    ccw = np.mod(angles - robot_angle, 360.0)
+                    ahead, behind = ccw.min(), (360.0 - ccw).min()
+                    finished[i].append(dict(running[i], success=bool(info["episode_success"][i]),
+                                            ret=float(info["episode_return"][i]), length=int(info["episode_length"][i]),
+                                            balance=1 - abs(ahead - behind) / (ahead + behind)))
+                running[i] = dict(path=0.0, intrusion=0, displacement=0.0)
+        prev = env.state.robot_pos.numpy().copy()
+    eps = [e for per_env in finished for e in per_env]
+    wins = [e for e in eps if e["success"]]
+    return dict(episodes=len(eps), success_rate=np.mean([e["success"] for e in eps]),
+                mean_return=np.mean([e["ret"] for e in eps]), path_length_m=np.mean([e["path"] for e in eps]),
+                intrusion_steps=np.mean([e["intrusion"] for e in eps]),
+                human_displacement_m=np.mean([e["displacement"] for e in eps]),
+                time_to_join_s=np.mean([e["length"] for e in wins]) * config.dt if wins else math.nan,
+                gap_balance=np.mean([e["balance"] for e in wins]) if wins else math.nan)
+
+
+@pytest.mark.parametrize("policy_name", ["straight", "sfm"])
+def test_evaluate_matches_stepwise_reference(policy_name):
+    """evaluate() on 3 envs × 7 episodes (quotas 3, 2, 2) equals a per-step NumPy bookkeeping of the same run."""
+    config = EnvConfig(num_envs=3, episode_steps=120)
+    env = GroupJoinEnv(config, device="cpu")
+    result = evaluate(env, make_policy(policy_name, env), 7, seed=5)
+    expected = reference_metrics(config, policy_name, 7, seed=5)
+    assert result.episodes == expected["episodes"] == 7
+    for key in ("success_rate", "mean_return", "path_length_m", "intrusion_steps", "human_displacement_m",
+                "time_to_join_s", "gap_balance"):
+        value, want = getattr(result, key), expected[key]
+        if isinstance(want, float) and math.isnan(want):
+            assert math.isnan(value), key
+        else:
+            assert value == pytest.approx(want, rel=1e-4, abs=1e-5), key
+    if policy_name == "straight":
+        # the data reached the cases measured: episodes that joined and that ran out of time, intrusions
+        assert 0.0 < result.success_rate < 1.0 and result.intrusion_steps > 0
+
+
+def test_evaluate_demo_starts_and_table():
+    """On the 8 demo starts straight joins every time; the table prints n/a for a missing reference."""
+    result = evaluate_spec("straight", EnvConfig(), episodes=1000, demo=True)
+    assert result.episodes == 8 and result.success_rate == 1.0
+    assert 0.0 <= result.gap_balance <= 1.0 and result.path_length_m > 3.0
+    table = results_table([result])
+    assert table.splitlines()[0].startswith("| policy | episodes | success_rate |") and "n/a" in table
+
+
+def test_evaluate_rejects_bad_episode_count():
+    """episodes must be a positive int."""
+    env = GroupJoinEnv(EnvConfig(num_envs=2))
+    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int >= 1")):
+        evaluate(env, make_policy("random", env), 0)
