@@ -3,7 +3,8 @@ camera observation mode (issue 3).
 
 Scenes follow the SPEC §1 reset distribution (group on the ring, robot 2.5-9 m away, looking at the group),
 so most frames show both humans. ``--processes 2`` on the CPU splits the envs over two processes that render
-at the same time (Warp runs a CPU kernel on one thread) and reports their summed rate.
+at the same time (Warp runs a CPU kernel on one thread) and reports their summed rate. On the CPU, "per
+CPU-second" divides by the process's CPU time instead of the wall clock: the rate of one uncontended core.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 from gj_warp.benchmarks import synchronize, timed
 
 SECTION = "camera"
+WARMUP = 3
 TITLE = "First-person camera: frames/s and camera-mode env-steps/s"
 
 
@@ -72,8 +74,8 @@ def _defaults(cfg: Config, device: torch.device) -> tuple[list[int], list[int]]:
 
 
 def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: str, min_seconds: float,
-                 barrier=None) -> tuple[float, float, float]:
-    """(frames/s, seconds per render, visible humans per env) of one renderer."""
+                 barrier=None) -> tuple[float, float, float, float]:
+    """(frames/s, seconds per render, visible humans per env, frames per second of this process's CPU time)."""
     from gj_warp.camera import CameraRenderer
 
     renderer = CameraRenderer(n, k, width=size, height=size, traversal=traversal, device=device)
@@ -82,8 +84,10 @@ def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: s
     visible = float(torch.from_numpy(renderer._visible_count.numpy()).float().mean())
     if barrier is not None:
         barrier.wait()
-    seconds, _ = timed(lambda: renderer.render(*scene), renderer.device, min_seconds)
-    return n / seconds, seconds, visible
+    cpu_start = time.process_time()
+    seconds, reps = timed(lambda: renderer.render(*scene), renderer.device, min_seconds, warmup=WARMUP)
+    cpu_seconds = (time.process_time() - cpu_start) / (reps + WARMUP)
+    return n / seconds, seconds, visible, n / cpu_seconds
 
 
 def _worker(args):
@@ -99,7 +103,7 @@ def _init_worker(barrier) -> None:
     _BARRIER = barrier
 
 
-def _render_rate_split(cfg: Config, traversal: str, size: int, n: int) -> tuple[float, float, float]:
+def _render_rate_split(cfg: Config, traversal: str, size: int, n: int) -> tuple[float, float, float, float]:
     """Summed frames/s of cfg.processes CPU processes, each rendering its share of the n envs at once."""
     ctx = mp.get_context("spawn")
     barrier = ctx.Barrier(cfg.processes)
@@ -108,18 +112,19 @@ def _render_rate_split(cfg: Config, traversal: str, size: int, n: int) -> tuple[
     with ctx.Pool(cfg.processes, initializer=_init_worker, initargs=(barrier,)) as pool:
         results = pool.map(_worker, jobs)
     rate = sum(r[0] for r in results)
-    return rate, n / rate, float(np.mean([r[2] for r in results]))
+    return rate, n / rate, float(np.mean([r[2] for r in results])), sum(r[3] for r in results)
 
 
-def _step_rate(cfg: Config, n: int) -> float:
+def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
     from gj_warp import EnvConfig, GroupJoinEnv
     from gj_warp.policies import make_policy
 
     env = GroupJoinEnv(EnvConfig(num_envs=n, num_humans=cfg.num_humans, obs_mode="camera"), device=cfg.device)
     obs, _ = env.reset(seed=cfg.seed)
     policy = make_policy("random", env, seed=cfg.seed)
-    seconds, _ = timed(lambda: env.step(policy(obs)), env.device, cfg.min_seconds)
-    return n / seconds, seconds
+    cpu_start = time.process_time()
+    seconds, reps = timed(lambda: env.step(policy(obs)), env.device, cfg.min_seconds, warmup=WARMUP)
+    return n / seconds, seconds, n * (reps + WARMUP) / (time.process_time() - cpu_start)
 
 
 def run(cfg: Config) -> list[dict]:
@@ -133,18 +138,20 @@ def run(cfg: Config) -> list[dict]:
         for size in cfg.sizes:
             for n in num_envs:
                 if split:
-                    rate, seconds, visible = _render_rate_split(cfg, traversal, size, n)
+                    rate, seconds, visible, cpu_rate = _render_rate_split(cfg, traversal, size, n)
                 else:
-                    rate, seconds, visible = _render_rate(traversal, size, n, cfg.num_humans, cfg.seed, str(device),
-                                                          cfg.min_seconds)
+                    rate, seconds, visible, cpu_rate = _render_rate(traversal, size, n, cfg.num_humans, cfg.seed,
+                                                                    str(device), cfg.min_seconds)
                 rows.append({"device": str(device), "what": f"render {traversal}", "size": f"{size}x{size}", "N": n,
                              "processes": cfg.processes if split else 1, "frames/s": rate, "env-steps/s": "",
-                             "ms/call": 1e3 * seconds, "visible humans/env": visible})
+                             "ms/call": 1e3 * seconds, "per CPU-second": cpu_rate if device.type == "cpu" else "",
+                             "visible humans/env": visible})
     for n in step_envs:
-        rate, seconds = _step_rate(cfg, n)
+        rate, seconds, cpu_rate = _step_rate(cfg, n)
         synchronize(device)
         rows.append({"device": str(device), "what": "step, obs_mode=camera", "size": "96x96", "N": n, "processes": 1,
-                     "frames/s": "", "env-steps/s": rate, "ms/call": 1e3 * seconds, "visible humans/env": ""})
+                     "frames/s": "", "env-steps/s": rate, "ms/call": 1e3 * seconds,
+                     "per CPU-second": cpu_rate if device.type == "cpu" else "", "visible humans/env": ""})
     return rows
 
 
