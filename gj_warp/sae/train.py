@@ -6,9 +6,10 @@ on the SPEC §7 loss; every ``eval_every`` steps score the fixed held-out set, k
 atomically) the best model, and stop after ``patience`` evaluations without a better held-out loss.
 
 Defaults, and why (the original's Adam lr 1e-5 with batch 32 needs ~400k frames and hours):
-- Adam lr 1e-3, batch 64: the models are small (SAEV has 125k weights) and BatchNorm keeps the
-  activations scaled, so the usual Adam rate is stable; batch 64 keeps a GPU busy while still
-  giving many updates per minute. 5000 steps see 320k triplets, about the original's frame count.
+- Adam lr 1e-3 after a 100-step linear warm-up, batch 64: the models are small (SAEV has 125k
+  weights) and BatchNorm keeps the activations scaled, so the usual Adam rate is stable once the
+  first steps are tamed; batch 64 keeps a GPU busy while still giving many updates per minute.
+  5000 steps see 320k triplets, about the original's frame count.
 - The output bias starts at the mean frame t of the first batch: the decoder then only has to
   learn what differs from the average view (humans, walls), which removes the first, slow phase
   of learning the background.
@@ -43,7 +44,10 @@ class SAETrainConfig:
     batch_size: int = 64
     """Triplets per step."""
     learning_rate: float = 1e-3
-    """Adam learning rate."""
+    """Adam learning rate (reached after the warm-up)."""
+    warmup_steps: int = 100
+    """Steps of linear learning-rate warm-up from 0 (Adam's first, sign-like steps otherwise kick the
+    decoder's wide 7×7 output convolution into tanh saturation and the MSE jumps tenfold)."""
     patience: int = 10
     """Held-out evaluations without a better held-out loss before training stops."""
     eval_every: int = 100
@@ -86,8 +90,10 @@ class SAETrainConfig:
             raise ConfigError(f"SAETrainConfig.model = {self.model!r} is not allowed; choose one of 'saev', 'convae', 'finn'")
         if self.source not in ("simulator", "synthetic"):
             raise ConfigError(f"SAETrainConfig.source = {self.source!r} is not allowed; choose one of 'simulator', 'synthetic'")
-        if isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int) or self.num_threads < 0:
-            raise ConfigError(f"SAETrainConfig.num_threads = {self.num_threads!r} is out of range; allowed: integers >= 0")
+        for name in ("num_threads", "warmup_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ConfigError(f"SAETrainConfig.{name} = {value!r} is out of range; allowed: integers >= 0")
         if isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or not 16 <= self.image_size <= 1024:
             raise ConfigError(f"SAETrainConfig.image_size = {self.image_size!r} is out of range; allowed: integers in [16, 1024]")
         for name in ("steps", "batch_size", "patience", "eval_every", "heldout_triplets", "num_envs", "stride", "episode_steps"):
@@ -192,6 +198,7 @@ def train(
         with torch.no_grad():
             model.output_bias.copy_(batch.to(device).network_images()[1].mean(0))
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    warmup = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: min(1.0, (done + 1) / (cfg.warmup_steps + 1)))
     keeper = _BestKeeper(model, Path(checkpoint_path) if checkpoint_path is not None else None, metadata)
 
     history, window, stale, stop_reason, step = [], [], 0, "steps", 0
@@ -204,6 +211,7 @@ def train(
         if cfg.max_grad_norm > 0:
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
         optimizer.step()
+        warmup.step()
         window.append(metrics)
         if step % 10 == 0 or step == cfg.steps:
             _check_finite(step, metrics)  # reading the loss syncs a GPU, so not every step
