@@ -90,12 +90,7 @@ def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: s
     return n / seconds, seconds, visible, n / cpu_seconds
 
 
-def _worker(args):
-    (traversal, size, n, k, seed, min_seconds), barrier = args[:-1], _BARRIER
-    return _render_rate(traversal, size, n, k, seed, "cpu", min_seconds, barrier)
-
-
-_BARRIER = None
+_BARRIER = None  # set in each worker process: the renders start together
 
 
 def _init_worker(barrier) -> None:
@@ -103,12 +98,17 @@ def _init_worker(barrier) -> None:
     _BARRIER = barrier
 
 
+def _worker(job):
+    traversal, size, n, k, seed, min_seconds = job
+    return _render_rate(traversal, size, n, k, seed, "cpu", min_seconds, _BARRIER)
+
+
 def _render_rate_split(cfg: Config, traversal: str, size: int, n: int) -> tuple[float, float, float, float]:
     """Summed frames/s of cfg.processes CPU processes, each rendering its share of the n envs at once."""
     ctx = mp.get_context("spawn")
     barrier = ctx.Barrier(cfg.processes)
     share = n // cfg.processes
-    jobs = [(traversal, size, share, cfg.num_humans, cfg.seed + p, cfg.min_seconds, None) for p in range(cfg.processes)]
+    jobs = [(traversal, size, share, cfg.num_humans, cfg.seed + p, cfg.min_seconds) for p in range(cfg.processes)]
     with ctx.Pool(cfg.processes, initializer=_init_worker, initargs=(barrier,)) as pool:
         results = pool.map(_worker, jobs)
     rate = sum(r[0] for r in results)
