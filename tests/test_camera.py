@@ -151,6 +151,19 @@ def test_human_straight_ahead_lands_in_middle_columns_and_one_behind_is_absent()
     assert (lab == 0).sum() > 100
 
 
+def test_frustum_culling_keeps_exactly_the_humans_in_view():
+    """Humans behind or beside the camera are culled per env; one poking in at the left edge is kept and drawn."""
+    # Eye (0, -4.9) facing +y, half-width slope tan(13.25 deg) = 0.2355. At depth 4 m a centre at x = -1.142 is
+    # outside the view (slope -0.286) but its 0.28 m radius reaches slope about -0.21, inside it.
+    humans = [[0.0, 0.0], [0.0, -7.0], [-4.0, -4.9], [-1.142, -0.9]]
+    r = CameraRenderer(1, 4, width=48, height=48)
+    frames = r.render(*tensors([[0, -5]], [[0, 1]], [humans], [[0.0] * 4])).numpy()
+    assert r._visible_count.numpy().tolist() == [2] and sorted(r._visible_index.numpy()[0, :2]) == [0, 3]
+    lab = labels(frames[0], 4)
+    cols = np.arange(48)[None].repeat(48, 0)
+    assert (lab == 3).sum() > 10 and cols[lab == 3].max() < 6 and not np.isin(lab, [1, 2]).any()
+
+
 def test_floor_below_horizon_sky_or_wall_above():
     """With no human in view, rows below the horizon are floor or wall, rows above sky or wall."""
     r = CameraRenderer(2, 2, width=32, height=32)
