@@ -149,6 +149,17 @@ def test_nan_guard_names_the_parameter_with_a_bad_gradient():
         guard.check(flags, 9, torch.zeros(2, 2, 1), torch.zeros(2, 2))
 
 
+def test_nan_guard_locates_a_single_bad_reward():
+    """One NaN reward among finite ones is reported at its step and env."""
+    guard = NanGuard([("log_std", torch.zeros(2))], num_minibatches=1, device=torch.device("cpu"))
+    rewards = torch.zeros(8, 3)
+    rewards[5, 2] = float("nan")
+    flags = guard.flags(torch.zeros(8, 3, 4), rewards).tolist()
+    with pytest.raises(TrainingError, match=re.escape(
+            "non-finite reward from the environment in the rollout of iteration 4 (first at step 5, env 2)")):
+        guard.check(flags, 4, torch.zeros(8, 3, 4), rewards)
+
+
 def test_config_errors_name_field_value_and_range(tmp_path):
     """Bad PPO settings raise ConfigError naming the field, the value and what is allowed."""
     with pytest.raises(ConfigError, match=re.escape("PPOConfig.gamma = 1.5 is out of range; allowed: [0, 1]")):

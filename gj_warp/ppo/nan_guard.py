@@ -79,5 +79,6 @@ class NanGuard:
 
     @staticmethod
     def _locate(data: torch.Tensor) -> str:
-        step, env = torch.nonzero(~torch.isfinite(data.reshape(data.shape[0], data.shape[1], -1)).any(-1))[0].tolist()
+        bad = (~torch.isfinite(data.reshape(data.shape[0], data.shape[1], -1))).any(-1)
+        step, env = torch.nonzero(bad)[0].tolist()
         return f"first at step {step}, env {env}"

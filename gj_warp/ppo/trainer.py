@@ -156,6 +156,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
         log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
+    recorder = _open_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
+    log_ids = torch.arange(cfg.log_episodes, device=device)
+    log_endings = torch.zeros(cfg.log_episodes, device=device)  # episode endings seen by the logging window
+    logging_now = False
     window: deque = deque(maxlen=max(1, 20))  # recent iterations' (episodes, successes, return sum) for display
     progress = None
     if cfg.progress and sync.is_main:
@@ -175,162 +179,203 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
 
     process_start = time.monotonic()
     iteration, finished, row = start_iteration, start_iteration >= cfg.num_iterations, {}
-    while iteration < cfg.num_iterations:
-        iteration += 1
-        iteration_start = time.perf_counter()
-        learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration)
-        for group in optimizer.param_groups:
-            group["lr"] = learning_rate
+    try:
+        while iteration < cfg.num_iterations:
+            iteration += 1
+            iteration_start = time.perf_counter()
+            learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration)
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate
 
-        # ---- 1. rollout: T steps of every env; statistics of finished episodes summed on the device
-        episode_stats = None
-        with torch.no_grad():
-            for step in range(num_steps):
-                inputs = normalizer(carry.raw)
-                storage.inputs[step] = inputs
-                if storage.raw_inputs is not None:
-                    storage.raw_inputs[step] = carry.raw
-                storage.episode_starts[step] = carry.episode_start
-                storage.store_initial_hidden(step, carry.policy_hidden, carry.value_hidden)
-                mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
-                value, value_hidden = agent.value.step(inputs, carry.value_hidden)
-                value = value.squeeze(-1)
-                actions = agent.sample(mean, generator)
-                storage.actions[step] = actions
-                storage.logprobs[step] = agent.log_prob(mean, actions)
-                storage.values[step] = value
+            # a logging window opens every log_every iterations and stays open until every logged env has
+            # finished an episode that began inside it (so the log holds whole episodes)
+            if recorder is not None and not logging_now and (iteration - 1) % cfg.log_every == 0:
+                recorder.start()
+                log_endings.zero_()
+                logging_now = True
 
-                # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
-                obs, reward, terminated, truncated, info = env.step(torch.nan_to_num(actions).clamp_(-1.0, 1.0))
-                done = (terminated | truncated).float()
-                storage.rewards[step] = reward
-                storage.dones[step] = done
-                # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
-                if ppo.truncation_bootstrap == "final_obs":
-                    final_inputs = normalizer(transform(info["final_obs"]))
-                    bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
-                else:
-                    bootstrap = value
-                storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
+            # ---- 1. rollout: T steps of every env; statistics of finished episodes summed on the device
+            episode_stats = None
+            with torch.no_grad():
+                for step in range(num_steps):
+                    inputs = normalizer(carry.raw)
+                    storage.inputs[step] = inputs
+                    if storage.raw_inputs is not None:
+                        storage.raw_inputs[step] = carry.raw
+                    storage.episode_starts[step] = carry.episode_start
+                    storage.store_initial_hidden(step, carry.policy_hidden, carry.value_hidden)
+                    mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
+                    value, value_hidden = agent.value.step(inputs, carry.value_hidden)
+                    value = value.squeeze(-1)
+                    actions = agent.sample(mean, generator)
+                    storage.actions[step] = actions
+                    storage.logprobs[step] = agent.log_prob(mean, actions)
+                    storage.values[step] = value
 
-                terms = info.get("reward_terms") or {}
-                if carry.episode_terms is None:
-                    carry.term_names = tuple(terms)
-                    carry.episode_terms = torch.zeros(num_envs, len(terms), device=device)
-                if terms:
-                    carry.episode_terms += torch.stack([terms[name] for name in carry.term_names], dim=1)
-                per_env = torch.cat([
-                    torch.ones_like(done)[:, None], info["episode_return"].float()[:, None],
-                    info["episode_success"].float()[:, None], info["episode_length"].float()[:, None],
-                    carry.episode_terms,
-                ], dim=1)
-                finished_now = done @ per_env
-                episode_stats = finished_now if episode_stats is None else episode_stats + finished_now
-                carry.episode_terms *= (1.0 - done)[:, None]
+                    # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
+                    env_actions = torch.nan_to_num(actions).clamp_(-1.0, 1.0)
+                    obs, reward, terminated, truncated, info = env.step(env_actions)
+                    done = (terminated | truncated).float()
+                    if logging_now:
+                        recorder.record_step(env_actions, reward, terminated, truncated, info)
+                        log_endings += done[log_ids]
+                    storage.rewards[step] = reward
+                    storage.dones[step] = done
+                    # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
+                    if ppo.truncation_bootstrap == "final_obs":
+                        final_inputs = normalizer(transform(info["final_obs"]))
+                        bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
+                    else:
+                        bootstrap = value
+                    storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
 
-                carry.raw = transform(obs)
-                carry.policy_hidden = _reset_where(policy_hidden, done)
-                carry.value_hidden = _reset_where(value_hidden, done)
-                carry.episode_start = done
-            next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
-        global_step += cfg.batch_size
+                    terms = info.get("reward_terms") or {}
+                    if carry.episode_terms is None:
+                        carry.term_names = tuple(terms)
+                        carry.episode_terms = torch.zeros(num_envs, len(terms), device=device)
+                    if terms:
+                        carry.episode_terms += torch.stack([terms[name] for name in carry.term_names], dim=1)
+                    per_env = torch.cat([
+                        torch.ones_like(done)[:, None], info["episode_return"].float()[:, None],
+                        info["episode_success"].float()[:, None], info["episode_length"].float()[:, None],
+                        carry.episode_terms,
+                    ], dim=1)
+                    finished_now = done @ per_env
+                    episode_stats = finished_now if episode_stats is None else episode_stats + finished_now
+                    carry.episode_terms *= (1.0 - done)[:, None]
 
-        # ---- 2. advantages and returns (GAE with truncation bootstrapping)
-        advantages, returns = compute_gae(storage.rewards, storage.values, storage.dones, storage.truncation_values,
-                                          next_value, ppo.gamma, ppo.gae_lambda)
-        storage.advantages.copy_(advantages)
-        storage.returns.copy_(returns)
+                    carry.raw = transform(obs)
+                    carry.policy_hidden = _reset_where(policy_hidden, done)
+                    carry.value_hidden = _reset_where(value_hidden, done)
+                    carry.episode_start = done
+                next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
+            global_step += cfg.batch_size
 
-        # ---- 3. the observation normaliser folds in this rollout (frozen during it, so training sees what acting saw)
-        if storage.raw_inputs is not None:
-            normalizer.merge(*sync.moments(*normalizer.moments(storage.raw_inputs.reshape(-1, transform.input_dim))))
+            # ---- 2. advantages and returns (GAE with truncation bootstrapping)
+            advantages, returns = compute_gae(storage.rewards, storage.values, storage.dones, storage.truncation_values,
+                                              next_value, ppo.gamma, ppo.gae_lambda)
+            storage.advantages.copy_(advantages)
+            storage.returns.copy_(returns)
 
-        # ---- 4. PPO update: update_epochs passes over the rollout in num_minibatches minibatches
-        guard.begin_iteration()
-        data = storage.sequences() if agent.recurrent else storage.flat()
-        units = cfg.num_sequences if agent.recurrent else cfg.batch_size
-        minibatch_size = units // ppo.num_minibatches
-        metric_sums = torch.zeros(len(LOSS_METRICS), device=device)
-        for epoch in range(ppo.update_epochs):
-            order = torch.randperm(units, generator=generator, device=device)
-            for minibatch in range(ppo.num_minibatches):
-                index = order[minibatch * minibatch_size:(minibatch + 1) * minibatch_size]
-                if agent.recurrent:
-                    mb = {k: v[:, index] for k, v in data.items() if k != "initial_hidden"}
-                    h0 = data["initial_hidden"][:, index]
-                    mean = agent.policy.sequence(mb["inputs"], mb["episode_starts"], (h0[0], h0[1]))
-                    new_value = agent.value.sequence(mb["inputs"], mb["episode_starts"], (h0[2], h0[3])).squeeze(-1)
-                else:
-                    mb = {k: v[index] for k, v in data.items()}
-                    mean = agent.policy.step(mb["inputs"], None)[0]
-                    new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
-                new_logprob = agent.log_prob(mean, mb["actions"])
-                loss, metrics = ppo_loss(new_logprob, mb["logprobs"], mb["advantages"], new_value, mb["values"],
-                                         mb["returns"], agent.entropy(), clip_coef, ent_coef, ppo.vf_coef,
-                                         ppo.clip_vloss, ppo.norm_adv)
-                optimizer.zero_grad(set_to_none=False)
-                loss.backward()
-                sync.gradients(params)
-                grads = [p.grad for p in params]
-                # what clip_grad_norm_ computes, kept per parameter so the guard can name a bad one
-                grad_norms = torch.stack(torch._foreach_norm(grads))
-                grad_norm = torch.linalg.vector_norm(grad_norms)
-                guard.watch_minibatch(epoch * ppo.num_minibatches + minibatch,
-                                      torch.stack([metrics["pg_loss"], metrics["v_loss"], metrics["entropy"]]),
-                                      grad_norms)
-                if ppo.max_grad_norm > 0:
-                    torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
-                optimizer.step()
-                metric_sums += torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm])
+            # ---- 3. the observation normaliser folds in this rollout (frozen during it, so training sees what acting saw)
+            if storage.raw_inputs is not None:
+                normalizer.merge(*sync.moments(*normalizer.moments(storage.raw_inputs.reshape(-1, transform.input_dim))))
 
-        # ---- 5. one host read: episode statistics, loss metrics, NaN guard flags
-        flat_values, flat_returns = storage.values.reshape(-1), storage.returns.reshape(-1)
-        explained_variance = 1.0 - (flat_returns - flat_values).var() / flat_returns.var().clamp(min=1e-12)
-        observations = storage.raw_inputs if storage.raw_inputs is not None else storage.inputs
-        episode_stats = sync.statistics(episode_stats)
-        host = torch.cat([episode_stats, metric_sums / (ppo.update_epochs * ppo.num_minibatches),
-                          explained_variance[None], agent.log_std.detach().mean()[None],
-                          guard.flags(observations, storage.rewards)]).tolist()
-        guard.check(host[-5:], iteration, observations, storage.rewards)
+            # ---- 4. PPO update: update_epochs passes over the rollout in num_minibatches minibatches
+            guard.begin_iteration()
+            data = storage.sequences() if agent.recurrent else storage.flat()
+            units = cfg.num_sequences if agent.recurrent else cfg.batch_size
+            minibatch_size = units // ppo.num_minibatches
+            metric_sums = torch.zeros(len(LOSS_METRICS), device=device)
+            for epoch in range(ppo.update_epochs):
+                order = torch.randperm(units, generator=generator, device=device)
+                for minibatch in range(ppo.num_minibatches):
+                    index = order[minibatch * minibatch_size:(minibatch + 1) * minibatch_size]
+                    if agent.recurrent:
+                        mb = {k: v[:, index] for k, v in data.items() if k != "initial_hidden"}
+                        h0 = data["initial_hidden"][:, index]
+                        mean = agent.policy.sequence(mb["inputs"], mb["episode_starts"], (h0[0], h0[1]))
+                        new_value = agent.value.sequence(mb["inputs"], mb["episode_starts"], (h0[2], h0[3])).squeeze(-1)
+                    else:
+                        mb = {k: v[index] for k, v in data.items()}
+                        mean = agent.policy.step(mb["inputs"], None)[0]
+                        new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
+                    new_logprob = agent.log_prob(mean, mb["actions"])
+                    loss, metrics = ppo_loss(new_logprob, mb["logprobs"], mb["advantages"], new_value, mb["values"],
+                                             mb["returns"], agent.entropy(), clip_coef, ent_coef, ppo.vf_coef,
+                                             ppo.clip_vloss, ppo.norm_adv)
+                    optimizer.zero_grad(set_to_none=False)
+                    loss.backward()
+                    sync.gradients(params)
+                    grads = [p.grad for p in params]
+                    # what clip_grad_norm_ computes, kept per parameter so the guard can name a bad one
+                    grad_norms = torch.stack(torch._foreach_norm(grads))
+                    grad_norm = torch.linalg.vector_norm(grad_norms)
+                    guard.watch_minibatch(epoch * ppo.num_minibatches + minibatch,
+                                          torch.stack([metrics["pg_loss"], metrics["v_loss"], metrics["entropy"]]),
+                                          grad_norms)
+                    if ppo.max_grad_norm > 0:
+                        torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
+                    optimizer.step()
+                    metric_sums += torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm])
 
-        # ---- 6. bookkeeping: metrics row, progress, checkpoint
-        wall_s = wall_before + time.monotonic() - process_start
-        episodes, return_sum, success_sum, length_sum = host[:4]
-        num_terms = len(carry.term_names)
-        term_sums = host[4:4 + num_terms]
-        losses = host[4 + num_terms:4 + num_terms + len(LOSS_METRICS)]
-        explained, log_std_mean = host[4 + num_terms + len(LOSS_METRICS):-5]
-        per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
-        row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
-               "sps": round(cfg.batch_size / (time.perf_counter() - iteration_start), 1),
-               "episodes": int(episodes), "success_rate": per_episode(success_sum),
-               "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
-               **{f"term/{name}": per_episode(v) for name, v in zip(carry.term_names, term_sums)},
-               **dict(zip(LOSS_METRICS, losses)), "explained_variance": explained, "log_std_mean": log_std_mean,
-               "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
-        window.append((episodes, success_sum, return_sum))
-        finished = iteration >= cfg.num_iterations
-        stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
-            cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
+            # ---- 5. one host read: episode statistics, loss metrics, NaN guard flags
+            flat_values, flat_returns = storage.values.reshape(-1), storage.returns.reshape(-1)
+            explained_variance = 1.0 - (flat_returns - flat_values).var() / flat_returns.var().clamp(min=1e-12)
+            observations = storage.raw_inputs if storage.raw_inputs is not None else storage.inputs
+            episode_stats = sync.statistics(episode_stats)
+            log_window = log_endings.min().reshape(1) if cfg.log_episodes else torch.zeros(1, device=device)
+            host = _read_host({
+                "episodes": episode_stats, "losses": metric_sums / (ppo.update_epochs * ppo.num_minibatches),
+                "explained_variance": explained_variance, "log_std_mean": agent.log_std.detach().mean(),
+                "log_window": log_window, "guard": guard.flags(observations, storage.rewards),
+            })
+            guard.check(host["guard"], iteration, observations, storage.rewards)
+            if logging_now and host["log_window"][0] >= 2:  # the first ending closes the episode the window opened in
+                logging_now = False
+
+            # ---- 6. bookkeeping: metrics row, progress, checkpoint
+            wall_s = wall_before + time.monotonic() - process_start
+            episodes, return_sum, success_sum, length_sum, *term_sums = host["episodes"]
+            losses = host["losses"]
+            (explained,), (log_std_mean,) = host["explained_variance"], host["log_std_mean"]
+            per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
+            row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
+                   "sps": round(cfg.batch_size / (time.perf_counter() - iteration_start), 1),
+                   "episodes": int(episodes), "success_rate": per_episode(success_sum),
+                   "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
+                   **{f"term/{name}": per_episode(v) for name, v in zip(carry.term_names, term_sums)},
+                   **dict(zip(LOSS_METRICS, losses)), "explained_variance": explained, "log_std_mean": log_std_mean,
+                   "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
+            window.append((episodes, success_sum, return_sum))
+            finished = iteration >= cfg.num_iterations
+            stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
+                cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
+            if sync.is_main:
+                log.append(row)
+                if iteration % cfg.checkpoint_every == 0 or stop:
+                    save(iteration, wall_s)
+                    plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
+                if progress is not None:
+                    recent = _window_summary(window)
+                    progress.update(cfg.batch_size)
+                    progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
+                                         ret=f"{recent['return_mean']:.3f}", refresh=False)
+            if stop:
+                break
+
+    finally:
+        if progress is not None:
+            progress.close()
         if sync.is_main:
-            log.append(row)
-            if iteration % cfg.checkpoint_every == 0 or stop:
-                save(iteration, wall_s)
-                plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
-            if progress is not None:
-                recent = _window_summary(window)
-                progress.update(cfg.batch_size)
-                progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
-                                     ret=f"{recent['return_mean']:.3f}", refresh=False)
-        if stop:
-            break
-
-    if progress is not None:
-        progress.close()
-    if sync.is_main:
-        log.close()
+            log.close()
+        if recorder is not None:
+            recorder.close()  # episodes in progress are written as unfinished
+    if recorder is not None:
+        row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start
     return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, _window_summary(window))
+
+
+def _read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:
+    """Copy several device tensors to the host in one transfer (one sync), split back by name."""
+    flat = [t.reshape(-1).float() for t in parts.values()]
+    values = torch.cat(flat).tolist()
+    out, start = {}, 0
+    for name, t in zip(parts, flat):
+        out[name] = values[start:start + t.numel()]
+        start += t.numel()
+    return out
+
+
+def _open_recorder(cfg: TrainConfig, env, run_dir: Path, start_iteration: int):
+    """An MCAP recorder of envs 0..log_episodes−1 (a resumed run starts a new file beside the first one)."""
+    from gj_warp.episodes import EpisodeRecorder
+
+    name = "episodes.mcap" if start_iteration == 0 else f"episodes-from-iteration-{start_iteration}.mcap"
+    metadata = {"preset": cfg.preset, "seed": cfg.seed, "log_every": cfg.log_every, "source": "scripts/train.py",
+                "train_config": config_to_dict(cfg)}
+    return EpisodeRecorder(run_dir / name, env, env_ids=list(range(cfg.log_episodes)), metadata=metadata)
 
 
 def _window_summary(window: deque) -> dict:

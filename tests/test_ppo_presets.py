@@ -1,0 +1,111 @@
+"""Every training preset builds its networks and runs a few updates on GroupJoinEnv at tiny size; exact
+resume and episode logging with the real env."""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from gj_warp.ppo.checkpoint import load_checkpoint
+from gj_warp.ppo.presets import PRESETS, preset
+from gj_warp.ppo.trainer import train
+
+TINY_IMAGE = 32  # small frames: an 18×18 map after the encoders' three valid convolutions
+
+
+@pytest.fixture(scope="module")
+def tiny_encoders(tmp_path_factory):
+    """Untrained SAEV and ConvAE checkpoints for 32×32 frames (the wiring under test, not their quality)."""
+    from gj_warp.sae import ConvAE, SAEV, save_checkpoint
+
+    folder = tmp_path_factory.mktemp("encoders")
+    torch.manual_seed(0)
+    return {"saev": str(save_checkpoint(folder / "saev.pt", SAEV(image_size=TINY_IMAGE))),
+            "convae": str(save_checkpoint(folder / "convae.pt", ConvAE(image_size=TINY_IMAGE)))}
+
+
+def tiny(cfg, out, encoders=None, iterations=2):
+    """The preset with 2 envs, 8-step rollouts, 16-step episodes (and 32×32 frames, tiny encoders)."""
+    env = cfg.env.replace(num_envs=2, episode_steps=16)
+    net = cfg.net
+    if cfg.env.obs_mode != "vector":
+        # narrower layers than the thesis' 3×2048 (whose orthogonal initialisation alone takes seconds here)
+        env = env.replace(camera_width=TINY_IMAGE, camera_height=TINY_IMAGE)
+        net = dataclasses.replace(net, encoder=encoders["convae" if "convae" in cfg.preset else "saev"],
+                                  hidden=(64, 64, 64), speed_hidden=(32, 32, 32))
+    ppo = dataclasses.replace(cfg.ppo, num_steps=8, seq_len=8, num_minibatches=2, update_epochs=1)
+    return dataclasses.replace(cfg, env=env, ppo=ppo, net=net, total_steps=2 * 8 * iterations, device="cpu",
+                               out=str(out), progress=False)
+
+
+def linear_shapes(stream):
+    return [(m.in_features, m.out_features, m.bias is not None) for m in stream.body if isinstance(m, torch.nn.Linear)]
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
+    """The preset has the thesis' shapes; at tiny size its networks are built as configured and two PPO
+    iterations run with finite losses."""
+    full = preset(name)
+    if name == "quick":
+        assert full.net.hidden == (64, 64) and full.env.obs_mode == "vector"
+    elif name.startswith("vector"):
+        assert full.net.hidden == (512, 512, 512) and full.net.bias and full.env.obs_mode == "vector"
+    else:
+        assert full.net.hidden == (2048, 2048, 2048) and not full.net.bias
+        assert full.env.obs_mode == ("camera_speed" if name.startswith("camera_speed") else "camera")
+        assert full.net.speed_hidden == (512, 512, 512)
+    assert full.net.lstm_size == (64 if name.endswith("lstm") else 0) and full.ppo.seq_len == 64
+    assert full.ppo.gamma == 0.99 and full.ppo.gae_lambda == 0.95 and full.ppo.update_epochs in (3, 4)
+
+    cfg = tiny(full, tmp_path / "run", tiny_encoders)
+    result = train(cfg)
+    assert result.finished and result.global_step == 32
+    rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and all(torch.isfinite(torch.tensor(r["v_loss"])) for r in rows)
+    weights = load_checkpoint(tmp_path / "run")["agent"]
+    first = weights["policy.body.0.weight"]
+    assert first.shape[0] == cfg.net.hidden[0] and ("policy.body.0.bias" in weights) == cfg.net.bias
+    if full.env.obs_mode != "vector":
+        assert first.shape[1] == (48 if "saev" in name else 512)  # the frozen encoder's features
+    assert ("policy.speed_body.0.weight" in weights) == name.startswith("camera_speed")
+    if name.startswith("camera_speed"):
+        assert tuple(weights["value.speed_body.0.weight"].shape) == (32, 2)  # the two speeds have their own branch
+    assert ("policy.lstm.weight_hh" in weights) == name.endswith("lstm")
+    if name.endswith("lstm"):
+        assert tuple(weights["value.lstm.weight_hh"].shape) == (4 * 64, 64)
+        assert weights["policy.head.weight"].shape[1] == 64
+
+
+def test_resume_on_the_simulator_continues_exactly(tmp_path):
+    """quick at tiny size, stopped after 2 of 4 iterations and resumed, equals the uninterrupted run exactly."""
+    base = tiny(preset("quick"), tmp_path / "whole", iterations=4)
+    base = dataclasses.replace(base, env=base.env.replace(num_envs=4), total_steps=4 * 8 * 4)
+    train(base)
+    part = base.replace(out=str(tmp_path / "part"))
+    train(part.replace(stop_after_iterations=2))
+    train(part.replace(resume=str(tmp_path / "part")))
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in rows]
+    read = lambda d: [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
+    whole, resumed = read(tmp_path / "whole"), read(tmp_path / "part")
+    assert len(resumed) == 4 and sum(r["episodes"] for r in whole) > 0
+    assert strip(resumed) == strip(whole)
+    a, b = load_checkpoint(tmp_path / "whole"), load_checkpoint(tmp_path / "part")
+    assert all(torch.equal(a["agent"][k], b["agent"][k]) for k in a["agent"])
+    assert all(torch.equal(a["env"]["state"][k], b["env"]["state"][k]) for k in a["env"]["state"])
+
+
+def test_training_logs_whole_episodes_to_mcap(tmp_path):
+    """--log-episodes 2 writes <out>/episodes.mcap with complete episodes of envs 0 and 1, nothing dropped."""
+    from gj_warp.episodes import read_episodes
+
+    cfg = tiny(preset("quick"), tmp_path / "run", iterations=6).replace(log_episodes=2, log_every=4)
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(num_envs=3, episode_steps=10), total_steps=3 * 8 * 6)
+    result = train(cfg)
+    counts = result.last_metrics["episode_log"]
+    assert counts["dropped"] == 0 and counts["produced"] == counts["written"] > 0
+    episodes = read_episodes(tmp_path / "run" / "episodes.mcap")
+    complete = [e for e in episodes if e.summary.finished and e.first_step == 0]
+    assert {e.env_id for e in complete} == {0, 1}
+    assert all(e.length == 10 or e.summary.success for e in complete)
