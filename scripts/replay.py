@@ -42,8 +42,13 @@ class ReplayArgs:
 
 
 def main(args: ReplayArgs) -> None:
+    from gj_warp.episodes.resimulate import config_from_log
+
     episodes = read_episodes(args.file, on_error="warn")
     dt = float(read_metadata(args.file)[LOG_METADATA]["dt"])
+    config = config_from_log(args.file)
+    style = dict(ospace_radius=config.ospace_radius, fov_deg=config.camera_fov_deg,
+                 room_half_size=config.room_half_size)
     rows = [{"#": i, "env": e.env_id, "episode": e.episode, "seed": e.seed, "length": e.length,
              "return": e.summary.episode_return, "success": e.summary.success, "finished": e.summary.finished,
              "frames": e.frames is not None} for i, e in enumerate(episodes)]
@@ -58,12 +63,12 @@ def main(args: ReplayArgs) -> None:
     if args.render:
         out = Path(args.out) if args.out else Path(args.file).parent
         stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
-        print(f"wrote {write_video(episode, out / f'{stem}.mp4', dt)}")
-        print(f"wrote {write_strip(episode, out / f'{stem}.png', dt, columns=args.columns)}")
+        print(f"wrote {write_video(episode, out / f'{stem}.mp4', dt, **style)}")
+        print(f"wrote {write_strip(episode, out / f'{stem}.png', dt, columns=args.columns, **style)}")
     if args.resimulate or args.resimulate_all:
-        from gj_warp.episodes.resimulate import config_from_log, jpeg_quality_from_log, resimulate
+        from gj_warp.episodes.resimulate import jpeg_quality_from_log, resimulate
 
-        config, quality = config_from_log(args.file), jpeg_quality_from_log(args.file)
+        quality = jpeg_quality_from_log(args.file)
         chosen = range(len(episodes)) if args.resimulate_all else [args.episode]
         for i in chosen:
             deviation = resimulate(episodes[i], config, device=args.device, jpeg_quality=quality)

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from gj_warp import EnvConfig, GroupJoinEnv
@@ -32,9 +34,9 @@ def mixed_actions(env, random_policy, straight_policy):
     return actions
 
 
-def record_with_reference(output, steps=70, frames=False, seed=5, **recorder_kwargs):
+def record_with_reference(output, steps=70, frames=False, seed=5, device="cpu", **recorder_kwargs):
     """Record envs LOGGED of a 3-env run and, independently, the per-step values the log must hold."""
-    env = GroupJoinEnv(EnvConfig(num_envs=3, episode_steps=40), device="cpu")
+    env = GroupJoinEnv(EnvConfig(num_envs=3, episode_steps=40), device=device)
     random_policy, straight_policy = make_policy("random", env, seed=1), make_policy("straight", env)
     reference = {e: [] for e in LOGGED}  # per env: list of episodes, each a dict of lists
     with EpisodeRecorder(output, env, env_ids=LOGGED, frames=frames, metadata={"policy": "mixed", "n": 3},
@@ -46,15 +48,15 @@ def record_with_reference(output, steps=70, frames=False, seed=5, **recorder_kwa
             reference[e].append(_new_reference_episode(env, e))
         for _ in range(steps):
             actions = mixed_actions(env, random_policy, straight_policy)
-            shown = env.render_camera(LOGGED).numpy().copy() if frames else None
+            shown = env.render_camera(LOGGED).cpu().numpy() if frames else None
             obs, reward, terminated, truncated, info = env.step(actions)
             rec.record_step(actions, reward, terminated, truncated, info)
             for j, e in enumerate(LOGGED):
                 ep, done = reference[e][-1], bool(terminated[e] or truncated[e])
                 source = info["final_state"] if done else env.state
                 for name in STATE_FIELDS:
-                    ep["states"][name].append(source[name][e].numpy().copy())
-                ep["actions"].append(actions[e].numpy().copy())
+                    ep["states"][name].append(source[name][e].cpu().numpy())
+                ep["actions"].append(actions[e].cpu().numpy())
                 ep["rewards"].append(float(reward[e]))
                 for name in REWARD_TERMS:
                     ep["terms"][name].append(float(info["reward_terms"][name][e]))
@@ -78,12 +80,12 @@ def place_near_the_gap(env, e, distance=1.4):
     center, humans = env.state.center[e].clone(), env.state.human_pos[e].clone()
     between = humans[1] - humans[0]
     gap = torch.stack([-between[1], between[0]]) / between.norm()
-    env.set_state(robot_pos=(center + distance * gap)[None], env_ids=[e])
+    env.set_state(robot_pos=(center + distance * gap)[None].cpu(), env_ids=[e])
 
 
 def _new_reference_episode(env, e):
     return {"env": e, "episode": int(env.state.episode[e]), "seed": int(env.state.seed[e]),
-            "initial": {name: env.state[name][e].numpy().copy() for name in STATE_FIELDS},
+            "initial": {name: env.state[name][e].cpu().numpy() for name in STATE_FIELDS},
             "states": {name: [] for name in STATE_FIELDS}, "actions": [], "rewards": [],
             "terms": {name: [] for name in REWARD_TERMS}, "terminated": [], "truncated": [], "frames": []}
 
@@ -216,6 +218,8 @@ def test_foxglove_readers_decode_every_topic_and_each_episode_is_its_own_chunk()
     summary = reader.get_summary()
     episodes = sum(len(reference[e]) for e in LOGGED)
     assert summary.statistics.chunk_count == episodes
+    records = list(StreamReader(io.BytesIO(buf.getvalue()), validate_crcs=True).records)  # every CRC checks out
+    assert sum(isinstance(r, Message) for r in records) == summary.statistics.message_count
     assert {r.name for r in reader.iter_metadata()} >= {"gj_warp.log", "gj_warp.config", "gj_warp.end"}
 
 
@@ -225,6 +229,11 @@ def test_layout_shows_topics_the_recorder_writes():
     panels = layout["configById"]
     kinds = {key.split("!")[0] for key in panels}
     assert {"3D", "Image", "Plot"} <= kinds
+    from gj_warp.episodes.writer import topics_of_env
+
+    written = {f"/env0/{name}" for name in topics_of_env(frames=True)}
+    three_d = next(v for k, v in panels.items() if k.startswith("3D!"))
+    assert set(three_d["topics"]) <= written and three_d["followTf"] == "env0/robot"
     image = next(v for k, v in panels.items() if k.startswith("Image!"))
     assert image["imageMode"]["imageTopic"] == "/env0/camera"
     paths = [p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]]
@@ -289,3 +298,22 @@ def test_misuse_gives_clear_errors():
         rec.flush()
     with pytest.raises(EpisodeLogError, match=re.escape(message)):
         rec.close()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_logging_round_trip_and_resimulation():
+    """On CUDA (pinned buffers, async copy): every field exact; re-simulation on CUDA and on the CPU reported."""
+    buf = io.BytesIO()
+    rec, reference = record_with_reference(buf, frames=True, device="cuda:0")
+    assert rec.counts["dropped"] == 0
+    data = buf.getvalue()
+    episodes = read_episodes(data)
+    by_key = {(ep["env"], ep["episode"]): ep for e in LOGGED for ep in reference[e]}
+    for episode in episodes:
+        assert_matches_reference(episode, by_key[(episode.env_id, episode.episode)], frames=True)
+    config, quality = config_from_log(data), jpeg_quality_from_log(data)
+    for device in ("cuda:0", "cpu"):
+        for episode in episodes:
+            deviation = resimulate(episode, config, device=device, jpeg_quality=quality)
+            print(f"resimulated on {device}: env {episode.env_id} episode {episode.episode}", deviation.max_abs)
+            assert deviation.max_abs["robot_pos"] < 1e-3  # float drift only, not a different trajectory

@@ -1,89 +1,77 @@
 """Getting the logged envs' data off the device: one gather, one device→host copy per step.
 
-Every quantity the log needs for a step (the true post-step state, the auto-reset state, the action, the
-reward and its terms, the flags, the counters, the frame) is packed on the device into one row per logged
-env, so the host receives the step with a single copy. On CUDA the copy goes into a pinned buffer from a
-small pool, without blocking the caller (non_blocking + an event the writer thread waits on); on the CPU
-the gathered tensor is already a fresh copy the writer can read.
+Everything the log needs from a step (the true post-step state, the auto-reset state, the action, the
+reward and its terms, the flags, the counters, the frame) is packed on the device into one byte row per
+logged env by a single ``torch.cat`` of uint8 views, so the host receives the step with one copy and no
+dtype conversion kernels. The views of the env's own (preallocated) buffers are made once and reused
+while the env hands back the same tensors, so the per-step host work is a few calls, not dozens.
 
-Integer counters travel bit-cast inside the float32 row (``int32.view(float32)``), so they stay exact.
+On CUDA the copy goes into a pinned buffer from a small pool without blocking the caller (non_blocking
+and an event the writer thread waits on); on the CPU the views are NumPy views of the env's tensors and
+their concatenation is already the one fresh copy.
+On the host the row is read through a NumPy structured dtype of the same layout.
 """
 
 from __future__ import annotations
 
 import queue
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from gj_warp.episodes.schema import STATE_FIELDS, state_shapes
+from gj_warp.errors import EpisodeLogError
 
-INT_FIELDS = ("episode", "step", "episode_length")
+POOL_POLL_S = 0.5
+_NUMPY_TYPES = {torch.float32: "<f4", torch.int32: "<i4", torch.bool: "u1"}
 
 
 class RowLayout:
-    """Where each quantity sits in a logged env's packed row of float32 words (then the frame's bytes)."""
+    """The fields of a logged env's step row: name, source, dtype and shape, in byte order."""
 
     def __init__(self, num_humans: int, term_names: tuple[str, ...], frame_shape: tuple[int, int, int] | None):
         self.num_humans = num_humans
         self.term_names = term_names
         self.frame_shape = frame_shape
         self.shapes = state_shapes(num_humans)
-        widths: list[tuple[str, int]] = []
-        widths += [(f"final.{name}", int(np.prod(self.shapes[name]))) for name in STATE_FIELDS]
-        widths += [(f"state.{name}", int(np.prod(self.shapes[name]))) for name in STATE_FIELDS]
-        widths += [("action", 2), ("reward", 1)]
-        widths += [(f"term.{name}", 1) for name in term_names]
-        widths += [("terminated", 1), ("truncated", 1), ("episode_return", 1), ("episode_success", 1)]
-        widths += [(name, 1) for name in INT_FIELDS]
-        self.slices: dict[str, slice] = {}
-        start = 0
-        for name, width in widths:
-            self.slices[name] = slice(start, start + width)
-            start += width
-        self.num_words = start
-        self.frame_bytes = int(np.prod(frame_shape)) if frame_shape is not None else 0
-        self.row_bytes = 4 * self.num_words + self.frame_bytes
+        f32, i32, flag = torch.float32, torch.int32, torch.bool
+        fields = [(f"final.{n}", ("final_state", n), f32, self.shapes[n]) for n in STATE_FIELDS]
+        fields += [(f"state.{n}", ("state", n), f32, self.shapes[n]) for n in STATE_FIELDS]
+        fields += [("action", ("actions",), f32, (2,)), ("reward", ("reward",), f32, ())]
+        fields += [(f"term.{n}", ("reward_terms", n), f32, ()) for n in term_names]
+        fields += [("terminated", ("terminated",), flag, ()), ("truncated", ("truncated",), flag, ()),
+                   ("episode_return", ("info", "episode_return"), f32, ()),
+                   ("episode_success", ("info", "episode_success"), flag, ()),
+                   ("episode", ("state", "episode"), i32, ()), ("step", ("state", "step"), i32, ()),
+                   ("episode_length", ("info", "episode_length"), i32, ())]
+        self.fields = fields
+        self.dtypes = {name: dtype for name, _, dtype, _ in fields}
+        numpy_fields = [(name, _NUMPY_TYPES[dtype], shape) for name, _, dtype, shape in fields]
+        if frame_shape is not None:
+            numpy_fields.append(("frame", "u1", frame_shape))
+        self.numpy_dtype = np.dtype(numpy_fields)  # packed: no alignment padding, like the cat
+        self.row_bytes = self.numpy_dtype.itemsize
 
-    def unpack(self, rows: np.ndarray) -> "StepRows":
-        """Split host rows (K, row_bytes) uint8 into named numpy views (no copies)."""
-        words = rows[:, : 4 * self.num_words].view(np.float32)
-        ints = words.view(np.int32)
-        frames = None
-        if self.frame_bytes:
-            frames = rows[:, 4 * self.num_words:].reshape((rows.shape[0], *self.frame_shape))
-        return StepRows(self, words, ints, frames)
+    def unpack(self, rows: np.ndarray) -> np.ndarray:
+        """Host rows (K, row_bytes) uint8 → a (K,) structured array (a view, no copy)."""
+        return rows.view(self.numpy_dtype).reshape(rows.shape[0])
 
-
-@dataclass
-class StepRows:
-    """Named access to the unpacked rows of one step (row j = the j-th logged env)."""
-
-    layout: RowLayout
-    words: np.ndarray
-    ints: np.ndarray
-    frames: np.ndarray | None
-
-    def state(self, which: str, j: int) -> dict[str, np.ndarray]:
-        """The 'final' (true post-step) or 'state' (after auto-reset) state of logged env j, copied."""
-        shapes = self.layout.shapes
-        return {name: self.words[j, self.layout.slices[f"{which}.{name}"]].reshape(shapes[name]).copy()
-                for name in STATE_FIELDS}
-
-    def value(self, name: str, j: int):
-        sl = self.layout.slices[name]
-        return self.ints[j, sl.start] if name in INT_FIELDS else self.words[j, sl]
-
-
-def _words(t: torch.Tensor, n: int) -> torch.Tensor:
-    """(N, ...) tensor → (N, w) float32 words (ints bit-cast, bools as 0/1)."""
-    t = t.reshape(n, -1)
-    if t.dtype == torch.float32:
-        return t
-    if t.dtype == torch.int32:
-        return t.contiguous().view(torch.float32)
-    return t.to(torch.float32)
+    def sources(self, actions, reward, terminated, truncated, info, state) -> list[torch.Tensor]:
+        """The tensors of one step, in field order."""
+        groups = {"actions": actions, "reward": reward, "terminated": terminated, "truncated": truncated}
+        out = []
+        for _, source, _, _ in self.fields:
+            if source[0] in groups:
+                out.append(groups[source[0]])
+            elif source[0] == "final_state":
+                out.append(info["final_state"][source[1]])
+            elif source[0] == "reward_terms":
+                out.append(info["reward_terms"][source[1]])
+            elif source[0] == "info":
+                out.append(info[source[1]])
+            else:
+                out.append(state[source[1]])
+        return out
 
 
 class StepCapture:
@@ -92,35 +80,51 @@ class StepCapture:
     def __init__(self, env, env_ids: list[int], layout: RowLayout, frames: bool, pool_size: int):
         self.env = env
         self.device = env.device
-        self.num_envs = env.num_envs
         self.layout = layout
         self.frames = frames
-        self.ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device)
         self.env_ids = list(env_ids)
+        self.ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.device)
+        contiguous = self.env_ids == list(range(self.env_ids[0], self.env_ids[0] + len(self.env_ids)))
+        self._rows = slice(self.env_ids[0], self.env_ids[-1] + 1) if contiguous else None
+        self._cached: list = [None] * len(layout.fields)  # (source tensor, its rows as uint8) per field
         self._pool: queue.Queue | None = None
         self._pool_size = pool_size
+        self._on_cpu = self.device.type == "cpu"
+        self.writer_alive = lambda: True  # the recorder points this at its writer thread
+
+    def _byte_rows(self, t: torch.Tensor, dtype: torch.dtype, name: str) -> torch.Tensor:
+        """The logged envs' rows of ``t`` as a (K, bytes) uint8 tensor: a view when env_ids are contiguous."""
+        if not isinstance(t, torch.Tensor) or t.dtype != dtype or t.device != self.device:
+            got = f"{t.dtype} on {t.device}" if isinstance(t, torch.Tensor) else type(t).__name__
+            raise EpisodeLogError(f"record_step() expects {name} as a {dtype} tensor on {self.device}; got {got}")
+        t = t.detach()
+        t = t[self._rows] if self._rows is not None else t.index_select(0, self.ids)
+        rows = t.reshape(len(self.env_ids), -1).contiguous().view(torch.uint8)
+        return rows.numpy() if self._on_cpu else rows  # NumPy concatenates small CPU arrays ~10x faster
+
+    def _views(self, sources) -> list[torch.Tensor]:
+        parts = []
+        for i, (t, (name, _, dtype, _)) in enumerate(zip(sources, self.layout.fields)):
+            cached = self._cached[i]
+            if cached is None or cached[0] is not t:
+                cached = (t, self._byte_rows(t, dtype, name))
+                if self._rows is not None and t.is_contiguous():  # a view of the buffer: valid next step too
+                    self._cached[i] = cached
+            parts.append(cached[1])
+        return parts
 
     # ---- per step -------------------------------------------------------------------------------
-    def gather(self, actions, reward, terminated, truncated, info) -> torch.Tensor:
-        """The (K, row_bytes) uint8 rows of this step, on the device (new memory: the env may overwrite its own)."""
-        n, state, final = self.num_envs, self.env.state, info["final_state"]
-        terms = info["reward_terms"]
-        parts = [_words(final[name], n) for name in STATE_FIELDS]
-        parts += [_words(state[name], n) for name in STATE_FIELDS]
-        parts += [_words(actions, n), _words(reward, n)]
-        parts += [_words(terms[name], n) for name in self.layout.term_names]
-        parts += [_words(terminated, n), _words(truncated, n)]
-        parts += [_words(info["episode_return"], n), _words(info["episode_success"], n)]
-        parts += [_words(state["episode"], n), _words(state["step"], n), _words(info["episode_length"], n)]
-        rows = torch.cat(parts, dim=1).index_select(0, self.ids)
-        return self._with_frames(rows)
-
-    def _with_frames(self, rows: torch.Tensor) -> torch.Tensor:
-        rows = rows.view(torch.uint8)
-        if not self.frames:
-            return rows
-        images = self.env.render_camera(self.env_ids).reshape(len(self.env_ids), -1)
-        return torch.cat([rows, images.to(torch.uint8)], dim=1)
+    def gather(self, actions, reward, terminated, truncated, info):
+        """The (K, row_bytes) uint8 rows of this step in new memory: a device tensor (a NumPy array on the CPU)."""
+        parts = self._views(self.layout.sources(actions, reward, terminated, truncated, info, self.env.state))
+        if self.frames:
+            images = self.env.render_camera(self.env_ids).reshape(len(self.env_ids), -1).to(torch.uint8)
+            parts.append(images.numpy() if self._on_cpu else images)
+        rows = np.concatenate(parts, axis=1) if self._on_cpu else torch.cat(parts, dim=1)
+        if rows.shape[1] != self.layout.row_bytes:
+            raise EpisodeLogError(f"record_step() got tensors of unexpected shapes ({rows.shape[1]} bytes per env, "
+                                  f"expected {self.layout.row_bytes}): pass exactly what env.step() took and returned")
+        return rows
 
     def to_host(self, rows: torch.Tensor, block: bool):
         """Start the one device→host copy; returns a HostRows, or None when no buffer is free and not block."""
@@ -130,10 +134,15 @@ class StepCapture:
             self._pool = queue.Queue()
             for _ in range(self._pool_size):
                 self._pool.put(torch.empty(rows.shape, dtype=torch.uint8, pin_memory=True))
-        try:
-            host = self._pool.get(block=block)
-        except queue.Empty:
-            return None
+        host = None
+        while host is None:
+            try:
+                host = self._pool.get(timeout=POOL_POLL_S) if block else self._pool.get_nowait()
+            except queue.Empty:
+                if not block:
+                    return None
+                if not self.writer_alive():
+                    raise EpisodeLogError("the episode writer thread has stopped; no host buffer will come free")
         host.copy_(rows, non_blocking=True)
         event = torch.cuda.Event()
         event.record(torch.cuda.current_stream(self.device))
@@ -141,31 +150,21 @@ class StepCapture:
 
     # ---- at start() -----------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        """The logged envs' current state and counters on the host (one synchronous copy; start() is rare)."""
-        state, n = self.env.state, self.num_envs
-        parts = [_words(state[name], n) for name in STATE_FIELDS]
-        parts += [_words(state["episode_return"], n)]
-        parts += [_words(state[name], n) for name in ("episode", "step", "seed")]
-        words = torch.cat(parts, dim=1).index_select(0, self.ids).cpu().numpy()
-        ints = words.view(np.int32)
-        shapes, states, offset = self.layout.shapes, [], 0
-        for j in range(len(self.env_ids)):
-            offset, one = 0, {}
-            for name in STATE_FIELDS:
-                width = int(np.prod(shapes[name]))
-                one[name] = words[j, offset:offset + width].reshape(shapes[name]).copy()
-                offset += width
-            states.append(one)
+        """The logged envs' current state and counters on the host (a synchronous copy: start() is rare)."""
+        state = self.env.state
+        ids = self.ids
+        take = lambda name: state[name].detach().index_select(0, ids).cpu().numpy().copy()
         snap = {
-            "states": states,
-            "episode_return": words[:, offset].copy(),
-            "episode": ints[:, offset + 1].copy(),
-            "step": ints[:, offset + 2].copy(),
-            "seed": ints[:, offset + 3].copy(),
+            "states": [{name: take(name)[j].reshape(self.layout.shapes[name]) for name in STATE_FIELDS}
+                       for j in range(len(self.env_ids))],
+            "episode_return": take("episode_return"),
+            "episode": take("episode"),
+            "step": take("step"),
+            "seed": take("seed"),
             "frames": None,
         }
         if self.frames:
-            snap["frames"] = self.env.render_camera(self.env_ids).cpu().numpy()
+            snap["frames"] = self.env.render_camera(self.env_ids).cpu().numpy().copy()
         return snap
 
 
@@ -178,7 +177,7 @@ class HostRows:
     def wait(self) -> np.ndarray:
         if self.event is not None:
             self.event.synchronize()
-        return self.tensor.numpy()
+        return self.tensor if isinstance(self.tensor, np.ndarray) else self.tensor.numpy()
 
     def release(self) -> None:
         if self.pool is not None:

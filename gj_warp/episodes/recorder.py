@@ -122,6 +122,7 @@ class EpisodeRecorder:
         self._error: BaseException | None = None
         self._file_complete = False
         self._thread = threading.Thread(target=self._run, name="gj_warp-episode-writer", daemon=True)
+        self._capture.writer_alive = self._thread.is_alive
         self._thread.start()
 
     def _metadata(self, user: dict | None, frame_shape, jpeg_quality: int) -> dict[str, dict[str, str]]:

@@ -1,8 +1,8 @@
 """Pictures of a logged episode: a top-down view with trails, side by side with the first-person frames.
 
 ``write_video`` renders every step to an MP4 (OpenCV, mp4v); ``write_strip`` renders a few evenly spaced
-steps into one PNG (top-down above, first-person below). The top-down view is drawn here with OpenCV from
-the logged arrays alone, so it needs neither Warp nor the environment.
+steps into one PNG (top-down above, first-person below). The top-down view is gj_warp.topdown's, drawn
+from the logged arrays alone (no environment, no simulation).
 """
 
 from __future__ import annotations
@@ -13,61 +13,36 @@ import cv2
 import numpy as np
 
 from gj_warp.episodes.episode import Episode
-from gj_warp.episodes.foxglove import HUMAN_COLORS, HUMAN_RADIUS, ROBOT_RADIUS
-from gj_warp.episodes.metrics import PERSONAL_RADIUS
 from gj_warp.errors import EpisodeLogError
+from gj_warp.topdown import auto_frame, draw_topdown
 
-BACKGROUND = (235, 232, 224)  # RGB: the light floor
-ROBOT_RGB, TRAIL_RGB, RING_RGB = (90, 90, 100), (60, 60, 60), (255, 150, 0)
+
+def robot_forward(robot_pos: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """f = unit(C − robot) of SPEC §2 for each state (T, 2); (1, 0) where the robot sits on C."""
+    offset = center - robot_pos
+    norm = np.linalg.norm(offset, axis=-1, keepdims=True)
+    return np.where(norm > 1e-9, offset / np.maximum(norm, 1e-9), np.array([1.0, 0.0]))
 
 
 class TopDownView:
-    """Maps the episode's area (its trajectory's bounding square plus a margin) to a square image."""
+    """gj_warp.topdown's picture of the episode's states, framed once for the whole trajectory."""
 
-    def __init__(self, episode: Episode, size: int = 384, margin: float = 1.5, ospace_radius: float = 1.0):
-        traj = episode.trajectory
-        points = np.concatenate([traj["robot_pos"], traj["human_pos"].reshape(-1, 2), traj["center"]], axis=0)
-        low, high = points.min(axis=0) - margin, points.max(axis=0) + margin
-        self.middle = 0.5 * (low + high)
-        self.half = 0.5 * float(max(high - low))
+    def __init__(self, episode: Episode, size: int = 384, ospace_radius: float = 1.0, fov_deg: float = 26.5,
+                 room_half_size: float = 24.5):
+        self.traj = episode.trajectory
+        self.forward = robot_forward(self.traj["robot_pos"], self.traj["center"])
         self.size = size
-        self.scale = size / (2.0 * self.half)
-        self.traj = traj
-        self.ospace_radius = ospace_radius
+        self.view_center, self.half_extent = auto_frame(self.traj["robot_pos"], self.traj["human_pos"],
+                                                        self.traj["center"])
+        self.style = dict(ospace_radius=ospace_radius, fov_deg=fov_deg, room_half_size=room_half_size)
 
-    def pixel(self, xy) -> tuple[int, int]:
-        """World (x, y) → image (column, row), y up."""
-        col = (float(xy[0]) - self.middle[0]) * self.scale + 0.5 * self.size
-        row = 0.5 * self.size - (float(xy[1]) - self.middle[1]) * self.scale
-        return int(round(col)), int(round(row))
-
-    def draw(self, t: int) -> np.ndarray:
-        """RGB image of state t (0 = initial) with the trails of steps 0..t."""
-        img = np.empty((self.size, self.size, 3), dtype=np.uint8)
-        img[:] = BACKGROUND
-        traj, r = self.traj, lambda metres: max(1, int(round(metres * self.scale)))
-        center = traj["center"][t]
-        cv2.circle(img, self.pixel(center), r(self.ospace_radius), RING_RGB, 1, cv2.LINE_AA)
-        num_humans = traj["human_pos"].shape[1]
-        for k in range(num_humans):
-            color = tuple(int(255 * c) for c in HUMAN_COLORS[k % len(HUMAN_COLORS)])
-            path = np.array([self.pixel(p) for p in traj["human_pos"][: t + 1, k]], dtype=np.int32)
-            cv2.polylines(img, [path], False, tuple(int(0.5 * c + 127) for c in color), 1, cv2.LINE_AA)
-            pos = traj["human_pos"][t, k]
-            cv2.circle(img, self.pixel(pos), r(PERSONAL_RADIUS), tuple(int(0.3 * c + 178) for c in color), 1, cv2.LINE_AA)
-            cv2.circle(img, self.pixel(pos), r(HUMAN_RADIUS), color, -1, cv2.LINE_AA)
-            heading = float(traj["human_heading"][t, k])
-            tip = pos + 0.5 * np.array([np.cos(heading), np.sin(heading)])
-            cv2.line(img, self.pixel(pos), self.pixel(tip), (30, 30, 30), 2, cv2.LINE_AA)
-        path = np.array([self.pixel(p) for p in traj["robot_pos"][: t + 1]], dtype=np.int32)
-        cv2.polylines(img, [path], False, TRAIL_RGB, 2, cv2.LINE_AA)
-        cv2.circle(img, self.pixel(traj["robot_pos"][t]), r(ROBOT_RADIUS), ROBOT_RGB, -1, cv2.LINE_AA)
-        return img
-
-
-def _label(img: np.ndarray, text: str) -> np.ndarray:
-    cv2.putText(img, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (20, 20, 20), 1, cv2.LINE_AA)
-    return img
+    def draw(self, t: int, label: str | None = None) -> np.ndarray:
+        """RGB image of state t (0 = initial) with the trails of states 0..t."""
+        traj = self.traj
+        return draw_topdown(traj["robot_pos"][t], self.forward[t], traj["human_pos"][t], traj["human_heading"][t],
+                            traj["center"][t], robot_trail=traj["robot_pos"][: t + 1],
+                            human_trails=traj["human_pos"][: t + 1], size=self.size, view_center=self.view_center,
+                            half_extent=self.half_extent, label=label, **self.style)
 
 
 def _first_person(episode: Episode, t: int, size: int) -> np.ndarray | None:
@@ -80,18 +55,20 @@ def _first_person(episode: Episode, t: int, size: int) -> np.ndarray | None:
 
 def compose_frame(view: TopDownView, episode: Episode, t: int, dt: float) -> np.ndarray:
     """Top-down view of state t, with the first-person frame beside it when frames were logged."""
-    top = _label(view.draw(t), f"env {episode.env_id} ep {episode.episode}  t = {t * dt:.2f} s")
+    top = view.draw(t, f"env {episode.env_id} episode {episode.episode}  t = {t * dt:.2f} s")
     fp = _first_person(episode, t, view.size)
     return top if fp is None else np.concatenate([top, fp], axis=1)
 
 
-def write_video(episode: Episode, path: str | Path, dt: float, size: int = 384, every: int = 1) -> Path:
-    """Every ``every``-th state of the episode to an MP4 at real-time speed (OpenCV, mp4v)."""
+def write_video(episode: Episode, path: str | Path, dt: float, size: int = 384, every: int = 1, **style) -> Path:
+    """Every ``every``-th state of the episode to an MP4 at real-time speed (OpenCV, mp4v).
+
+    ``style``: ospace_radius, fov_deg, room_half_size of the log's config (for the top-down view)."""
     if episode.length == 0:
         raise EpisodeLogError("the episode has no steps to render")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    view = TopDownView(episode, size=size)
+    view = TopDownView(episode, size=size, **style)
     first = compose_frame(view, episode, 0, dt)
     height, width = first.shape[:2]
     fps = max(1.0, 1.0 / (dt * every))
@@ -107,17 +84,18 @@ def write_video(episode: Episode, path: str | Path, dt: float, size: int = 384, 
     return path
 
 
-def write_strip(episode: Episode, path: str | Path, dt: float, columns: int = 6, size: int = 192) -> Path:
+def write_strip(episode: Episode, path: str | Path, dt: float, columns: int = 6, size: int = 192,
+                **style) -> Path:
     """``columns`` evenly spaced states in one PNG: top-down with trails above, first-person below."""
     if episode.length == 0:
         raise EpisodeLogError("the episode has no steps to render")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    view = TopDownView(episode, size=size)
+    view = TopDownView(episode, size=size, **style)
     times = np.unique(np.linspace(0, episode.length, columns).round().astype(int))
     tiles = []
     for t in times:
-        top = _label(view.draw(int(t)), f"t = {t * dt:.2f} s")
+        top = view.draw(int(t), f"t = {t * dt:.2f} s")
         fp = _first_person(episode, int(t), size)
         tiles.append(top if fp is None else np.concatenate([top, fp], axis=0))
     strip = np.concatenate(tiles, axis=1)

@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from mcap.well_known import MessageEncoding
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import register_schema
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap_protobuf.schema import build_file_descriptor_set
 
-from gj_warp.episodes.capture import RowLayout, StepRows
+from gj_warp.episodes.capture import RowLayout
 from gj_warp.episodes.foxglove import FOXGLOVE_TOPICS, TRAIL_EVERY, EnvScene
+from gj_warp.episodes.mcap_file import McapFile
 from gj_warp.episodes.schema import (
     END_METADATA,
     LOG_METADATA,
@@ -35,14 +35,17 @@ from gj_warp.episodes.schema import (
 from gj_warp.errors import EpisodeLogError
 
 OWN_TOPICS = ("episode_start", "step", "episode_summary")
-CHUNK_SIZE = 64 << 20
-"""Large enough that an episode is one chunk; chunks are closed explicitly when an episode ends."""
 
 
 def topics_of_env(frames: bool) -> tuple[str, ...]:
     """The per-env topic names (the camera only when frames are logged)."""
-    names = OWN_TOPICS + ("room", "scene", "trail", "tf")
+    names = OWN_TOPICS + ("scene", "trail", "tf", "tf_static")
     return names + ("camera",) if frames else names
+
+
+def classes_of_topic(name: str) -> str:
+    """The message class key of a per-env topic (both transform topics carry FrameTransforms)."""
+    return "tf" if name == "tf_static" else name
 
 
 def signed_metadata(name: str, values: dict[str, str]) -> dict[str, str]:
@@ -86,16 +89,15 @@ class EpisodeWriter:
         self.written = 0
         self.dropped = 0
         self.episodes_written = 0
-        # Data-section and summary CRCs too, so the reader catches damage the chunk CRCs cannot see.
-        self._mcap = Writer(stream, chunk_size=CHUNK_SIZE, enable_crcs=True, enable_data_crcs=True,
-                            compression=CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE)
-        self._mcap.start(profile="", library="gj_warp episodes (mcap-python)")
+        self._mcap = McapFile(stream, library="gj_warp episodes", compression=compression)
         self.channels = self._register_channels()
+        self.env_channels = {e: {name: self.channels[topic(e, name)] for name in topics_of_env(self.frames)}
+                             for e in env_ids}
         metadata = {name: dict(values) for name, values in metadata.items()}
         metadata[LOG_METADATA]["channels"] = json.dumps(self.channels, sort_keys=True)
         for name, values in metadata.items():
             self._mcap.add_metadata(name, signed_metadata(name, values))
-        self._mcap.flush()
+        stream.flush()
         self.scenes = {e: EnvScene(e, slot, layout.num_humans, room_half_size) for slot, e in enumerate(env_ids)}
         self.current: dict[int, EpisodeBuffer | None] = {e: None for e in env_ids}
         self.broken = {e: False for e in env_ids}
@@ -106,12 +108,15 @@ class EpisodeWriter:
     def _register_channels(self) -> dict[str, int]:
         classes = {"episode_start": self.messages.EpisodeStart, "step": self.messages.Step,
                    "episode_summary": self.messages.EpisodeSummary, **FOXGLOVE_TOPICS}
-        schema_ids = {name: register_schema(self._mcap, cls) for name, cls in classes.items()}
+        schema_ids = {}
+        for name, cls in classes.items():
+            data = build_file_descriptor_set(cls).SerializeToString()  # mcap-protobuf-support's encoding
+            schema_ids[name] = self._mcap.add_schema(cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, data)
         channels = {}
         for env_id in self.env_ids:
             for name in topics_of_env(self.frames):
-                channels[topic(env_id, name)] = self._mcap.register_channel(
-                    topic=topic(env_id, name), message_encoding=MessageEncoding.Protobuf, schema_id=schema_ids[name])
+                channels[topic(env_id, name)] = self._mcap.add_channel(
+                    topic(env_id, name), MessageEncoding.Protobuf, schema_ids[classes_of_topic(name)])
         return channels
 
     def time_ns(self, recorder_step: int) -> int:
@@ -147,20 +152,19 @@ class EpisodeWriter:
         if seq != self.last_seq + 1:
             self.gap(seq)
         self.last_seq = seq
-        rows = self.layout.unpack(host_rows)
+        rows = StepColumns(self.layout, self.layout.unpack(host_rows))
         for j, env_id in enumerate(self.env_ids):
-            done = bool(rows.value("terminated", j)[0]) or bool(rows.value("truncated", j)[0])
+            done = rows.terminated[j] or rows.truncated[j]
             if self.broken[env_id]:
                 self.dropped += 1
             else:
                 self._add_step(env_id, seq, rows, j, done)
             if done:
                 if not self.broken[env_id]:
-                    self._finish(env_id, seq, finished=True, success=bool(rows.value("episode_success", j)[0]),
-                                 episode_return=float(rows.value("episode_return", j)[0]))
+                    self._finish(env_id, seq, finished=True, success=bool(rows.success[j]),
+                                 episode_return=rows.episode_return[j])
                 self.broken[env_id] = False
-                self._begin(env_id, seq, rows.state("state", j), int(rows.value("episode", j)),
-                            self.seeds[env_id], int(rows.value("step", j)), 0.0)
+                self._begin(env_id, seq, rows.state("state", j), rows.episode[j], self.seeds[env_id], rows.step[j], 0.0)
             if rows.frames is not None:
                 self.pending_frame[env_id] = rows.frames[j].copy()
 
@@ -178,62 +182,56 @@ class EpisodeWriter:
     def _begin(self, env_id, seq, state, episode, seed, first_step, initial_return) -> None:
         self.seeds[env_id] = seed
         m = self.messages
+        state = {name: np.asarray(value, dtype=np.float32).reshape(-1).tolist() for name, value in state.items()}
         buffer = EpisodeBuffer(env_id, episode, seed, first_step, initial_return, seq, state,
                                reward_sum=np.float32(initial_return),
                                term_sums={name: 0.0 for name in self.layout.term_names})
         t = self.time_ns(seq)
         start = m.EpisodeStart(env_id=env_id, episode=episode, seed=seed, first_step=first_step,
-                               recorder_step=seq, initial_return=initial_return)
-        self._fill_state(start.initial_state, state)
-        scene = self.scenes[env_id]
+                               recorder_step=seq, initial_return=initial_return, initial_state=m.AgentState(**state))
+        scene, ch = self.scenes[env_id], self.env_channels[env_id]
         buffer.messages += [
-            (topic(env_id, "episode_start"), t, start.SerializeToString()),
-            (topic(env_id, "room"), t, scene.room(t)),
-            (topic(env_id, "scene"), t, scene.scene(t, state, self.ospace_radius)),
-            (topic(env_id, "trail"), t, scene.trail(t, state["robot_pos"], restart=True)),
-            (topic(env_id, "tf"), t, scene.transforms(t, state)),
+            (ch["episode_start"], t, start.SerializeToString()),
+            (ch["scene"], t, scene.scene(t, state["center"], self.ospace_radius)),
+            (ch["trail"], t, scene.trail(t, state["robot_pos"], restart=True)),
+            (ch["tf_static"], t, scene.static_transforms(t)),
+            (ch["tf"], t, scene.transforms(t, state)),
         ]
         self.current[env_id] = buffer
 
-    def _add_step(self, env_id: int, seq: int, rows: StepRows, j: int, done: bool) -> None:
+    def _add_step(self, env_id: int, seq: int, rows: "StepColumns", j: int, done: bool) -> None:
         buffer = self.current[env_id]
-        layout, m = self.layout, self.messages
+        m = self.messages
         step_in_episode = buffer.first_step + buffer.steps + 1
-        reported = int(rows.value("episode_length", j)) if done else int(rows.value("step", j))
-        episode = int(rows.value("episode", j)) - (1 if done else 0)
+        reported = rows.episode_length[j] if done else rows.step[j]
+        episode = rows.episode[j] - (1 if done else 0)
         if reported != step_in_episode or (not done and episode != buffer.episode):
             raise EpisodeLogError(
                 f"record_step() must follow every env.step() after start(): env {env_id} reports step "
                 f"{reported} of episode {episode}, but the log expected step {step_in_episode} of episode "
                 f"{buffer.episode} (after env.reset(), call rec.start() again)")
         state = rows.state("final" if done else "state", j)
-        msg = m.Step(env_id=env_id, episode=buffer.episode, step=step_in_episode,
-                     terminated=bool(rows.value("terminated", j)[0]), truncated=bool(rows.value("truncated", j)[0]))
-        self._fill_state(msg.state, state)
-        msg.action.extend(rows.value("action", j).tolist())
-        reward = rows.value("reward", j)[0]
-        msg.reward = float(reward)
-        for name in layout.term_names:
-            value = float(rows.value(f"term.{name}", j)[0])
-            setattr(msg.terms, name, value)
+        terms = {name: rows.terms[name][j] for name in self.layout.term_names}
+        msg = m.Step(env_id=env_id, episode=buffer.episode, step=step_in_episode, state=m.AgentState(**state),
+                     action=rows.action[j], reward=rows.reward[j], terms=m.RewardTerms(**terms),
+                     terminated=bool(rows.terminated[j]), truncated=bool(rows.truncated[j]))
+        for name, value in terms.items():
             buffer.term_sums[name] += value
-        buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(reward))
+        buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(rows.reward[j]))
         t = self.time_ns(seq)
-        scene = self.scenes[env_id]
-        buffer.messages += [
-            (topic(env_id, "step"), t, msg.SerializeToString()),
-            (topic(env_id, "scene"), t, scene.scene(t, state, self.ospace_radius)),
-            (topic(env_id, "tf"), t, scene.transforms(t, state)),
-        ]
+        scene, ch = self.scenes[env_id], self.env_channels[env_id]
+        buffer.messages += [(ch["step"], t, msg.SerializeToString()),
+                            (ch["tf"], t, scene.transforms(t, state))]
         if buffer.steps % TRAIL_EVERY == TRAIL_EVERY - 1 or done:
-            buffer.messages.append((topic(env_id, "trail"), t, scene.trail(t, state["robot_pos"], restart=False)))
+            buffer.messages.append((ch["trail"], t, scene.trail(t, state["robot_pos"], restart=False)))
         frame = self.pending_frame[env_id]
         if frame is not None:
             # The frame the policy saw before this action: the state one step earlier.
             ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), self.jpeg_params)
             if not ok:
                 raise EpisodeLogError(f"OpenCV could not JPEG-encode a frame of shape {frame.shape}")
-            buffer.messages.append((topic(env_id, "camera"), self.time_ns(seq - 1), scene.image(self.time_ns(seq - 1), jpeg.tobytes())))
+            shown = self.time_ns(seq - 1)
+            buffer.messages.append((ch["camera"], shown, scene.image(shown, jpeg.tobytes())))
             buffer.frames += 1
         buffer.steps += 1
 
@@ -250,13 +248,29 @@ class EpisodeWriter:
                                    serial=self.episodes_written, frames=buffer.frames)
         for name, value in buffer.term_sums.items():
             setattr(summary.term_returns, name, value)
-        buffer.messages.append((topic(env_id, "episode_summary"), self.time_ns(seq), summary.SerializeToString()))
-        for name, t, data in buffer.messages:
-            self._mcap.add_message(channel_id=self.channels[name], log_time=t, publish_time=t, data=data)
-        self._mcap.flush()  # closes the chunk and flushes the stream: the episode is on disk
+        buffer.messages.append((self.env_channels[env_id]["episode_summary"], self.time_ns(seq), summary.SerializeToString()))
+        # One chunk per episode, flushed: the episode is on disk, checksummed, independent of the others.
+        self._mcap.write_chunk(buffer.messages)
         self.written += buffer.steps
         self.episodes_written += 1
 
-    def _fill_state(self, target, state: dict) -> None:
-        for name in STATE_FIELDS:
-            getattr(target, name).extend(np.asarray(state[name], dtype=np.float32).reshape(-1).tolist())
+
+class StepColumns:
+    """One step's rows as Python values per logged env (one tolist() per field, then cheap indexing)."""
+
+    def __init__(self, layout: RowLayout, rows: np.ndarray):
+        k = rows.shape[0]
+        self._states = {(which, name): rows[f"{which}.{name}"].reshape(k, -1).tolist()
+                        for which in ("final", "state") for name in STATE_FIELDS}
+        self.action = rows["action"].tolist()
+        self.reward = rows["reward"].tolist()
+        self.terms = {name: rows[f"term.{name}"].tolist() for name in layout.term_names}
+        self.terminated, self.truncated = rows["terminated"].tolist(), rows["truncated"].tolist()
+        self.success, self.episode_return = rows["episode_success"].tolist(), rows["episode_return"].tolist()
+        self.episode, self.step = rows["episode"].tolist(), rows["step"].tolist()
+        self.episode_length = rows["episode_length"].tolist()
+        self.frames = rows["frame"] if "frame" in rows.dtype.names else None
+
+    def state(self, which: str, j: int) -> dict[str, list[float]]:
+        """The 'final' (true post-step) or 'state' (after auto-reset) state of logged env j, flat lists."""
+        return {name: self._states[(which, name)][j] for name in STATE_FIELDS}

@@ -1,0 +1,81 @@
+"""Env-steps/s with and without episode logging (K logged envs, with and without frames), issue 6.
+
+Each row steps N envs under the random policy; the logged rows also call EpisodeRecorder.record_step after
+every step (lossless, to a real file in a temporary directory), so the rate includes the gather, the one
+device→host copy, the writer thread's share of the cores and any back-pressure from its bounded queue.
+With frames, the rate also includes rendering the first-person frames (a vector env renders nothing).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.benchmarks import synchronize, timed
+from gj_warp.episodes import EpisodeRecorder
+from gj_warp.policies import make_policy
+
+SECTION = "logging"
+TITLE = "Episode logging: env-steps/s with and without an EpisodeRecorder"
+
+
+@dataclass(frozen=True)
+class Config:
+    device: str = "cpu"
+    """'cpu' or 'cuda[:N]'."""
+    num_envs: int = 64
+    """Envs stepped together (N)."""
+    logged_envs: list[int] = field(default_factory=lambda: [1, 16])
+    """Numbers of logged envs (K) to measure."""
+    frames: list[bool] = field(default_factory=lambda: [False, True])
+    """Measure without and with first-person frames."""
+    steps_per_call: int = 50
+    """Env steps per timed call."""
+    min_seconds: float = 2.0
+    """Time each row for at least this long."""
+    queue_size: int = 64
+    """Recorder queue size (steps)."""
+
+
+def _rate(env, policy, cfg: Config, recorder=None) -> float:
+    def steps():
+        for _ in range(cfg.steps_per_call):
+            actions = policy()
+            result = env.step(actions)
+            if recorder is not None:
+                recorder.record_step(actions, *result[1:])
+
+    seconds, _ = timed(steps, env.device, cfg.min_seconds, warmup=2)
+    return env.num_envs * cfg.steps_per_call / seconds
+
+
+def run(cfg: Config) -> list[dict]:
+    env = GroupJoinEnv(EnvConfig(num_envs=cfg.num_envs), device=cfg.device)
+    policy = make_policy("random", env, seed=0)
+    env.reset(seed=0)
+    base = _rate(env, policy, cfg)
+    rows = [{"device": str(env.device), "N": cfg.num_envs, "K logged": 0, "frames": False,
+             "env-steps/s": base, "vs. no logging": 1.0, "dropped": 0, "bytes/logged step": 0.0}]
+    for frames in cfg.frames:
+        for k in cfg.logged_envs:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "episodes.mcap"
+                with EpisodeRecorder(path, env, env_ids=list(range(k)), frames=frames,
+                                     queue_size=cfg.queue_size) as rec:
+                    env.reset(seed=0)
+                    rec.start()
+                    rate = _rate(env, policy, cfg, rec)
+                    synchronize(env.device)
+                counts = rec.counts
+                size = path.stat().st_size
+            rows.append({"device": str(env.device), "N": cfg.num_envs, "K logged": k, "frames": frames,
+                         "env-steps/s": rate, "vs. no logging": rate / base, "dropped": counts["dropped"],
+                         "bytes/logged step": size / max(counts["written"], 1)})
+    env.close()
+    if torch.cuda.is_available():
+        torch.cuda.empty_cache()
+    return rows
