@@ -48,15 +48,15 @@ def record_with_reference(output, steps=70, frames=False, seed=5, device="cpu", 
             reference[e].append(_new_reference_episode(env, e))
         for _ in range(steps):
             actions = mixed_actions(env, random_policy, straight_policy)
-            shown = env.render_camera(LOGGED).cpu().numpy() if frames else None
+            shown = env.render_camera(LOGGED).cpu().numpy().copy() if frames else None
             obs, reward, terminated, truncated, info = env.step(actions)
             rec.record_step(actions, reward, terminated, truncated, info)
             for j, e in enumerate(LOGGED):
                 ep, done = reference[e][-1], bool(terminated[e] or truncated[e])
                 source = info["final_state"] if done else env.state
                 for name in STATE_FIELDS:
-                    ep["states"][name].append(source[name][e].cpu().numpy())
-                ep["actions"].append(actions[e].cpu().numpy())
+                    ep["states"][name].append(source[name][e].cpu().numpy().copy())
+                ep["actions"].append(actions[e].cpu().numpy().copy())
                 ep["rewards"].append(float(reward[e]))
                 for name in REWARD_TERMS:
                     ep["terms"][name].append(float(info["reward_terms"][name][e]))
@@ -85,7 +85,7 @@ def place_near_the_gap(env, e, distance=1.4):
 
 def _new_reference_episode(env, e):
     return {"env": e, "episode": int(env.state.episode[e]), "seed": int(env.state.seed[e]),
-            "initial": {name: env.state[name][e].cpu().numpy() for name in STATE_FIELDS},
+            "initial": {name: env.state[name][e].cpu().numpy().copy() for name in STATE_FIELDS},
             "states": {name: [] for name in STATE_FIELDS}, "actions": [], "rewards": [],
             "terms": {name: [] for name in REWARD_TERMS}, "terminated": [], "truncated": [], "frames": []}
 
