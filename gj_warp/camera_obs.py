@@ -22,7 +22,7 @@ from gymnasium.vector.utils import batch_space
 
 from gj_warp.camera import CameraConfig, CameraRenderer, describe
 from gj_warp.errors import ConfigError, StateError
-from gj_warp.kernels import camera as kernels
+from gj_warp.kernels import camera_obs as kernels
 
 CAMERA_MODES = ("camera", "camera_speed")
 

@@ -9,6 +9,7 @@ import warp as wp
 from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.camera import CameraRenderer
 from gj_warp.kernels import camera as camera_kernels
+from gj_warp.kernels import camera_obs as camera_obs_kernels
 from gj_warp.kernels import camera_sdf
 from test_camera import labels
 
@@ -89,7 +90,7 @@ def test_set_state_rerenders_the_group_seen_from_the_south():
 def count_camera_launches(monkeypatch):
     launched = []
     real_launch = wp.launch
-    camera_modules = {camera_kernels.__name__, camera_sdf.__name__}
+    camera_modules = {camera_kernels.__name__, camera_sdf.__name__, camera_obs_kernels.__name__}
 
     def spy(kernel, *args, **kwargs):
         if kernel.module.name in camera_modules:
