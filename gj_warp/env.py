@@ -314,7 +314,7 @@ class GroupJoinEnv:
         self._mask[ids] = True
         self._launch(derive_kernel, [self._sim, self._out, self._mask_wp, self._params])
         if self._camera is not None:
-            self._camera.refresh(self._mask.clone())
+            self._camera.refresh(self._mask)  # refresh copies the mask into its own buffer
         return self._observation()
 
     # ---- pictures -------------------------------------------------------------------------------
