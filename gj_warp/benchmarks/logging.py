@@ -4,11 +4,14 @@ Each row steps N envs under the random policy; the logged rows also call Episode
 every step (lossless, to a real file in a temporary directory), so the rate includes the gather, the one
 device→host copy, the writer thread's share of the cores and any back-pressure from its bounded queue.
 With frames, the rate also includes rendering the first-person frames (a vector env renders nothing).
+"CPU us/step" is the process CPU time (all threads) per batched step, steadier than wall time on a shared
+machine; "CPU us/logged env-step" is the logging's share of it per logged env.
 """
 
 from __future__ import annotations
 
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +44,11 @@ class Config:
     """Recorder queue size (steps)."""
 
 
-def _rate(env, policy, cfg: Config, recorder=None) -> float:
+WARMUP = 2
+
+
+def _rate(env, policy, cfg: Config, recorder=None) -> tuple[float, float]:
+    """(env-steps/s of wall time, process CPU µs per batched step: all threads, steadier under contention)."""
     def steps():
         for _ in range(cfg.steps_per_call):
             actions = policy()
@@ -49,17 +56,20 @@ def _rate(env, policy, cfg: Config, recorder=None) -> float:
             if recorder is not None:
                 recorder.record_step(actions, *result[1:])
 
-    seconds, _ = timed(steps, env.device, cfg.min_seconds, warmup=2)
-    return env.num_envs * cfg.steps_per_call / seconds
+    cpu_start = time.process_time()
+    seconds, reps = timed(steps, env.device, cfg.min_seconds, warmup=WARMUP)
+    cpu = time.process_time() - cpu_start
+    return env.num_envs * cfg.steps_per_call / seconds, 1e6 * cpu / ((reps + WARMUP) * cfg.steps_per_call)
 
 
 def run(cfg: Config) -> list[dict]:
     env = GroupJoinEnv(EnvConfig(num_envs=cfg.num_envs), device=cfg.device)
     policy = make_policy("random", env, seed=0)
     env.reset(seed=0)
-    base = _rate(env, policy, cfg)
-    rows = [{"device": str(env.device), "N": cfg.num_envs, "K logged": 0, "frames": False,
-             "env-steps/s": base, "vs. no logging": 1.0, "dropped": 0, "bytes/logged step": 0.0}]
+    base, base_cpu = _rate(env, policy, cfg)
+    rows = [{"device": str(env.device), "N": cfg.num_envs, "K logged": 0, "frames": False, "env-steps/s": base,
+             "vs. no logging": 1.0, "CPU us/step": base_cpu, "CPU us/logged env-step": 0.0, "dropped": 0,
+             "bytes/logged step": 0.0}]
     for frames in cfg.frames:
         for k in cfg.logged_envs:
             with tempfile.TemporaryDirectory() as tmp:
@@ -68,12 +78,13 @@ def run(cfg: Config) -> list[dict]:
                                      queue_size=cfg.queue_size) as rec:
                     env.reset(seed=0)
                     rec.start()
-                    rate = _rate(env, policy, cfg, rec)
+                    rate, cpu = _rate(env, policy, cfg, rec)
                     synchronize(env.device)
                 counts = rec.counts
                 size = path.stat().st_size
             rows.append({"device": str(env.device), "N": cfg.num_envs, "K logged": k, "frames": frames,
-                         "env-steps/s": rate, "vs. no logging": rate / base, "dropped": counts["dropped"],
+                         "env-steps/s": rate, "vs. no logging": rate / base, "CPU us/step": cpu,
+                         "CPU us/logged env-step": (cpu - base_cpu) / k, "dropped": counts["dropped"],
                          "bytes/logged step": size / max(counts["written"], 1)})
     env.close()
     if torch.cuda.is_available():

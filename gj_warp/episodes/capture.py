@@ -9,7 +9,7 @@ while the env hands back the same tensors, so the per-step host work is a few ca
 On CUDA the copy goes into a pinned buffer from a small pool without blocking the caller (non_blocking
 and an event the writer thread waits on); on the CPU the views are NumPy views of the env's tensors and
 their concatenation is already the one fresh copy.
-On the host the row is read through a NumPy structured dtype of the same layout.
+On the host each row is read back as Python lists, one per type group (see RowLayout).
 """
 
 from __future__ import annotations
@@ -23,7 +23,9 @@ from gj_warp.episodes.schema import STATE_FIELDS, state_shapes
 from gj_warp.errors import EpisodeLogError
 
 POOL_POLL_S = 0.5
-_NUMPY_TYPES = {torch.float32: "<f4", torch.int32: "<i4", torch.bool: "u1"}
+_GROUPS = ((torch.float32, np.float32), (torch.int32, np.int32), (torch.bool, np.uint8))
+"""Fields are laid out by type, float32 words first, then int32, then bools (a byte each), then the frame,
+so that the host reads each group with one view and one tolist()."""
 
 
 class RowLayout:
@@ -39,22 +41,40 @@ class RowLayout:
         fields += [(f"state.{n}", ("state", n), f32, self.shapes[n]) for n in STATE_FIELDS]
         fields += [("action", ("actions",), f32, (2,)), ("reward", ("reward",), f32, ())]
         fields += [(f"term.{n}", ("reward_terms", n), f32, ()) for n in term_names]
-        fields += [("terminated", ("terminated",), flag, ()), ("truncated", ("truncated",), flag, ()),
-                   ("episode_return", ("info", "episode_return"), f32, ()),
-                   ("episode_success", ("info", "episode_success"), flag, ()),
+        fields += [("episode_return", ("info", "episode_return"), f32, ()),
                    ("episode", ("state", "episode"), i32, ()), ("step", ("state", "step"), i32, ()),
-                   ("episode_length", ("info", "episode_length"), i32, ())]
+                   ("episode_length", ("info", "episode_length"), i32, ()),
+                   ("terminated", ("terminated",), flag, ()), ("truncated", ("truncated",), flag, ()),
+                   ("episode_success", ("info", "episode_success"), flag, ())]
         self.fields = fields
-        self.dtypes = {name: dtype for name, _, dtype, _ in fields}
-        numpy_fields = [(name, _NUMPY_TYPES[dtype], shape) for name, _, dtype, shape in fields]
-        if frame_shape is not None:
-            numpy_fields.append(("frame", "u1", frame_shape))
-        self.numpy_dtype = np.dtype(numpy_fields)  # packed: no alignment padding, like the cat
-        self.row_bytes = self.numpy_dtype.itemsize
+        # Per type group: (byte offset, element count); per field: (group index, first element, end element).
+        self.groups, self.where = [], {}
+        offset = 0
+        for g, (torch_type, numpy_type) in enumerate(_GROUPS):
+            count = 0
+            for name, _, dtype, shape in fields:
+                if dtype == torch_type:
+                    width = int(np.prod(shape))
+                    self.where[name] = (g, count, count + width)
+                    count += width
+            self.groups.append((offset, count, numpy_type))
+            offset += count * np.dtype(numpy_type).itemsize
+        if [self.where[name][0] for name, *_ in fields] != sorted(self.where[name][0] for name, *_ in fields):
+            raise AssertionError("RowLayout fields must be listed grouped by dtype, in the order of _GROUPS")
+        self.frame_offset = offset
+        self.state_slices = {which: [(name, self.where[f"{which}.{name}"][1:]) for name in STATE_FIELDS]
+                             for which in ("final", "state")}
+        self.term_positions = [(name, self.where[f"term.{name}"][1]) for name in term_names]
+        self.row_bytes = offset + (int(np.prod(frame_shape)) if frame_shape is not None else 0)
 
-    def unpack(self, rows: np.ndarray) -> np.ndarray:
-        """Host rows (K, row_bytes) uint8 → a (K,) structured array (a view, no copy)."""
-        return rows.view(self.numpy_dtype).reshape(rows.shape[0])
+    def unpack(self, rows: np.ndarray) -> tuple[list[list], np.ndarray | None]:
+        """Host rows (K, row_bytes) uint8 → per type group a list of K Python lists, and the (K, H, W, 3) frames."""
+        groups = [rows[:, start:start + count * np.dtype(t).itemsize].view(t).tolist()
+                  for start, count, t in self.groups]
+        frames = None
+        if self.frame_shape is not None:
+            frames = rows[:, self.frame_offset:].reshape((rows.shape[0], *self.frame_shape))
+        return groups, frames
 
     def sources(self, actions, reward, terminated, truncated, info, state) -> list[torch.Tensor]:
         """The tensors of one step, in field order."""

@@ -12,7 +12,6 @@ recovered episodes ride on the exception as ``.episodes``).
 from __future__ import annotations
 
 import io
-import json
 import os
 import struct
 import warnings
@@ -20,7 +19,6 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Chunk, Message, Metadata
@@ -212,10 +210,11 @@ class _LogWalk:
         if record.name == LOG_METADATA:
             if self.assembler is not None:
                 raise LogDamage(f"the file holds two {LOG_METADATA} records")
-            version = int(values.get("format_version", "0"))
-            if version > FORMAT_VERSION:
-                raise LogDamage(f"it was written in format version {version}; this gj_warp reads up to {FORMAT_VERSION}")
             try:
+                version = int(values["format_version"])
+                if version > FORMAT_VERSION:
+                    raise LogDamage(f"it was written in format version {version}; "
+                                    f"this gj_warp reads up to {FORMAT_VERSION}")
                 self.assembler = EpisodeAssembler(values)
             except (KeyError, ValueError, TypeError) as exc:
                 raise LogDamage(f"the {LOG_METADATA} record is incomplete ({type(exc).__name__})") from exc

@@ -24,6 +24,7 @@ import os
 import platform
 import queue
 import threading
+import time
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
@@ -40,6 +41,8 @@ from gj_warp.errors import ConfigError, EpisodeLogError
 
 PACKAGES = ("gj_warp", "warp-lang", "torch", "numpy", "gymnasium", "opencv-python-headless", "mcap",
             "mcap-protobuf-support", "foxglove-schemas-protobuf", "protobuf")
+WRITER_POLL_S = 0.002
+"""The writer thread looks for work this often when the queue is empty (the latency of a flush)."""
 PUT_POLL_S = 0.5
 """How often a blocked put checks that the writer thread is still alive (never a silent hang)."""
 
@@ -68,7 +71,8 @@ def _check_env_ids(env_ids, num_envs: int) -> list[int]:
     try:
         ids = [int(i) for i in env_ids]
     except (TypeError, ValueError):
-        raise ConfigError(f"EpisodeRecorder env_ids must be a sequence of ints in [0, {num_envs}); got {env_ids!r}") from None
+        raise ConfigError(
+            f"EpisodeRecorder env_ids must be a sequence of ints in [0, {num_envs}); got {env_ids!r}") from None
     if not ids or len(set(ids)) != len(ids) or min(ids) < 0 or max(ids) >= num_envs:
         raise ConfigError(
             f"EpisodeRecorder env_ids must be distinct ints in [0, {num_envs}), at least one; got {list(env_ids)!r}")
@@ -145,9 +149,11 @@ class EpisodeRecorder:
 
     # ---- the API --------------------------------------------------------------------------------
     def start(self) -> None:
-        """Snapshot the logged envs' current state as the initial state of their episodes (after env.reset()).
+        """Snapshot the logged envs' current state as the initial state of the episodes logged from here.
 
-        Called again (after another reset), it closes the episodes in progress as unfinished and starts anew.
+        Call it right after env.reset(). Called mid-episode, the episode in progress is logged from its
+        current step on (Episode.first_step > 0, still re-simulated exactly). Called again (say after another
+        reset), it writes the episodes in progress as unfinished and starts anew.
         """
         self._check_open()
         snap = self._capture.snapshot()
@@ -159,7 +165,8 @@ class EpisodeRecorder:
         """Log one env.step() of the logged envs (pass exactly what step() took and returned)."""
         self._check_open()
         if not self._started:
-            raise EpisodeLogError("EpisodeRecorder.record_step() before start(): call rec.start() right after env.reset()")
+            raise EpisodeLogError(
+                "EpisodeRecorder.record_step() before start(): call rec.start() right after env.reset()")
         terms = info.get("reward_terms", {}) if isinstance(info, dict) else {}
         if set(terms) != set(self.term_names):
             raise EpisodeLogError(
@@ -258,7 +265,13 @@ class EpisodeRecorder:
     def _run(self) -> None:
         writer = self._writer
         while True:
-            item = self._queue.get()
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                # Poll rather than block: a blocked get() is woken by every put(), a thread switch per step
+                # that costs the stepping thread more than the writing does; a sleep lets it run instead.
+                time.sleep(WRITER_POLL_S)
+                continue
             kind = item[0]
             if kind == "close":
                 # After a misuse (EpisodeLogError) the file is still consistent, so it is finished too.

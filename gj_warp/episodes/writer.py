@@ -1,9 +1,9 @@
 """The MCAP side of the recorder: episodes are buffered per env and written as a unit when they end.
 
 Runs in the recorder's writer thread. Each step's messages are serialized as the step arrives (so the
-work is spread evenly), kept with the episode, and written when the episode ends, followed by a flush
-that closes the MCAP chunk: a finished episode is on disk in complete, checksummed chunks, and a crash
-loses at most the episodes in progress.
+work is spread evenly), kept with the episode, and written when the episode ends as one MCAP chunk,
+then flushed: a finished episode is on disk in one complete, checksummed chunk, and a crash loses at
+most the episodes in progress.
 
 Counts are in env-steps: every step of a logged env is eventually written (with its episode) or dropped.
 A step is dropped when its packet was dropped at a full queue (non-lossless mode) or when it belongs to
@@ -63,9 +63,6 @@ class EpisodeBuffer:
     episode: int
     seed: int
     first_step: int
-    initial_return: float
-    start_step: int
-    initial_state: dict
     messages: list = field(default_factory=list)
     steps: int = 0
     frames: int = 0
@@ -125,12 +122,13 @@ class EpisodeWriter:
     # ---- the stream of packets ------------------------------------------------------------------
     def start(self, seq: int, snap: dict) -> None:
         """(Re)start every logged env's episode from the snapshot taken by EpisodeRecorder.start()."""
+        for env_id in self.env_ids:
+            if self.current[env_id] is not None:
+                self._finish(env_id, seq, finished=False, success=False, episode_return=None)
         self._mcap.add_metadata(START_METADATA, signed_metadata(START_METADATA, {
             "recorder_step": str(seq), "seed": snap["seed_metadata"],
             "env_seeds": json.dumps([int(s) for s in snap["seed"]])}))
         for j, env_id in enumerate(self.env_ids):
-            if self.current[env_id] is not None:
-                self._finish(env_id, seq, finished=False, success=False, episode_return=None)
             self.broken[env_id] = False
             self.pending_frame[env_id] = None if snap["frames"] is None else snap["frames"][j].copy()
             self._begin(env_id, seq, snap["states"][j], int(snap["episode"][j]), int(snap["seed"][j]),
@@ -152,19 +150,20 @@ class EpisodeWriter:
         if seq != self.last_seq + 1:
             self.gap(seq)
         self.last_seq = seq
-        rows = StepColumns(self.layout, self.layout.unpack(host_rows))
+        rows = StepColumns(self.layout, host_rows)
         for j, env_id in enumerate(self.env_ids):
-            done = rows.terminated[j] or rows.truncated[j]
+            done = bool(rows.value("terminated", j) or rows.value("truncated", j))
             if self.broken[env_id]:
                 self.dropped += 1
             else:
                 self._add_step(env_id, seq, rows, j, done)
             if done:
                 if not self.broken[env_id]:
-                    self._finish(env_id, seq, finished=True, success=bool(rows.success[j]),
-                                 episode_return=rows.episode_return[j])
+                    self._finish(env_id, seq, finished=True, success=bool(rows.value("episode_success", j)),
+                                 episode_return=rows.value("episode_return", j))
                 self.broken[env_id] = False
-                self._begin(env_id, seq, rows.state("state", j), rows.episode[j], self.seeds[env_id], rows.step[j], 0.0)
+                self._begin(env_id, seq, rows.state("state", j), rows.value("episode", j), self.seeds[env_id],
+                            rows.value("step", j), 0.0)
             if rows.frames is not None:
                 self.pending_frame[env_id] = rows.frames[j].copy()
 
@@ -174,8 +173,8 @@ class EpisodeWriter:
             if self.current[env_id] is not None:
                 self._finish(env_id, self.last_seq, finished=False, success=False, episode_return=None)
         counts = dict(counts, written=self.written)
-        self._mcap.add_metadata(END_METADATA, signed_metadata(END_METADATA, 
-            {"episodes": str(self.episodes_written), "counts": json.dumps(counts, sort_keys=True)}))
+        end = {"episodes": str(self.episodes_written), "counts": json.dumps(counts, sort_keys=True)}
+        self._mcap.add_metadata(END_METADATA, signed_metadata(END_METADATA, end))
         self._mcap.finish()
 
     # ---- episodes -------------------------------------------------------------------------------
@@ -183,8 +182,7 @@ class EpisodeWriter:
         self.seeds[env_id] = seed
         m = self.messages
         state = {name: np.asarray(value, dtype=np.float32).reshape(-1).tolist() for name, value in state.items()}
-        buffer = EpisodeBuffer(env_id, episode, seed, first_step, initial_return, seq, state,
-                               reward_sum=np.float32(initial_return),
+        buffer = EpisodeBuffer(env_id, episode, seed, first_step, reward_sum=np.float32(initial_return),
                                term_sums={name: 0.0 for name in self.layout.term_names})
         t = self.time_ns(seq)
         start = m.EpisodeStart(env_id=env_id, episode=episode, seed=seed, first_step=first_step,
@@ -203,21 +201,22 @@ class EpisodeWriter:
         buffer = self.current[env_id]
         m = self.messages
         step_in_episode = buffer.first_step + buffer.steps + 1
-        reported = rows.episode_length[j] if done else rows.step[j]
-        episode = rows.episode[j] - (1 if done else 0)
+        reported = rows.value("episode_length", j) if done else rows.value("step", j)
+        episode = rows.value("episode", j) - (1 if done else 0)
         if reported != step_in_episode or (not done and episode != buffer.episode):
             raise EpisodeLogError(
                 f"record_step() must follow every env.step() after start(): env {env_id} reports step "
                 f"{reported} of episode {episode}, but the log expected step {step_in_episode} of episode "
                 f"{buffer.episode} (after env.reset(), call rec.start() again)")
         state = rows.state("final" if done else "state", j)
-        terms = {name: rows.terms[name][j] for name in self.layout.term_names}
+        terms = rows.terms(j)
+        reward = rows.value("reward", j)
         msg = m.Step(env_id=env_id, episode=buffer.episode, step=step_in_episode, state=m.AgentState(**state),
-                     action=rows.action[j], reward=rows.reward[j], terms=m.RewardTerms(**terms),
-                     terminated=bool(rows.terminated[j]), truncated=bool(rows.truncated[j]))
+                     action=rows.vector("action", j), reward=reward, terms=m.RewardTerms(**terms),
+                     terminated=bool(rows.value("terminated", j)), truncated=bool(rows.value("truncated", j)))
         for name, value in terms.items():
             buffer.term_sums[name] += value
-        buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(rows.reward[j]))
+        buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(reward))
         t = self.time_ns(seq)
         scene, ch = self.scenes[env_id], self.env_channels[env_id]
         buffer.messages += [(ch["step"], t, msg.SerializeToString()),
@@ -248,7 +247,8 @@ class EpisodeWriter:
                                    serial=self.episodes_written, frames=buffer.frames)
         for name, value in buffer.term_sums.items():
             setattr(summary.term_returns, name, value)
-        buffer.messages.append((self.env_channels[env_id]["episode_summary"], self.time_ns(seq), summary.SerializeToString()))
+        channel = self.env_channels[env_id]["episode_summary"]
+        buffer.messages.append((channel, self.time_ns(seq), summary.SerializeToString()))
         # One chunk per episode, flushed: the episode is on disk, checksummed, independent of the others.
         self._mcap.write_chunk(buffer.messages)
         self.written += buffer.steps
@@ -256,21 +256,28 @@ class EpisodeWriter:
 
 
 class StepColumns:
-    """One step's rows as Python values per logged env (one tolist() per field, then cheap indexing)."""
+    """One step's rows as Python values per logged env (one tolist() per type group, then slicing)."""
 
     def __init__(self, layout: RowLayout, rows: np.ndarray):
-        k = rows.shape[0]
-        self._states = {(which, name): rows[f"{which}.{name}"].reshape(k, -1).tolist()
-                        for which in ("final", "state") for name in STATE_FIELDS}
-        self.action = rows["action"].tolist()
-        self.reward = rows["reward"].tolist()
-        self.terms = {name: rows[f"term.{name}"].tolist() for name in layout.term_names}
-        self.terminated, self.truncated = rows["terminated"].tolist(), rows["truncated"].tolist()
-        self.success, self.episode_return = rows["episode_success"].tolist(), rows["episode_return"].tolist()
-        self.episode, self.step = rows["episode"].tolist(), rows["step"].tolist()
-        self.episode_length = rows["episode_length"].tolist()
-        self.frames = rows["frame"] if "frame" in rows.dtype.names else None
+        (self._floats, self._ints, self._flags), self.frames = layout.unpack(rows)
+        self._where = layout.where
+        self._groups = (self._floats, self._ints, self._flags)
+        self._state_slices, self._terms = layout.state_slices, layout.term_positions
+
+    def value(self, name: str, j: int):
+        """A scalar field of logged env j (a bool field reads as 0/1)."""
+        group, start, _ = self._where[name]
+        return self._groups[group][j][start]
+
+    def vector(self, name: str, j: int) -> list:
+        group, start, end = self._where[name]
+        return self._groups[group][j][start:end]
+
+    def terms(self, j: int) -> dict[str, float]:
+        row = self._floats[j]
+        return {name: row[i] for name, i in self._terms}
 
     def state(self, which: str, j: int) -> dict[str, list[float]]:
         """The 'final' (true post-step) or 'state' (after auto-reset) state of logged env j, flat lists."""
-        return {name: self._states[(which, name)][j] for name in STATE_FIELDS}
+        row = self._floats[j]
+        return {name: row[a:b] for name, (a, b) in self._state_slices[which]}
