@@ -38,6 +38,7 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, metadata: d
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o644)  # mkstemp makes the file private (0600); a checkpoint is meant to be shared
         with os.fdopen(fd, "wb") as f:
             torch.save(payload, f)
             f.flush()

@@ -192,6 +192,7 @@ def save_frames(path: str | os.PathLike, frames: TripletBatch) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
+    os.fchmod(fd, 0o644)  # mkstemp makes the file private (0600)
     os.close(fd)
     try:
         np.savez_compressed(tmp, images=frames.images.cpu().numpy(), torso_pixels=frames.torso_pixels.cpu().numpy())
