@@ -14,6 +14,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import torch
 
@@ -30,8 +31,8 @@ TITLE = "Episode logging: env-steps/s with and without an EpisodeRecorder"
 class Config:
     device: str = "cpu"
     """'cpu' or 'cuda[:N]'."""
-    num_envs: int = 64
-    """Envs stepped together (N)."""
+    num_envs: Optional[int] = None
+    """Envs stepped together (N); default 64 on the CPU, 4096 on CUDA."""
     logged_envs: list[int] = field(default_factory=lambda: [1, 16])
     """Numbers of logged envs (K) to measure."""
     frames: list[bool] = field(default_factory=lambda: [False, True])
@@ -63,11 +64,12 @@ def _rate(env, policy, cfg: Config, recorder=None) -> tuple[float, float]:
 
 
 def run(cfg: Config) -> list[dict]:
-    env = GroupJoinEnv(EnvConfig(num_envs=cfg.num_envs), device=cfg.device)
+    num_envs = cfg.num_envs or (4096 if torch.device(cfg.device).type == "cuda" else 64)
+    env = GroupJoinEnv(EnvConfig(num_envs=num_envs), device=cfg.device)
     policy = make_policy("random", env, seed=0)
     env.reset(seed=0)
     base, base_cpu = _rate(env, policy, cfg)
-    rows = [{"device": str(env.device), "N": cfg.num_envs, "K logged": 0, "frames": False, "env-steps/s": base,
+    rows = [{"device": str(env.device), "N": num_envs, "K logged": 0, "frames": False, "env-steps/s": base,
              "vs. no logging": 1.0, "CPU us/step": base_cpu, "CPU us/logged env-step": 0.0, "dropped": 0,
              "bytes/logged step": 0.0}]
     for frames in cfg.frames:
@@ -82,7 +84,7 @@ def run(cfg: Config) -> list[dict]:
                     synchronize(env.device)
                 counts = rec.counts
                 size = path.stat().st_size
-            rows.append({"device": str(env.device), "N": cfg.num_envs, "K logged": k, "frames": frames,
+            rows.append({"device": str(env.device), "N": num_envs, "K logged": k, "frames": frames,
                          "env-steps/s": rate, "vs. no logging": rate / base, "CPU us/step": cpu,
                          "CPU us/logged env-step": (cpu - base_cpu) / k, "dropped": counts["dropped"],
                          "bytes/logged step": size / max(counts["written"], 1)})

@@ -41,8 +41,8 @@ from gj_warp.errors import ConfigError, EpisodeLogError
 
 PACKAGES = ("gj_warp", "warp-lang", "torch", "numpy", "gymnasium", "opencv-python-headless", "mcap",
             "mcap-protobuf-support", "foxglove-schemas-protobuf", "protobuf")
-WRITER_POLL_S = 0.002
-"""The writer thread looks for work this often when the queue is empty (the latency of a flush)."""
+WRITER_POLL_S = (0.001, 0.02)
+"""When the queue is empty the writer thread looks again after 1 ms, backing off to 20 ms while idle."""
 PUT_POLL_S = 0.5
 """How often a blocked put checks that the writer thread is still alive (never a silent hang)."""
 
@@ -264,13 +264,16 @@ class EpisodeRecorder:
 
     def _run(self) -> None:
         writer = self._writer
+        idle = WRITER_POLL_S[0]
         while True:
             try:
                 item = self._queue.get_nowait()
+                idle = WRITER_POLL_S[0]
             except queue.Empty:
                 # Poll rather than block: a blocked get() is woken by every put(), a thread switch per step
                 # that costs the stepping thread more than the writing does; a sleep lets it run instead.
-                time.sleep(WRITER_POLL_S)
+                time.sleep(idle)
+                idle = min(2 * idle, WRITER_POLL_S[1])
                 continue
             kind = item[0]
             if kind == "close":
