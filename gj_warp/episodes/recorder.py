@@ -141,8 +141,8 @@ class EpisodeRecorder:
             "jpeg_quality": str(jpeg_quality),
             "lossless": json.dumps(self.lossless),
         }
-        run = {"config": config_json(config), "num_envs": str(env.num_envs), "device": str(env.device),
-               "seed": json.dumps(getattr(env, "seed", None))}
+        # The seed goes in the gj_warp.start record of each start(): it is the reset's, not known yet here.
+        run = {"config": config_json(config), "num_envs": str(env.num_envs), "device": str(env.device)}
         user = {str(k): v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
                 for k, v in (user or {}).items()}
         return {LOG_METADATA: log, CONFIG_METADATA: run, VERSIONS_METADATA: package_versions(), USER_METADATA: user}
