@@ -127,3 +127,42 @@ def test_normalizer_matches_numpy_over_batches_and_clips():
     restored = RunningNormalizer(3, "cpu")
     restored.load_state_dict(norm.state_dict())
     assert torch.equal(restored(probe), out)
+
+
+def test_lstm_sequence_replay_equals_stepping_with_resets():
+    """Stream.sequence over stored inputs equals step-by-step acting that zeroes the state at episode starts."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.networks import Stream
+
+    torch.manual_seed(0)
+    stream = Stream(5, 0, 2, 1.0, NetConfig(hidden=(8,), lstm_size=4))
+    length, batch = 6, 3
+    x = torch.randn(length, batch, 5)
+    starts = torch.zeros(length, batch)
+    starts[2, 0] = starts[4, 1] = starts[0, 2] = 1.0
+    h0 = (torch.randn(batch, 4), torch.randn(batch, 4))
+    replay = stream.sequence(x, starts, h0)
+    hidden, stepped = h0, []
+    for t in range(length):
+        keep = (1.0 - starts[t])[:, None]
+        out, hidden = stream.step(x[t], (hidden[0] * keep, hidden[1] * keep))
+        stepped.append(out)
+    assert torch.allclose(replay, torch.stack(stepped), atol=1e-6)
+    # the reset matters: without it env 0 differs after step 2
+    no_reset = stream.sequence(x, torch.zeros(length, batch), h0)
+    assert not torch.allclose(no_reset[2:, 0], replay[2:, 0])
+
+
+def test_storage_sequences_layout():
+    """sequences() cuts [T, N] into seq_len chunks: column s·N + n is env n's steps s·L … s·L + L − 1."""
+    from gj_warp.ppo.storage import RolloutStorage
+
+    storage = RolloutStorage(8, 3, 2, 2, torch.device("cpu"), lstm_size=4, seq_len=4)
+    storage.values.copy_(torch.arange(24, dtype=torch.float32).reshape(8, 3))
+    storage.initial_hidden.copy_(torch.arange(2 * 4 * 3 * 4, dtype=torch.float32).reshape(2, 4, 3, 4))
+    seq = storage.sequences()
+    assert seq["values"].shape == (4, 6)
+    for s in range(2):
+        for n in range(3):
+            assert seq["values"][:, s * 3 + n].tolist() == storage.values[s * 4:(s + 1) * 4, n].tolist()
+            assert torch.equal(seq["initial_hidden"][:, s * 3 + n], storage.initial_hidden[s, :, n])

@@ -86,7 +86,8 @@ def test_resume_on_the_simulator_continues_exactly(tmp_path):
     part = base.replace(out=str(tmp_path / "part"))
     train(part.replace(stop_after_iterations=2))
     train(part.replace(resume=str(tmp_path / "part")))
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("wall_s", "sps")} for r in rows]
+    timing = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in timing} for r in rows]
     read = lambda d: [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
     whole, resumed = read(tmp_path / "whole"), read(tmp_path / "part")
     assert len(resumed) == 4 and sum(r["episodes"] for r in whole) > 0

@@ -17,12 +17,12 @@ from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.trainer import train
 
-TIMING_KEYS = ("wall_s", "sps")
+TIMING_KEYS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 
 
 def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **ppo):
-    ppo_fields = dict(num_steps=num_steps, num_minibatches=4, update_epochs=2, learning_rate=3e-3,
-                      seq_len=num_steps if lstm else 64, **ppo)
+    ppo_fields = dict(dict(num_steps=num_steps, num_minibatches=4, update_epochs=2, learning_rate=3e-3,
+                           seq_len=num_steps if lstm else 64), **ppo)
     return TrainConfig(env=EnvConfig(num_envs=num_envs), ppo=PPOConfig(**ppo_fields),
                        net=NetConfig(hidden=(32, 32), lstm_size=lstm), total_steps=num_envs * num_steps * iterations,
                        out=str(tmp_path / "run"), progress=False, checkpoint_every=1000)
@@ -95,6 +95,18 @@ def test_resume_continues_exactly(tmp_path, lstm):
     assert torch.equal(a["normalizer"]["var"], b["normalizer"]["var"])
 
 
+@pytest.mark.parametrize("lstm", [0, 8])
+def test_update_replays_exactly_what_the_rollout_computed(tmp_path, lstm):
+    """With one minibatch and one epoch the loss sees the rollout's own parameters: ratio 1, KL 0, no clipping,
+    so storage, normalisation and (for LSTMs) the stored initial states and episode resets are consistent."""
+    cfg = small_config(tmp_path, lstm=lstm, iterations=3, num_minibatches=1, update_epochs=1)
+    train(cfg, env=PointGoalEnv(16, episode_steps=5))
+    rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
+    assert sum(r["episodes"] for r in rows) > 16  # episodes ended inside the sequences
+    for row in rows:
+        assert abs(row["approx_kl"]) < 1e-6 and row["clipfrac"] == 0.0
+
+
 def test_resume_refuses_a_different_config(tmp_path):
     """Resuming with a changed learning setting raises ConfigError naming the field."""
     cfg = small_config(tmp_path, iterations=2)
@@ -139,7 +151,7 @@ def test_nan_loss_is_reported_with_its_minibatch(tmp_path, monkeypatch):
 def test_nan_guard_names_the_parameter_with_a_bad_gradient():
     """The guard's gradient report names the parameter whose gradient norm is not finite."""
     params = [("policy.head.weight", torch.zeros(2)), ("log_std", torch.zeros(2))]
-    guard = NanGuard(params, num_minibatches=4, device=torch.device("cpu"))
+    guard = NanGuard(params, num_minibatches=4, device=torch.device("cpu"), update_epochs=2)
     guard.watch_minibatch(1, torch.zeros(3), torch.tensor([0.5, 1.0]))
     guard.watch_minibatch(6, torch.zeros(3), torch.tensor([1.0, float("inf")]))
     guard.watch_minibatch(7, torch.zeros(3), torch.tensor([float("nan"), float("nan")]))

@@ -17,7 +17,7 @@ from gj_warp.config import EnvConfig
 from gj_warp.errors import ConfigError
 
 Activation = Literal["tanh", "relu", "elu"]
-TruncationBootstrap = Literal["final_obs", "current_value"]
+TruncationBootstrap = Literal["final_obs", "current_value", "none"]
 
 
 def _number(owner: str, name: str, value, low=None, high=None, low_open=False, integer=False) -> None:
@@ -88,8 +88,9 @@ class PPOConfig:
     seq_len: int = 64
     """Sequence length of recurrent training (the original: 64); num_steps must be a multiple of it."""
     truncation_bootstrap: TruncationBootstrap = "final_obs"
-    """Truncated episodes bootstrap from V(final_obs), or, cheaper for camera modes (no second encoding per
-    step), from the value of the last state before the truncating step ('current_value', as rl_games does)."""
+    """Truncated episodes bootstrap from V(final_obs); or, cheaper for camera modes (no second encoding per
+    step), from the value of the state before the truncating step ('current_value', as rl_games and the
+    original's ML-Agents 0.3 do); or not at all ('none': the time limit ends the task, as in CleanRL)."""
 
     def __post_init__(self) -> None:
         owner = "PPOConfig"
@@ -104,7 +105,7 @@ class PPOConfig:
             _number(owner, name, getattr(self, name), 0.0, 1e3)
         _number(owner, "adam_eps", self.adam_eps, 0.0, 1.0, low_open=True)
         _number(owner, "obs_clip", self.obs_clip, 0.0, 1e6, low_open=True)
-        _choice(owner, "truncation_bootstrap", self.truncation_bootstrap, ("final_obs", "current_value"))
+        _choice(owner, "truncation_bootstrap", self.truncation_bootstrap, ("final_obs", "current_value", "none"))
         for name in ("anneal", "clip_vloss", "norm_adv", "normalize_obs"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")

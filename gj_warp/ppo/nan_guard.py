@@ -17,11 +17,15 @@ LOSS_TERMS = ("pg_loss", "v_loss", "entropy")
 class NanGuard:
     """Watches the losses, gradients and parameters of ``named_params`` and the rollout data."""
 
-    def __init__(self, named_params: list[tuple[str, torch.Tensor]], num_minibatches: int, device: torch.device):
+    def __init__(self, named_params: list[tuple[str, torch.Tensor]], num_minibatches: int, device: torch.device,
+                 update_epochs: int = 1):
         self.names = [name for name, _ in named_params]
         self.params = [param for _, param in named_params]
         self.num_minibatches = num_minibatches
         self.device = device
+        # minibatch numbers as device scalars made once: a fresh torch.tensor per minibatch would be a
+        # host-to-device copy, which on CUDA waits for the stream
+        self._indices = torch.arange(num_minibatches * update_epochs, device=device)
         self.begin_iteration()
 
     def begin_iteration(self) -> None:
@@ -35,7 +39,7 @@ class NanGuard:
     def watch_minibatch(self, index: int, loss_terms: torch.Tensor, grad_norms: torch.Tensor) -> None:
         """Record minibatch ``index`` (epoch·num_minibatches + minibatch) if it is the first with a non-finite
         loss term (pg_loss, v_loss, entropy) or a non-finite gradient norm (one per parameter)."""
-        index_t = torch.tensor(index, device=self.device)
+        index_t = self._indices[index]
         bad = ~torch.isfinite(loss_terms).all() & (self.first_bad_loss < 0)
         self.first_bad_loss = torch.where(bad, index_t, self.first_bad_loss)
         self.loss_at_bad = torch.where(bad, loss_terms, self.loss_at_bad)

@@ -125,7 +125,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     transform = make_observation_transform(env, cfg.net)
     action_dim = int(env.single_action_space.shape[0])
     agent = Agent(transform.input_dim, action_dim, cfg.net, speed_dim=transform.speed_dim).to(device)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=ppo.learning_rate, eps=ppo.adam_eps)
+    # fused: one kernel for all parameters (on this CPU 4-8x faster than the per-tensor loop for small nets)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=ppo.learning_rate, eps=ppo.adam_eps, fused=True)
     normalizer_cls = RunningNormalizer if ppo.normalize_obs else IdentityNormalizer
     normalizer = normalizer_cls(transform.input_dim, device, clip=ppo.obs_clip)
     storage = RolloutStorage(num_steps, num_envs, transform.input_dim, action_dim, device,
@@ -134,7 +135,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     generator.manual_seed(cfg.seed)
     named_params = list(agent.named_parameters())
     params = [p for _, p in named_params]
-    guard = NanGuard(named_params, ppo.num_minibatches, device)
+    guard = NanGuard(named_params, ppo.num_minibatches, device, ppo.update_epochs)
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
@@ -182,7 +183,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     try:
         while iteration < cfg.num_iterations:
             iteration += 1
-            iteration_start = time.perf_counter()
+            iteration_start, iteration_cpu = time.perf_counter(), time.process_time()
             learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration)
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate
@@ -225,9 +226,9 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                     if ppo.truncation_bootstrap == "final_obs":
                         final_inputs = normalizer(transform(info["final_obs"]))
                         bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
-                    else:
-                        bootstrap = value
-                    storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
+                        storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
+                    elif ppo.truncation_bootstrap == "current_value":
+                        storage.truncation_values[step] = torch.where(truncated, value, torch.zeros_like(value))
 
                     terms = info.get("reward_terms") or {}
                     if carry.episode_terms is None:
@@ -250,6 +251,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                     carry.episode_start = done
                 next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
             global_step += cfg.batch_size
+
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)  # once per iteration, to split the time into rollout and update
+            rollout_s = time.perf_counter() - iteration_start
 
             # ---- 2. advantages and returns (GAE with truncation bootstrapping)
             advantages, returns = compute_gae(storage.rewards, storage.values, storage.dones, storage.truncation_values,
@@ -322,6 +327,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
             row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
                    "sps": round(cfg.batch_size / (time.perf_counter() - iteration_start), 1),
+                   "rollout_s": round(rollout_s, 4), "update_s": round(time.perf_counter() - iteration_start - rollout_s, 4),
+                   "cpu_s": round(time.process_time() - iteration_cpu, 4),
                    "episodes": int(episodes), "success_rate": per_episode(success_sum),
                    "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
                    **{f"term/{name}": per_episode(v) for name, v in zip(carry.term_names, term_sums)},

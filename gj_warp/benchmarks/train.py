@@ -1,0 +1,73 @@
+"""Training env-steps/s end to end (rollout + GAE + update), per training configuration (issue: PPO).
+
+Each configuration is a preset of gj_warp.ppo run for ``warmup`` + ``iterations`` iterations on a fresh
+env; the rate is env steps over the wall time of the timed iterations (each iteration ends with the
+trainer's one host read, so device work is finished). ``per CPU-second`` divides by the process's CPU time
+instead: the rate of one uncontended core, steadier than wall time on a shared CPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from dataclasses import dataclass, field
+
+from gj_warp.ppo.presets import preset
+from gj_warp.ppo.trainer import train
+
+SECTION = "train"
+TITLE = "PPO training: env-steps/s end to end (rollout + update)"
+
+
+@dataclass(frozen=True)
+class Config:
+    device: str = "cpu"
+    """'cpu' or 'cuda[:N]'."""
+    presets: list[str] = field(default_factory=lambda: ["quick", "vector-ff", "vector-lstm", "camera_speed-saev-ff"])
+    """Training presets to measure."""
+    num_envs: int = 0
+    """Envs per configuration (0: each preset's own)."""
+    iterations: int = 5
+    """Timed iterations per configuration."""
+    warmup: int = 2
+    """Iterations run before timing (kernel loading, allocator warm-up)."""
+    encoder: str = ""
+    """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
+
+
+def _configure(cfg: Config, name: str, out: str):
+    run = preset(name)
+    env = run.env.replace(num_envs=cfg.num_envs) if cfg.num_envs else run.env
+    net = dataclasses.replace(run.net, encoder=cfg.encoder) if cfg.encoder else run.net
+    run = dataclasses.replace(run, env=env, net=net)
+    minibatches = run.ppo.num_minibatches
+    units = run.num_sequences if run.net.recurrent else run.batch_size
+    while units % minibatches:  # a smaller batch than the preset's: keep a divisor
+        minibatches //= 2
+    return dataclasses.replace(run, ppo=dataclasses.replace(run.ppo, num_minibatches=max(minibatches, 1)),
+                               total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
+                               out=out, progress=False, checkpoint_every=10**6)
+
+
+def run(cfg: Config) -> list[dict]:
+    rows = []
+    for name in cfg.presets:
+        with tempfile.TemporaryDirectory() as out:
+            run_cfg = _configure(cfg, name, out)
+            try:
+                result = train(run_cfg)
+            except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
+                rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs,
+                             "env-steps/s": f"not run: {type(err).__name__}: {err}"[:160]})
+                continue
+            from gj_warp.ppo.run_log import read_metrics
+
+            timed = read_metrics(result.run_dir)[cfg.warmup:]
+        wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
+        steps = run_cfg.batch_size * len(timed)
+        rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
+        rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
+                     "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
+                     "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
+                     "rollout share": rollout / (rollout + update), "iterations timed": len(timed)})
+    return rows
