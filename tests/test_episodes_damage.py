@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from gj_warp import EnvConfig, GroupJoinEnv
-from gj_warp.episodes import EpisodeRecorder, iter_episodes, read_episodes
+from gj_warp.episodes import EpisodeRecorder, iter_episodes, read_episodes, read_metadata
 from gj_warp.episodes.reader import _records
 from gj_warp.errors import EpisodeLogError
 
@@ -159,6 +159,7 @@ def test_a_crash_leaves_the_finished_episodes_readable(log, tmp_path):
     with pytest.warns(UserWarning, match=re.escape(expected)):
         recovered = read_episodes(snapshot, on_error="warn")
     assert len(recovered) == len(finished) and all(same_episode(a, b) for a, b in zip(recovered, finished))
+    assert read_metadata(snapshot[: len(snapshot) - 3])["gj_warp.log"]["env_ids"] == "[0, 1]"  # replay.py needs it
     path = tmp_path / "run" / "episodes.mcap"
     env = GroupJoinEnv(EnvConfig(num_envs=1, episode_steps=20), device="cpu")
     rec = EpisodeRecorder(path, env)

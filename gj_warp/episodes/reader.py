@@ -287,7 +287,11 @@ def read_episodes(source, on_error: str = "raise") -> list:
 
 
 def read_metadata(source) -> dict[str, dict[str, str]]:
-    """The log's metadata records by name (the last of each name), without decoding episodes."""
+    """The log's intact metadata records by name (the last of each name), without decoding episodes.
+
+    A damaged or unfinished log gives the records before the damage (the format and config records come
+    first); EpisodeLogError if not even the gj_warp.log record is readable.
+    """
     data, name = _load_bytes(source)
     walk = _LogWalk(data, name)
     try:
@@ -299,5 +303,8 @@ def read_metadata(source) -> dict[str, dict[str, str]]:
             elif opcode == Opcode.FOOTER:
                 break
     except LogDamage as exc:
-        raise EpisodeLogError(f"episode log {name} is damaged: {exc}") from None
+        if LOG_METADATA not in walk.metadata:
+            raise EpisodeLogError(f"episode log {name} is damaged: {exc}") from None
+    if LOG_METADATA not in walk.metadata:
+        raise EpisodeLogError(f"episode log {name} has no {LOG_METADATA} record (not a gj_warp episode log)")
     return {key: values[-1] for key, values in walk.metadata.items()}
