@@ -319,25 +319,30 @@ class GroupJoinEnv:
 
     # ---- pictures -------------------------------------------------------------------------------
     def render_camera(self, env_ids=None) -> torch.Tensor:
-        """The current first-person frames, uint8 (M, H, W, 3), in any observation mode."""
+        """The current first-person frames, uint8 (M, H, W, 3), in any observation mode.
+
+        With ``env_ids`` only those envs are rendered. A tensor of ids already on the env's device is
+        trusted as it is (no validation that would cost a host sync on CUDA); other forms are checked.
+        """
         if self._renderer is None:
             if self._camera is not None and getattr(self._camera, "renderer", None) is not None:
                 self._renderer = self._camera.renderer
             else:
                 from gj_warp.camera import CameraRenderer
 
-                c = self.config
-                self._renderer = CameraRenderer(
-                    self.num_envs, self.num_humans, width=c.camera_width, height=c.camera_height,
-                    fov_deg=c.camera_fov_deg, traversal=c.camera_traversal, room_half_size=c.room_half_size,
-                    device=str(self.device),
-                )
+                self._renderer = CameraRenderer.for_env(self)
         w = self._wp
-        self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading)
-        frames = self._renderer.frames
         if env_ids is None:
-            return frames.clone()
-        return frames[to_env_ids(env_ids, self.num_envs, self.device)]
+            self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading)
+            return self._renderer.frames.clone()
+        if isinstance(env_ids, torch.Tensor) and env_ids.device == self.device and not env_ids.is_floating_point():
+            ids = env_ids.long()
+        else:
+            ids = to_env_ids(env_ids, self.num_envs, self.device)
+        self._mask.zero_()
+        self._mask[ids] = True
+        self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading, mask=self._mask)
+        return self._renderer.frames[ids]
 
     def close(self) -> None:
         self._graph = None

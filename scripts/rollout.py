@@ -12,7 +12,9 @@ from typing import Optional
 
 import tyro
 
-from gj_warp import EnvConfig, GroupJoinEnv
+from pathlib import Path
+
+from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.policies import make_policy
 from gj_warp.rollout import run_episodes
 
@@ -37,6 +39,25 @@ class RolloutArgs:
     """Log this many envs' episodes to OUT/episodes.mcap (0: no log)."""
     out: Optional[str] = None
     """Output directory for --log-episodes."""
+    log_frames: bool = False
+    """Also log each logged env's first-person frame (JPEG) every step."""
+
+
+def open_recorder(args: RolloutArgs, env):
+    """An episode recorder for the first --log-episodes envs, started on the current state (or None)."""
+    if args.log_episodes <= 0:
+        return None
+    if args.out is None:
+        raise ConfigError("--log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)")
+    if args.log_episodes > env.num_envs:
+        raise ConfigError(f"--log-episodes = {args.log_episodes} is out of range; allowed: [0, {env.num_envs}] (the env count)")
+    from gj_warp.episodes import EpisodeRecorder
+
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    recorder = EpisodeRecorder(Path(args.out) / "episodes.mcap", env, env_ids=list(range(args.log_episodes)),
+                               frames=args.log_frames, metadata={"policy": args.policy, "source": "scripts/rollout.py"})
+    recorder.start()
+    return recorder
 
 
 def main(args: RolloutArgs) -> None:
@@ -45,9 +66,16 @@ def main(args: RolloutArgs) -> None:
     env = GroupJoinEnv(config, device=args.device)
     env.reset(seed=args.seed)
     policy = make_policy(args.policy, env, **({"seed": args.seed} if args.policy == "random" else {}))
+    recorder = open_recorder(args, env)
     start = time.perf_counter()
-    summary = run_episodes(env, policy, 8 if args.demo else args.episodes, first_only=args.demo)
+    summary = run_episodes(env, policy, 8 if args.demo else args.episodes, first_only=args.demo,
+                           on_step=None if recorder is None else recorder.record_step)
     wall = time.perf_counter() - start
+    if recorder is not None:
+        recorder.close()
+        c = recorder.counts
+        print(f"episode log {Path(args.out) / 'episodes.mcap'}: produced {c['produced']:,}, written {c['written']:,}, "
+              f"dropped {c['dropped']:,} env-steps")
     where = "the 8 demo starts" if args.demo else f"{num_envs} envs, seed {args.seed}"
     print(f"policy {args.policy} on {where} ({args.device}), {summary.env_steps:,} env-steps in {wall:.1f} s")
     print("\n".join(summary.lines()))

@@ -1,0 +1,51 @@
+"""run_episodes' counting and scripts/rollout.py, logging included."""
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
+from gj_warp.episodes import read_episodes
+from gj_warp.policies import make_policy
+from gj_warp.rollout import run_episodes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+import rollout as rollout_script  # noqa: E402
+
+
+def test_summary_counts_exactly_the_requested_episodes():
+    """With episodes=E the summary averages exactly E finished episodes; term returns add up to the return."""
+    env = GroupJoinEnv(EnvConfig(num_envs=6, episode_steps=20), device="cpu")
+    env.reset(seed=0)
+    summary = run_episodes(env, make_policy("random", env, seed=0), episodes=9)
+    assert summary.episodes == 9
+    assert summary.mean_length == pytest.approx(20.0)
+    assert sum(summary.term_returns.values()) == pytest.approx(summary.mean_return, abs=1e-4)
+
+
+def test_straight_joins_from_every_demo_start():
+    """Full speed at C reaches the group from each of the 8 demo starts within the episode."""
+    env = GroupJoinEnv(EnvConfig(num_envs=8, spawn="demo"), device="cpu")
+    env.reset(seed=0)
+    summary = run_episodes(env, make_policy("straight", env), episodes=8, first_only=True)
+    assert summary.episodes == 8 and summary.success_rate == 1.0 and summary.mean_length < 300
+
+
+def test_rollout_script_logs_episodes(tmp_path, capsys):
+    """--log-episodes K --out DIR writes DIR/episodes.mcap with K envs' complete episodes, none dropped."""
+    args = rollout_script.RolloutArgs(policy="straight", demo=True, log_episodes=2, out=str(tmp_path))
+    rollout_script.main(args)
+    printed = capsys.readouterr().out
+    assert "dropped 0 env-steps" in printed and "success rate  1.000" in printed
+    episodes = read_episodes(tmp_path / "episodes.mcap")
+    assert sorted({e.env_id for e in episodes}) == [0, 1]
+    first = [e for e in episodes if e.episode == 0]
+    assert len(first) == 2 and all(e.summary.finished and e.summary.success for e in first)
+
+
+def test_rollout_script_log_needs_out():
+    """--log-episodes without --out is a ConfigError."""
+    with pytest.raises(ConfigError, match="--log-episodes needs --out DIR"):
+        rollout_script.main(rollout_script.RolloutArgs(policy="sfm", demo=True, log_episodes=1))
