@@ -26,7 +26,10 @@ class Config:
     presets: list[str] = field(default_factory=lambda: ["quick", "vector-ff", "vector-lstm", "camera_speed-saev-ff"])
     """Training presets to measure."""
     num_envs: int = 0
-    """Envs per configuration (0: each preset's own)."""
+    """Envs per vector configuration (0: each preset's own)."""
+    camera_num_envs: int = 0
+    """Envs per camera configuration (0: the preset's own; on a CPU use a few: every env-step renders and
+    encodes a 96×96 frame, about a thousand times the work of a vector step)."""
     iterations: int = 5
     """Timed iterations per configuration."""
     warmup: int = 2
@@ -37,7 +40,8 @@ class Config:
 
 def _configure(cfg: Config, name: str, out: str):
     run = preset(name)
-    env = run.env.replace(num_envs=cfg.num_envs) if cfg.num_envs else run.env
+    num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
+    env = run.env.replace(num_envs=num_envs) if num_envs else run.env
     net = dataclasses.replace(run.net, encoder=cfg.encoder) if cfg.encoder else run.net
     run = dataclasses.replace(run, env=env, net=net)
     minibatches = run.ppo.num_minibatches

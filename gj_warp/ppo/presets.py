@@ -90,7 +90,7 @@ def quick() -> TrainConfig:
         env=EnvConfig(num_envs=128, obs_mode="vector"),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3),
         net=NetConfig(hidden=(64, 64)),
-        preset="quick", total_steps=2_000_000, device="cpu",
+        preset="quick", total_steps=4_000_000, device="cpu",
     )
 
 

@@ -35,6 +35,7 @@ from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.run_log import CURVE_NAME, MetricsLog, plot_learning_curve
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
+from gj_warp.results import atomic_write_text
 
 LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
 # Fields that may differ between a run and its resumption: they steer this process, not the learning.
@@ -155,7 +156,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         start_iteration, global_step, wall_before = 0, 0, 0.0
     if sync.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+        atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2) + "\n")
         log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
     recorder = _open_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
     log_ids = torch.arange(cfg.log_episodes, device=device)
