@@ -85,7 +85,7 @@ def camera_speed_saev_lstm() -> TrainConfig:
 
 
 def quick() -> TrainConfig:
-    """A small vector run for a 2-core CPU: minutes to high success (measured in RESULTS.md)."""
+    """A small vector run for a 2-core CPU: 4M steps in a few minutes (what it reaches: RESULTS.md)."""
     return TrainConfig(
         env=EnvConfig(num_envs=128, obs_mode="vector"),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3),
