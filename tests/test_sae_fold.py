@@ -77,19 +77,36 @@ def test_folded_encoder_accepts_nchw_and_nhwc_memory():
 
 
 def test_encoder_runs_with_cuda_absent():
-    """With no CUDA device visible, the folded encoder (even asked for bf16) runs float32 on the CPU."""
+    """With no CUDA device visible the folded encoder runs on the CPU: float32 exact, bf16 close."""
     code = (
         "import torch; from gj_warp.sae import SAEV, InferenceEncoder\n"
         "assert not torch.cuda.is_available()\n"
         "m = SAEV().eval(); x = torch.rand(2, 3, 96, 96)\n"
-        "f = InferenceEncoder(m, bf16=True)(x)\n"
+        "f = InferenceEncoder(m)(x)\n"
         "assert f.dtype == torch.float32 and f.shape == (2, 48)\n"
         "torch.testing.assert_close(f, m.encode(x), rtol=1e-4, atol=2e-5)\n"
+        "h = InferenceEncoder(m, bf16=True)(x)\n"
+        "assert h.dtype == torch.float32\n"
+        "torch.testing.assert_close(h, f, rtol=0.05, atol=2e-2)\n"
         "print('ok')\n"
     )
     env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     result = subprocess.run([sys.executable, "-c", code], env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr
+
+
+@pytest.mark.parametrize("make", [SAEV, lambda: ConvAE(image_size=24)], ids=["saev", "convae"])
+def test_bf16_on_the_cpu_stays_close_to_float32(make):
+    """CPU bf16 autocast (oneDNN) changes features by at most ~1e-2: points, presence and codes."""
+    torch.manual_seed(2)
+    model = randomise_batchnorms(make())
+    images = torch.rand(4, 3, model.image_size, model.image_size)
+    with torch.no_grad():
+        full = InferenceEncoder(model)(images)
+        half = InferenceEncoder(model, bf16=True)(images)
+    assert half.dtype == torch.float32
+    torch.testing.assert_close(half, full, rtol=0.05, atol=2e-2)
+    assert not torch.equal(half, full)  # bf16 really ran
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

@@ -2,7 +2,8 @@
 
 Encoder rows compare the plain eval-mode torch model (``model.eval().encode`` on contiguous NCHW input,
 the baseline) with the folded inference encoder (BatchNorm folded into the convolutions, channels-last),
-in float32 and, on CUDA, under bf16 autocast; the ``transform`` row is the whole observation transform
+in float32 and under bf16 autocast (cuDNN on CUDA; oneDNN on the CPU, fast with AMX/AVX512-BF16);
+the ``transform`` row is the whole observation transform
 (uint8 NHWC frames -> features, the conversion included). On CUDA float32 convolutions run as TF32 where
 cuDNN allows it (torch's default). The training row times Adam steps on the SPEC §7 loss over random
 triplets, so it measures the model alone (rendering the frames is the camera benchmark's business);
@@ -50,15 +51,13 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     frames = torch.randint(0, 256, (batch, size, size, 3), dtype=torch.uint8, generator=generator).to(device)
     nchw = (frames.permute(0, 3, 1, 2).float() / 255.0).contiguous()
     channels_last = nchw.contiguous(memory_format=torch.channels_last)
-    cuda = device.type == "cuda"
     variants = [("plain eval", "fp32", lambda: model.encode(nchw))]
     folded = InferenceEncoder(model)
     variants.append(("folded channels-last", "fp32", lambda: folded(channels_last)))
-    if cuda:
-        folded_bf16 = InferenceEncoder(model, bf16=True)
-        variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last)))
-    transform = FrozenEncoder(InferenceEncoder(model, bf16=cuda))
-    variants.append(("transform (uint8 obs)", "bf16" if cuda else "fp32", lambda: transform({"image": frames})))
+    folded_bf16 = InferenceEncoder(model, bf16=True)
+    variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last)))
+    transform = FrozenEncoder(folded_bf16)
+    variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames})))
     rows = []
     for variant, precision, fn in variants:
         with torch.no_grad():

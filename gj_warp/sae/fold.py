@@ -9,12 +9,15 @@ temperature (``softmax(h/α)``: divide the third convolution by α). What remain
 convolutions, two ELUs and the soft-argmax.
 
 The folded encoder runs channels-last (the memory order of the env's NHWC uint8 images, and the
-faster layout for oneDNN on the CPU and for cuDNN on tensor cores), and optionally under bf16
-autocast on CUDA. On the CPU it runs float32 only; nothing in it needs CUDA.
+faster layout for oneDNN on the CPU and for cuDNN on tensor cores), and optionally runs its
+convolutions under bf16 autocast: on CUDA, and on the CPU through oneDNN (fast where the CPU has
+AMX or AVX512-BF16, as this project's 2-core Xeon does: 2.5-4x the float32 rate). The soft-argmax
+always runs in float32. Nothing in it needs CUDA.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import torch
@@ -69,8 +72,8 @@ class InferenceEncoder(nn.Module):
     """The eval-mode ``encode`` of a SAEV, ConvAE or Finn, folded, channels-last, frozen.
 
     ``InferenceEncoder(model)(images)`` equals ``model.eval().encode(images)`` up to float rounding.
-    ``bf16=True`` runs the convolutions under bf16 autocast when the input is on CUDA (the soft-argmax
-    and the dense layer's output stay float32); on the CPU it has no effect.
+    ``bf16=True`` runs the convolutions (and ConvAE's dense layer) under bf16 autocast on the input's
+    device, CUDA or CPU; the soft-argmax and the returned features stay float32.
     """
 
     def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False):
@@ -110,6 +113,12 @@ class InferenceEncoder(nn.Module):
     def device(self) -> torch.device:
         return self.convs[0].weight.device
 
+    def _precision(self, device: torch.device):
+        """bf16 autocast on the input's device when asked for (CUDA or CPU), else nothing."""
+        if not self.bf16 or device.type not in ("cuda", "cpu"):
+            return contextlib.nullcontext()
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """[B, 3, H, W] float in [0, 1] -> [B, feature_dim] float32."""
         size = self.image_size
@@ -119,17 +128,16 @@ class InferenceEncoder(nn.Module):
                 f"got {tuple(images.shape)} {images.dtype}"
             )
         images = images.contiguous(memory_format=torch.channels_last)
-        use_bf16 = self.bf16 and images.is_cuda
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_bf16):
+        with self._precision(images.device):
             h = F.elu(self.convs[0](images))
             h = F.elu(self.convs[1](h))
             h = self.convs[2](h)
             if not self.spatial:
                 h = F.elu(h)
         if self.spatial:
-            return flatten_keypoints(spatial_keypoints(h, 1.0))
+            return flatten_keypoints(spatial_keypoints(h.float(), 1.0))
         # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing.
         flat = h.permute(0, 2, 3, 1).reshape(h.shape[0], -1)
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=use_bf16):
+        with self._precision(images.device):
             code = F.elu(self.dense(flat))
         return code.float()

@@ -12,7 +12,8 @@ network input on the device and never visit the host. When the encoder sits else
 while the env is on CUDA, say), the transform copies explicitly: the uint8 images go to the encoder
 (27,648 bytes per 96×96 image, 7 MB for 256 envs: well under a millisecond over PCIe) and the float
 features come back (192 bytes per env for SAEV). Each call then synchronises the two devices, and on
-a 2-core CPU the encoder itself (~10 ms per image) costs far more than the copies.
+the project's 2-core CPU the encoder itself (8 ms per image in bf16, 20-40 ms in float32, measured
+under load by gj_warp/benchmarks/sae.py) costs far more than the copies.
 """
 
 from __future__ import annotations
