@@ -1,0 +1,345 @@
+"""The study's RESULTS.md sections, generated from the done markers and logs in ``out`` (nothing typed by hand).
+
+Sections (``<size>`` is full, quick or tiny, so each size keeps its own): study-<size>-overview (what ran,
+on what, for how long, the issue's targets), -main (the thesis' configurations), -humans (K = 3, 4),
+-ablation (the original's camera learning rate and batch), -trajectories (figure and video), -sae (the
+autoencoders, the SAEV feature points and their tracking error).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from gj_warp.results import git_commit, markdown_table, update_section
+from gj_warp.study import figures
+from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
+from gj_warp.study.config import StudyConfig
+from gj_warp.study.plan import Group, baseline_key, eval_key, plan, run_key, sae_key
+from gj_warp.study.runner import read_marker
+
+SIZE_LABELS = {
+    "full": "full size, one GPU",
+    "quick": "CPU quick size (2 shared cores): small networks, 32×32 images, step budgets of thousands to tens of "
+             "thousands. It checks that every part of the study runs and reports; it does not measure what the "
+             "configurations can learn",
+    "tiny": "tiny test size: a handful of PPO iterations, numbers without meaning",
+}
+
+
+def figures_dir(cfg: StudyConfig) -> Path:
+    """Where the study's figures go."""
+    return Path(cfg.figures_dir) if cfg.figures_dir else Path(cfg.out) / "figures"
+
+
+def _link(cfg: StudyConfig, path: Path | None) -> str:
+    """A markdown path of ``path`` relative to the results file ('(missing)' when there is none)."""
+    if path is None:
+        return "(missing)"
+    return Path(os.path.relpath(Path(path).resolve(), Path(cfg.results_path).resolve().parent)).as_posix()
+
+
+def summary_table(summaries: list[ConfigSummary], original: bool = False) -> str:
+    """One row per configuration (mean ± std over seeds) and per baseline (one evaluation)."""
+    rows = []
+    for summary in summaries:
+        row = {"policy": summary.name, "seeds": "baseline" if summary.baseline else f"{summary.seeds}/{summary.planned}"}
+        for key, title in METRICS:
+            value = summary.metrics[key]
+            text = value.format()
+            if not summary.baseline and 0 < value.n < summary.seeds:
+                text += f" ({value.n} seeds)"
+            row[title] = text
+        if original:
+            early = ORIGINAL_EARLY.get(summary.name)
+            row["original early rel. perf. (%)"] = "" if early is None else f"{early:g}"
+        rows.append(row)
+    return markdown_table(rows)
+
+
+def _episode_note(cfg: StudyConfig, episode_set: str) -> str:
+    if episode_set == "random":
+        return f"{cfg.eval_episodes} random episodes per policy (seed {cfg.eval_seed})"
+    return "the 8 demo starts of SPEC §1 (one episode each)"
+
+
+def group_markdown(cfg: StudyConfig, group: Group, reference_group: Group | None = None,
+                   original: bool = False) -> list[str]:
+    parts = []
+    for episode_set in ("random", "demo"):
+        tables = group_tables(cfg, group, episode_set, reference_group)
+        reference = tables["reference"] or "none (no vector configuration)"
+        parts += [f"**{group.name}, K = {group.num_humans}: {_episode_note(cfg, episode_set)}.** Mean ± sample std over "
+                  f"training seeds; relative performance against random and the mean return of `{reference}` "
+                  f"({tables['reference_group']}) on the same episodes.", "",
+                  summary_table(tables["configs"] + tables["baselines"], original=original), ""]
+    return parts
+
+
+def _curves(cfg: StudyConfig, group: Group) -> tuple[list[str], dict[str, list[list[dict]]]]:
+    from gj_warp.ppo.run_log import read_metrics
+
+    links, by_config = [], {}
+    for config in group.configs:
+        rows = [read_metrics(Path(cfg.out) / run_key(group.name, config, s)) for s in range(cfg.seeds)]
+        rows = [r for r in rows if r]
+        if not rows:
+            continue
+        by_config[config] = rows
+        path = figures.plot_config_curves(rows, figures_dir(cfg) / "curves" / f"{group.name}-{config}.png",
+                                          f"{config} ({group.name}, K = {group.num_humans}): training curves")
+        links.append(f"[{config}]({_link(cfg, path)})")
+    return links, by_config
+
+
+def curves_markdown(cfg: StudyConfig, group: Group) -> list[str]:
+    links, by_config = _curves(cfg, group)
+    if not by_config:
+        return ["Learning curves: no training run has metrics yet."]
+    overview = figures.plot_group_curves(by_config, figures_dir(cfg) / f"curves-{group.name}.png",
+                                         f"{group.name}: training return, mean ± std over seeds")
+    return [f"Learning curves (training episodes, mean ± std over seeds): ![curves]({_link(cfg, overview)})  ",
+            "per configuration: " + ", ".join(links)]
+
+
+def _time_spent(cfg: StudyConfig) -> tuple[dict[str, float], int, int]:
+    """Seconds per step kind (training: the trainer's own wall time over all invocations), done and planned."""
+    spent: dict[str, float] = {}
+    steps = plan(cfg)
+    done = 0
+    for step in steps:
+        marker = read_marker(cfg.out, step.key)
+        if marker is None:
+            continue
+        done += 1
+        seconds = marker["result"].get("train_wall_s", marker["wall_s"]) if step.kind == "train" else marker["wall_s"]
+        spent[step.kind] = spent.get(step.kind, 0.0) + float(seconds)
+    return spent, done, len(steps)
+
+
+def _invocations(cfg: StudyConfig) -> list[dict]:
+    path = Path(cfg.out) / "invocations.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
+def targets_markdown(cfg: StudyConfig, spent_s: float) -> list[str]:
+    """The issue's targets, checked against what the main study measured on random episodes."""
+    groups = study_groups(cfg)
+    tables = group_tables(cfg, groups["main"], "random")
+    by_name = {s.name: s for s in tables["configs"] + tables["baselines"]}
+    lines = []
+    speed = [by_name[c] for c in ("camera_speed-saev-ff", "camera_speed-saev-lstm") if c in by_name and by_name[c].seeds]
+    if speed:
+        best = max(speed, key=lambda s: s.metrics["relative_performance"].mean
+                   if math.isfinite(s.metrics["relative_performance"].mean) else -math.inf)
+        value = best.metrics["relative_performance"].mean
+        verdict = "met" if math.isfinite(value) and value >= 90.0 else "missed"
+        lines.append(f"- camera_speed+SAEV reaches ≥ 90 % relative performance: **{verdict}** (best: {best.name}, "
+                     f"{best.metrics['relative_performance'].format()} %).")
+    straight = by_name.get("straight")
+    learned = [s for s in tables["configs"] if s.seeds]
+    if straight is not None and straight.rows and learned:
+        for key, label in (("intrusion_steps", "personal-space intrusion steps"),
+                           ("human_displacement_m", "human displacement")):
+            limit = straight.metrics[key].mean
+            worse = [s.name for s in learned if not s.metrics[key].mean < limit]
+            verdict = "met" if not worse else "missed by " + ", ".join(worse)
+            lines.append(f"- every learned configuration has fewer {label} than straight ({limit:.3g}): **{verdict}**.")
+    if cfg.size == "full":
+        verdict = "met" if spent_s < 15 * 60 else "missed"
+        lines.append(f"- the full study needs under 15 minutes of one GPU: **{verdict}** ({spent_s / 60:.1f} min "
+                     "measured in the steps).")
+    return lines or ["- (no evaluated configuration yet)"]
+
+
+def overview_markdown(cfg: StudyConfig) -> str:
+    from gj_warp.ppo.report import device_name
+
+    spent, done, planned = _time_spent(cfg)
+    total = sum(spent.values())
+    invocations = _invocations(cfg)
+    command_file = Path(cfg.out) / "command.txt"
+    command = command_file.read_text().strip() if command_file.is_file() else "(unknown)"
+    budget_rows = [
+        {"budget": "seeds per configuration", "value": cfg.seeds},
+        {"budget": "env steps: vector-ff / vector-lstm / camera ff / camera lstm",
+         "value": f"{cfg.vector_steps:,} / {cfg.vector_lstm_steps:,} / {cfg.camera_steps:,} / {cfg.camera_lstm_steps:,}"},
+        {"budget": "training envs × rollout steps (0 = preset)", "value": f"{cfg.num_envs} × {cfg.num_steps}"},
+        {"budget": "networks (vector / camera / speeds / LSTM; () = preset)",
+         "value": f"{cfg.vector_hidden} / {cfg.camera_hidden} / {cfg.speed_hidden} / {cfg.lstm_size}"},
+        {"budget": "camera image", "value": f"{cfg.image_size}×{cfg.image_size}"},
+        {"budget": "autoencoder steps × batch (max minutes)",
+         "value": f"{cfg.sae_steps} × {cfg.sae_batch_size} ({cfg.sae_max_minutes:g})"},
+        {"budget": "evaluation episodes per policy (+ 8 demo starts)", "value": cfg.eval_episodes},
+        {"budget": "extra group sizes K; their configurations", "value": f"{cfg.humans}; {cfg.humans_configs}"},
+        {"budget": "ablation", "value": f"{cfg.ablation_config or 'none'}: lr {cfg.ablation_learning_rate:g}, "
+                                        f"minibatch {cfg.ablation_minibatch_size}"},
+    ]
+    time_rows = [{"steps": kind, "seconds": round(seconds, 1)} for kind, seconds in sorted(spent.items())]
+    time_rows.append({"steps": "all", "seconds": round(total, 1)})
+    lines = [
+        f"## Study, {SIZE_LABELS[cfg.size]}",
+        "",
+        f"Device: {device_name(cfg.device)}; commit {git_commit()}, {datetime.date.today().isoformat()}.  ",
+        f"Command: `{command}`  ",
+        f"Steps done: {done} of {planned}" + ("" if done == planned else " (the study is incomplete: rerun the "
+                                              "command to resume)") + f"; {len(invocations)} invocation(s), "
+        f"{sum(i['seconds'] for i in invocations) / 60:.1f} min of wall time in all.",
+        "",
+        markdown_table(budget_rows),
+        "",
+        "Measured time of the finished steps (training: the trainer's own wall time; start-up and report excluded):",
+        "",
+        markdown_table(time_rows),
+        "",
+        "Targets of issue 7 (main study, random episodes):",
+        "",
+        *targets_markdown(cfg, total),
+    ]
+    return "\n".join(lines)
+
+
+def best_learned(cfg: StudyConfig) -> tuple[str, int] | None:
+    """(configuration, seed) of the main study with the highest mean return on random episodes: the
+    configuration with the best mean over seeds, then its best seed."""
+    tables = group_tables(cfg, study_groups(cfg)["main"], "random")
+    trained = [s for s in tables["configs"] if s.seeds]
+    if not trained:
+        return None
+    best = max(trained, key=lambda s: s.metrics["mean_return"].mean)
+    seeds = [s for s in range(cfg.seeds) if read_marker(cfg.out, eval_key("main", best.name, s)) is not None]
+    seed = max(seeds, key=lambda s: read_marker(cfg.out, eval_key("main", best.name, s))["result"]["random"]["mean_return"])
+    return best.name, seed
+
+
+def trajectories_markdown(cfg: StudyConfig) -> str:
+    from gj_warp.episodes import read_episodes
+    from gj_warp.study.evaluation import DEMO_LOG
+
+    best = best_learned(cfg)
+    logs = {"sfm": Path(cfg.out) / baseline_key(2, "sfm") / DEMO_LOG,
+            "straight": Path(cfg.out) / baseline_key(2, "straight") / DEMO_LOG}
+    if best is not None:
+        logs = {"learned": Path(cfg.out) / eval_key("main", *best) / DEMO_LOG, **logs}
+    if best is None or not all(p.is_file() for p in logs.values()):
+        return "### Trajectory comparison\n\nNot yet: it needs an evaluated learned policy and the sfm and straight demo logs."
+    runs = {name: figures.first_episodes(read_episodes(path)) for name, path in logs.items()}
+    label = f"learned: {best[0]} seed {best[1]}"
+    picture = figures.plot_trajectories(runs, figures_dir(cfg) / "trajectories.png",
+                                        {"learned": label, "sfm": "sfm", "straight": "straight"})
+    video = figures.write_side_by_side(runs["learned"], runs["sfm"], figures_dir(cfg) / "learned_vs_sfm.mp4",
+                                       (label, "sfm"), dt=1.0 / 60.0, every=cfg.video_every)
+    rows = []
+    for start in range(8):
+        row = {"demo start": start}
+        for name, episodes in runs.items():
+            episode = episodes[start]
+            row[f"{name}: joined"] = "yes" if episode.summary.success else "no"
+            row[f"{name}: steps"] = episode.length
+        rows.append(row)
+    return "\n".join([
+        "### Trajectory comparison (the thesis' demo starts)",
+        "",
+        f"Best learned policy of the main study (highest mean return on random episodes): **{best[0]}, seed {best[1]}**, "
+        "against sfm and straight from the same 8 starts; drawn from the evaluation's MCAP logs.",
+        "",
+        f"![trajectories]({_link(cfg, picture)})",
+        "",
+        f"Side by side, the learned policy (left) and sfm (right) from each start in turn: [{video.name}]({_link(cfg, video)})",
+        "",
+        markdown_table(rows),
+    ])
+
+
+def sae_markdown(cfg: StudyConfig) -> str:
+    lines = ["### Autoencoders pretrained for the study (SPEC §7)", ""]
+    rows, tracking = [], []
+    for model, label in (("saev", "SAEV"), ("convae", "ConvAE")):
+        marker = read_marker(cfg.out, sae_key(model))
+        if marker is None:
+            continue
+        result = marker["result"]
+        heldout = result.get("heldout", {})
+        rows.append({"model": label, "steps": result["steps_done"], "stopped by": result["stop_reason"],
+                     "minutes": round(result["train_minutes"], 2), "held-out MSE": heldout.get("mse", math.nan),
+                     "mean-frame MSE": result["heldout_mean_frame_mse"],
+                     "held-out presence ρ": heldout.get("presence_mean", "")})
+        figure = figures.copy_figure(result["figures"]["reconstructions"],
+                                     figures_dir(cfg) / f"{model}_{'feature_points' if model == 'saev' else 'reconstructions'}.png")
+        lines_fig = f"{label} inputs and reconstructions" + (" with the 16 feature points" if model == "saev" else "")
+        tracking += [f"{lines_fig}: ![{model}]({_link(cfg, figure)})", ""]
+        if model == "saev":
+            track_rows = [{"human": r["human"], "frames in view": r["frames"], "nearest point": r["best_point"],
+                           "mean error px": r["mean_error_px"], "median error px": r["median_error_px"],
+                           "constant guess px": r["constant_guess_error_px"]} for r in result.get("tracking", [])]
+            if track_rows:
+                tracking += [f"SAEV tracking error on held-out frames ({cfg.image_size}×{cfg.image_size} pixels; the "
+                             "feature point nearest each human's projected torso, against always guessing the torso's "
+                             "mean position; gj_warp.sae.tracking):", "", markdown_table(track_rows), ""]
+    if not rows:
+        return "\n".join(lines + ["No autoencoder pretrained yet."])
+    return "\n".join(lines + [markdown_table(rows), "", *tracking])
+
+
+def ablation_markdown(cfg: StudyConfig) -> str:
+    groups = study_groups(cfg)
+    if "ablation" not in groups:
+        return "### Ablation\n\nNo ablation in this study."
+    ablation, main = groups["ablation"], groups["main"]
+    config = cfg.ablation_config
+    lines = [f"### Ablation: the original's camera learning rate and batch on {config}", "",
+             f"The same configuration trained with lr {cfg.ablation_learning_rate:g} and minibatches of "
+             f"{cfg.ablation_minibatch_size} samples (the original's camera settings, SPEC §8) against the main study's "
+             "run of it (our defaults); both evaluated on the same episodes, relative performance against the main "
+             "study's references.", ""]
+    for episode_set in ("random", "demo"):
+        ours = [s for s in group_tables(cfg, main, episode_set)["configs"] if s.name == config]
+        theirs = group_tables(cfg, ablation, episode_set, reference_group=main)["configs"]
+        for summary, label in ((ours, "ours"), (theirs, "original lr/batch")):
+            for s in summary:
+                s.name = f"{config} ({label})"
+        lines += [f"**{_episode_note(cfg, episode_set)}:**", "", summary_table(ours + theirs), ""]
+    return "\n".join(lines + curves_markdown(cfg, ablation))
+
+
+def write_report(cfg: StudyConfig, outcome=None, log: Callable[[str], None] = print) -> None:
+    """Draw the figures and rewrite the study-<size>-* sections of cfg.results_path."""
+    _record_invocation(cfg, outcome)
+    groups = study_groups(cfg)
+    prefix = f"study-{cfg.size}"
+    path = cfg.results_path
+    update_section(path, f"{prefix}-overview", overview_markdown(cfg), title="Results")
+    main = groups["main"]
+    original_note = ("The original's early numbers (SPEC §9, probably with the v0.1a reward): random −1.18 (0 %), "
+                     "Vector+LSTM 0.88 (100 %), CameraOnly+SAEV+LSTM −0.014 (56.5 %), CameraOnly+ConvAE+LSTM 0.133 (63.7 %).")
+    update_section(path, f"{prefix}-main", "\n".join(
+        ["### Main study: the thesis' configurations (K = 2)", "", *group_markdown(cfg, main, original=True),
+         original_note, "", *curves_markdown(cfg, main)]))
+    humans = [g for g in groups.values() if g.name.startswith("humans")]
+    humans_parts = ["### Beyond the thesis: groups of more humans", "",
+                    f"Configurations {', '.join(cfg.humans_configs)} only (a subset of the main study's), trained and "
+                    "evaluated with K humans; baselines on the same K."]
+    for group in humans:
+        humans_parts += ["", *group_markdown(cfg, group), *curves_markdown(cfg, group)]
+    update_section(path, f"{prefix}-humans", "\n".join(humans_parts if humans else ["No extra group sizes."]))
+    update_section(path, f"{prefix}-ablation", ablation_markdown(cfg))
+    update_section(path, f"{prefix}-trajectories", trajectories_markdown(cfg))
+    update_section(path, f"{prefix}-sae", sae_markdown(cfg))
+    log(f"[study] wrote sections {prefix}-* of {path}; figures in {figures_dir(cfg)}")
+
+
+def _record_invocation(cfg: StudyConfig, outcome) -> None:
+    from gj_warp.results import atomic_write_text
+
+    if outcome is None or getattr(outcome, "seconds", None) is None:
+        return
+    path = Path(cfg.out) / "invocations.jsonl"
+    lines = path.read_text().splitlines() if path.is_file() else []
+    lines.append(json.dumps({"finished": datetime.datetime.now().isoformat(timespec="seconds"),
+                             "seconds": round(outcome.seconds, 1), "ran": len(outcome.ran),
+                             "stopped_at": outcome.stopped_at}))
+    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -1,0 +1,33 @@
+"""Run the study of issue 7: pretrain SAEV and ConvAE, train every configuration of SPEC §8 over seeds,
+evaluate them and the baselines (logged to MCAP), and write the RESULTS.md sections with figures.
+
+    python scripts/study.py --quick                                   # this CPU, ~30 min (labelled as such)
+    python scripts/study.py --quick --tiny --out /tmp/s --results-path /tmp/s/RESULTS.md   # the test size
+    python scripts/study.py --device cuda --max-minutes 9 --figures-dir docs/study    # one GPU; rerun to resume
+    python scripts/study.py --quick --report-only                     # redraw the report from runs/study
+
+Sizes: full (default), --quick, --quick --tiny; every budget is a flag (see --help; defaults are the
+size's). A study resumes where it stopped: finished steps have a done.json marker under --out.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+import tyro
+
+from gj_warp.study import StudyConfig, run_study, study_size
+
+SIZE_FLAGS = ("--quick", "--tiny")
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    base = study_size(quick="--quick" in argv, tiny="--tiny" in argv)
+    cfg = tyro.cli(StudyConfig, default=base, args=[a for a in argv if a not in SIZE_FLAGS], description=__doc__)
+    run_study(cfg, command="python scripts/study.py " + " ".join(shlex.quote(a) for a in argv))
+
+
+if __name__ == "__main__":
+    main()

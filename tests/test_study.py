@@ -1,0 +1,200 @@
+"""The study: aggregation over seeds (hand-worked), the plan, resume/skip and the time budget of the runner,
+the training configs it derives, and scripts/study.py --quick --tiny end to end on the CPU."""
+
+import importlib.util
+import json
+import math
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from gj_warp.errors import ConfigError
+from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
+from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, summarise
+from gj_warp.study.plan import Step, plan
+from gj_warp.study.runner import MARKER, read_marker, run_steps
+from gj_warp.study.training import sae_checkpoint, train_config
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_mean_std_hand_worked():
+    """Sample std (ddof 1): [1, 2, 3, 4] → 2.5 ± √(5/3); NaN/None left out; one value has no std; none is n/a."""
+    # deviations from 2.5: 1.5, 0.5, 0.5, 1.5 → squares sum to 5, / (4 − 1) → 5/3, √ → 1.29099
+    result = mean_std([1, 2, 3, 4])
+    assert (result.mean, result.n) == (2.5, 4) and result.std == pytest.approx(math.sqrt(5 / 3))
+    assert result.format() == "2.5 ± 1.29"
+    # 2 and 4: mean 3, deviations ±1 → (1 + 1) / 1 → √2
+    partial = mean_std([2.0, None, math.nan, 4.0])
+    assert (partial.mean, partial.n) == (3.0, 2) and partial.std == pytest.approx(math.sqrt(2.0))
+    single = mean_std([5.0])
+    assert single.n == 1 and math.isnan(single.std) and single.format() == "5"
+    assert mean_std([None, math.nan]).format() == "n/a" and MeanStd(math.nan, math.nan, 0).n == 0
+
+
+def test_relative_performance_over_seeds_hand_worked():
+    """Per seed against random and the reference's mean: random −1, reference seeds 1 and 3 (mean 2, span 3);
+    returns 0.5 and −0.25 → 50 % and 25 % → 37.5 ± 17.68 %."""
+    assert per_seed_relative([0.5, -0.25], -1.0, [1.0, 3.0]) == pytest.approx([50.0, 25.0])
+    rows = [{"mean_return": 0.5, "success_rate": 1.0, "time_to_join_s": 2.0},
+            {"mean_return": -0.25, "success_rate": 0.0, "time_to_join_s": math.nan}]
+    summary = summarise("camera-saev-ff", rows, 3, -1.0, [1.0, 3.0])
+    rel = summary.metrics["relative_performance"]
+    # deviations ±12.5 → (156.25 · 2) / 1 → √312.5 = 17.678
+    assert rel.mean == pytest.approx(37.5) and rel.std == pytest.approx(17.6777, abs=1e-4)
+    assert summary.metrics["success_rate"].mean == 0.5 and summary.seeds == 2 and summary.planned == 3
+    assert summary.metrics["time_to_join_s"].n == 1  # the seed without a success has no time to join
+    no_reference = per_seed_relative([0.5], -1.0, [])
+    assert math.isnan(no_reference[0])
+
+
+def test_plan_is_seed_major_with_baselines_per_group_size():
+    """Autoencoders first, baselines once per K, training seed-major, every training followed by its evaluation."""
+    cfg = tiny_size()
+    steps = plan(cfg)
+    keys = [s.key for s in steps]
+    assert keys[:2] == ["sae/saev", "sae/convae"]
+    assert keys[2:5] == ["eval/baselines/K2/random", "eval/baselines/K2/sfm", "eval/baselines/K2/straight"]
+    main_train = [s for s in steps if s.kind == "train" and s.group == "main"]
+    assert [(s.seed, s.config) for s in main_train] == [(seed, c) for seed in range(2) for c in THESIS_CONFIGS]
+    for i, step in enumerate(steps):
+        if step.kind == "train":
+            assert steps[i + 1].kind == "evaluate" and steps[i + 1].key == step.key.replace("train/", "eval/", 1)
+    assert sum(s.kind == "baseline" for s in steps) == 9  # K = 2, 3, 4
+    assert {s.group for s in steps if s.kind == "train"} == {"main", "humans3", "humans4", "ablation"}
+    # 2 autoencoders + 9 baselines + 2 seeds × (8 main + 2 + 2 humans + 1 ablation) × (train + evaluate)
+    assert len(steps) == 2 + 9 + 2 * 13 * 2
+    vector_only = plan(cfg.replace(configs=("vector-ff",), humans=(), ablation_config=""))
+    assert [s.key for s in vector_only if s.kind == "sae"] == []
+
+
+def _fake_handlers(calls, stop_train_once=None):
+    def train(step, step_dir, left):
+        calls.append(step.key)
+        if stop_train_once is not None and step.key == stop_train_once[0] and not stop_train_once[1]:
+            stop_train_once[1] = True
+            (step_dir / "checkpoint.pt").write_text("half")
+            return None  # the budget ran out inside this step
+        return {"value": len(calls)}
+
+    return {"train": train, "evaluate": train, "sae": train, "baseline": train}
+
+
+def test_runner_skips_done_steps_and_resumes_a_stopped_one(tmp_path):
+    """A step stopped by the budget is left unmarked and rerun next time; finished steps are skipped."""
+    steps = [Step("train", f"train/main/c/seed{i}", group="main", config="c", seed=i) for i in range(3)]
+    calls, stop = [], ["train/main/c/seed1", False]
+    first = run_steps(steps, tmp_path, _fake_handlers(calls, stop), lambda s: {"seed": s.seed}, log=lambda m: None)
+    assert calls == ["train/main/c/seed0", "train/main/c/seed1"]
+    assert first.ran == ["train/main/c/seed0"] and first.stopped_at == "train/main/c/seed1" and not first.complete
+    assert read_marker(tmp_path, "train/main/c/seed0")["result"] == {"value": 1}
+    assert read_marker(tmp_path, "train/main/c/seed1") is None
+    second = run_steps(steps, tmp_path, _fake_handlers(calls, stop), lambda s: {"seed": s.seed}, log=lambda m: None)
+    assert calls[2:] == ["train/main/c/seed1", "train/main/c/seed2"]
+    assert second.skipped == ["train/main/c/seed0"] and second.ran == ["train/main/c/seed1", "train/main/c/seed2"]
+    assert second.complete
+    third = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {"seed": s.seed}, log=lambda m: None)
+    assert len(calls) == 4 and third.ran == [] and len(third.skipped) == 3
+    # markers are whole JSON files, written through a temporary file that does not stay behind
+    marker_dir = tmp_path / "train/main/c/seed2"
+    assert json.loads((marker_dir / MARKER).read_text())["fingerprint"] == {"seed": 2}
+    assert [p.name for p in marker_dir.iterdir()] == [MARKER]
+
+
+def test_runner_stops_before_a_step_when_the_budget_is_used(tmp_path):
+    """Past the deadline (or inside a step's reserve) no step starts; the outcome names where it stopped."""
+    steps = [Step("sae", "sae/saev", model="saev"), Step("baseline", "eval/baselines/K2/sfm", policy="sfm")]
+    calls = []
+    outcome = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {}, deadline=time.monotonic() - 1.0,
+                        log=lambda m: None)
+    assert calls == [] and outcome.stopped_at == "sae/saev"
+    reserve = {"sae": 0.0, "baseline": 3600.0}
+    outcome = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {}, deadline=time.monotonic() + 60.0,
+                        reserve_s=lambda s: reserve[s.kind], log=lambda m: None)
+    assert calls == ["sae/saev"] and outcome.stopped_at == "eval/baselines/K2/sfm"
+
+
+def test_runner_refuses_a_marker_made_with_other_settings(tmp_path):
+    """Resuming with different settings stops with a ConfigError instead of mixing results."""
+    steps = [Step("train", "train/main/c/seed0", group="main", config="c", seed=0)]
+    run_steps(steps, tmp_path, _fake_handlers([]), lambda s: {"total_steps": 100}, log=lambda m: None)
+    message = (f"step train/main/c/seed0 in {tmp_path} was done with other settings than this study's; use another "
+               f"--out, or delete {tmp_path / 'train/main/c/seed0'} to redo it")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        run_steps(steps, tmp_path, _fake_handlers([]), lambda s: {"total_steps": 200}, log=lambda m: None)
+
+
+def test_config_checks_and_sizes():
+    """At least 3 seeds except at the tiny size; --tiny needs --quick; unknown configurations are named."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "StudyConfig.seeds = 2 is out of range; allowed: [3, 1000] (2 only at the tiny size)")):
+        quick_size().replace(seeds=2)
+    assert tiny_size().seeds == 2 and quick_size().seeds == 3 and study_size().size == "full"
+    with pytest.raises(ConfigError, match=re.escape("--tiny is a variant of the quick size; pass --quick --tiny")):
+        study_size(tiny=True)
+    with pytest.raises(ConfigError, match=re.escape("StudyConfig.configs: 'vector-gru' is not allowed")):
+        StudyConfig(configs=("vector-gru",))
+
+
+def test_training_configs_follow_presets_with_study_overrides(tmp_path):
+    """Full size keeps the thesis networks; camera runs use the study's encoder; the ablation's lr and minibatch."""
+    full = study_size(device="cpu").replace(out=str(tmp_path))
+    camera = train_config(full, Step("train", "k", group="main", config="camera-saev-lstm", seed=1))
+    assert camera.net.hidden == (2048, 2048, 2048) and camera.net.lstm_size == 64 and camera.net.bias is False
+    assert camera.net.encoder == str(sae_checkpoint(full, "saev")) and camera.env.camera_width == 96
+    assert camera.total_steps == full.camera_lstm_steps and camera.seed == 1
+    assert camera.out == str(tmp_path / "train/main/camera-saev-lstm/seed1")
+    convae = train_config(full, Step("train", "k", group="humans3", config="camera-convae-ff", num_humans=3, seed=0))
+    assert convae.net.encoder.endswith("convae.pt") and convae.env.num_humans == 3
+    ablation = train_config(full, Step("train", "k", group="ablation", config="camera_speed-saev-ff", seed=0))
+    # 1024 envs × 64 steps = 65,536 samples / 256 per minibatch = 256 minibatches
+    assert ablation.ppo.learning_rate == 1e-7 and ablation.ppo.num_minibatches == 256
+    vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
+    assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
+    assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("study_script", REPO / "scripts" / "study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_study_quick_tiny_end_to_end(tmp_path):
+    """scripts/study.py --quick --tiny runs every step on the CPU, writes the tables, figures, video and logs,
+    and a second invocation skips everything."""
+    from gj_warp.episodes import read_episodes
+
+    repo_results = REPO / "RESULTS.md"
+    before = repo_results.stat().st_mtime_ns if repo_results.exists() else None
+    out, results, figures = tmp_path / "study", tmp_path / "RESULTS.md", tmp_path / "figures"
+    args = ["--quick", "--tiny", "--out", str(out), "--results-path", str(results), "--figures-dir", str(figures)]
+    script = _load_script()
+    script.main(args)
+
+    text = results.read_text()
+    for section in ("overview", "main", "humans", "ablation", "trajectories", "sae"):
+        assert f"<!-- BEGIN study-tiny-{section} -->" in text
+    main = text.split("<!-- BEGIN study-tiny-main -->")[1].split("<!-- END study-tiny-main -->")[0]
+    for name in (*THESIS_CONFIGS, "random", "sfm", "straight"):
+        assert main.count(f"| {name} |") == 2, name  # one row in the random-episode and one in the demo table
+    assert "| camera-saev-lstm | 2/2 |" in main and "| 56.5 |" in main and "| 63.7 |" in main
+    assert "Steps done: 63 of 63" in text and "K = 3" in text and "K = 4" in text
+    assert "SAEV tracking error" in text and "(original lr/batch)" in text
+    for name in ("trajectories.png", "learned_vs_sfm.mp4", "saev_feature_points.png", "curves-main.png"):
+        assert (figures / name).stat().st_size > 1000, name
+    for config in THESIS_CONFIGS:
+        assert (figures / "curves" / f"main-{config}.png").is_file()
+    demo = read_episodes(out / "eval/main/camera_speed-saev-lstm/seed1/demo_starts.mcap")
+    assert {e.env_id for e in demo} == set(range(8))
+    assert (out / "eval/baselines/K4/sfm/random_episodes.mcap").is_file()
+    assert (repo_results.stat().st_mtime_ns if repo_results.exists() else None) == before
+
+    mtime = (out / "train/main/vector-ff/seed0/checkpoint.pt").stat().st_mtime_ns
+    script.main(args)  # everything is done: nothing is trained again, the report is rewritten
+    assert (out / "train/main/vector-ff/seed0/checkpoint.pt").stat().st_mtime_ns == mtime
+    lines = (out / "invocations.jsonl").read_text().splitlines()
+    assert [json.loads(line)["ran"] for line in lines] == [63, 0]
