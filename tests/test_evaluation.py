@@ -131,3 +131,25 @@ def test_evaluate_rejects_bad_episode_count():
     env = GroupJoinEnv(EnvConfig(num_envs=2))
     with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int >= 1")):
         evaluate(env, make_policy("random", env), 0)
+
+
+@pytest.mark.parametrize("lstm", [0, 8])
+def test_trained_checkpoint_evaluates_deterministically(tmp_path, lstm):
+    """A checkpoint (feed-forward or LSTM) evaluates as a policy; the same seed gives the same numbers."""
+    from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
+    from gj_warp.ppo.trainer import train
+
+    cfg = TrainConfig(env=EnvConfig(num_envs=4, episode_steps=30),
+                      ppo=PPOConfig(num_steps=8, seq_len=8, num_minibatches=2, update_epochs=1),
+                      net=NetConfig(hidden=(16,), lstm_size=lstm), total_steps=64, out=str(tmp_path / "run"),
+                      progress=False)
+    train(cfg)
+    config = EnvConfig(episode_steps=30)
+    first = evaluate_spec(str(tmp_path / "run"), config, episodes=6, num_envs=4)
+    again = evaluate_spec(str(tmp_path / "run"), config, episodes=6, num_envs=4)
+    same = lambda result: repr({k: v for k, v in result.row().items() if k != "wall_s"})  # repr: NaN equals NaN
+    assert first.episodes == 6 and same(first) == same(again)
+    with pytest.raises(ConfigError, match=re.escape("was trained with num_humans = 2; this env has num_humans = 3")):
+        from gj_warp.ppo.policy import load_policy
+
+        load_policy(tmp_path / "run", GroupJoinEnv(EnvConfig(num_envs=2, num_humans=3)))

@@ -123,6 +123,9 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
+    # data-parallel ranks share the initial weights (torch.manual_seed above) but not their episodes or noise;
+    # the offset keeps rank r of seed s clear of rank 0 of the nearby seeds a study uses
+    rank_seed = (cfg.seed + 100_003 * sync.rank) % 2**31
     transform = make_observation_transform(env, cfg.net)
     action_dim = int(env.single_action_space.shape[0])
     agent = Agent(transform.input_dim, action_dim, cfg.net, speed_dim=transform.speed_dim).to(device)
@@ -133,7 +136,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     storage = RolloutStorage(num_steps, num_envs, transform.input_dim, action_dim, device,
                              cfg.net.lstm_size, ppo.seq_len, keep_raw=ppo.normalize_obs)
     generator = torch.Generator(device=device)
-    generator.manual_seed(cfg.seed)
+    generator.manual_seed(rank_seed)
     named_params = list(agent.named_parameters())
     params = [p for _, p in named_params]
     guard = NanGuard(named_params, ppo.num_minibatches, device, ppo.update_epochs)
@@ -149,7 +152,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         carry = RolloutCarry(**saved["carry"])
         start_iteration, global_step, wall_before = saved["iteration"], saved["global_step"], saved["wall_s"]
     else:
-        obs, _ = env.reset(seed=cfg.seed)
+        obs, _ = env.reset(seed=rank_seed)
         carry = RolloutCarry(raw=transform(obs), episode_start=torch.ones(num_envs, device=device),
                              policy_hidden=agent.policy.initial_state(num_envs, device),
                              value_hidden=agent.value.initial_state(num_envs, device))
