@@ -170,14 +170,43 @@ def evaluate(env, policy, episodes: int, seed: int = 12345, name: str = "") -> E
     )
 
 
+class StraightAtSpeed:
+    """'straight@V': track V m/s straight at C (the sfm's proportional controller): the pace/success trade-off
+    of the reward, one speed at a time."""
+
+    def __init__(self, env, speed: float, gain: float = 10.0):
+        if not 0.0 < speed <= 5.0:
+            raise ConfigError(f"straight@ speed = {speed!r} is out of range; allowed: (0, 5] m/s")
+        self.env, self.speed, self.gain, self.name = env, speed, gain, f"straight@{speed:g}"
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        from gj_warp.policies import track_velocity
+
+        return track_velocity(self.env, self.speed * self.env.state.robot_forward, self.gain)
+
+
+def is_baseline(spec: str) -> bool:
+    """Whether ``spec`` names a baseline rather than a checkpoint."""
+    from gj_warp.policies import BASELINES
+
+    return spec in BASELINES or spec.startswith("straight@")
+
+
 def make_eval_policy(spec: str, env):
-    """A baseline by name ('random', 'sfm', 'straight') or a trained checkpoint (a file or run directory)."""
+    """A baseline by name ('random', 'sfm', 'straight', or 'straight@V' for V m/s straight at C) or a trained
+    checkpoint (a file or run directory)."""
     from gj_warp.policies import BASELINES, make_policy
 
     if spec in BASELINES:
         policy = make_policy(spec, env)
         policy.name = spec
         return policy
+    if spec.startswith("straight@"):
+        try:
+            speed = float(spec.split("@", 1)[1])
+        except ValueError:
+            raise ConfigError(f"policy {spec!r}: expected 'straight@<speed in m/s>', e.g. 'straight@2'") from None
+        return StraightAtSpeed(env, speed)
     from gj_warp.ppo.policy import load_policy
 
     return load_policy(spec, env)
@@ -190,7 +219,7 @@ def evaluate_spec(spec: str, config: EnvConfig, episodes: int, device: str = "cp
     1000 envs), or with ``demo`` each of the 8 demo starts once."""
     from gj_warp.env import GroupJoinEnv
 
-    if spec not in ("random", "sfm", "straight"):
+    if not is_baseline(spec):
         from gj_warp.ppo.checkpoint import load_checkpoint
 
         trained = load_checkpoint(spec)["config"].env

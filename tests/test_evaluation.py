@@ -153,3 +153,18 @@ def test_trained_checkpoint_evaluates_deterministically(tmp_path, lstm):
         from gj_warp.ppo.policy import load_policy
 
         load_policy(tmp_path / "run", GroupJoinEnv(EnvConfig(num_envs=2, num_humans=3)))
+
+
+def test_straight_at_speed_baseline():
+    """'straight@V' drives toward C and settles near V m/s; a bad speed is refused with the allowed range."""
+    from gj_warp.evaluation import make_eval_policy
+
+    env = GroupJoinEnv(EnvConfig(num_envs=4, center_range=0.0, robot_range=9.0, min_start_distance=8.0))
+    policy = make_eval_policy("straight@2", env)
+    obs, _ = env.reset(seed=1)
+    for _ in range(180):  # 3 s: the controller (time constant 40 steps) is up to speed, nobody has arrived
+        obs, *_ = env.step(policy(obs))
+    speed = env.state.robot_vel.norm(dim=1)
+    assert torch.allclose(speed, torch.full_like(speed, 2.0), atol=0.1)
+    with pytest.raises(ConfigError, match=re.escape("straight@ speed = 7.0 is out of range; allowed: (0, 5] m/s")):
+        make_eval_policy("straight@7", env)
