@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import os
 import random
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from gj_warp.atomic import atomic_path
 from gj_warp.errors import CheckpointError
 from gj_warp.ppo.config import TrainConfig, config_from_dict, config_to_dict
 
@@ -82,18 +82,8 @@ def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     missing = [k for k in REQUIRED if k != "format" and k not in payload]
     if missing:
         raise CheckpointError(f"checkpoint payload lacks {', '.join(missing)}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save({"format": FORMAT, **payload}, tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

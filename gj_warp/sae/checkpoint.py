@@ -9,11 +9,11 @@ pickled code runs) and turns every way a file can be wrong into a CheckpointErro
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from gj_warp.atomic import atomic_path
 from gj_warp.errors import CheckpointError, ConfigError
 from gj_warp.sae.models import MODELS
 
@@ -35,19 +35,8 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, metadata: d
         "metadata": dict(metadata or {}),
     }
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes the file private (0600); a checkpoint is meant to be shared
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        torch.save(payload, f)
     return path
 
 

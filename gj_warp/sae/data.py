@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gj_warp.atomic import atomic_path
 from gj_warp.errors import ConfigError
 from gj_warp.sae.tracking import project_torsos
 from gj_warp.sae.transform import images_to_network
@@ -190,17 +190,8 @@ def collect_frames(source, count: int) -> TripletBatch:
 def save_frames(path: str | os.PathLike, frames: TripletBatch) -> Path:
     """Write a triplet set to an .npz (compressed) through a temporary file and a rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
-    os.fchmod(fd, 0o644)  # mkstemp makes the file private (0600)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".tmp.npz") as tmp:
         np.savez_compressed(tmp, images=frames.images.cpu().numpy(), torso_pixels=frames.torso_pixels.cpu().numpy())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
