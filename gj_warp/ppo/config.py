@@ -189,6 +189,11 @@ class TrainConfig:
     """Show a tqdm progress bar."""
     record: bool = False
     """At the end, write the run's summary into section train-<preset> of RESULTS.md."""
+    distributed: bool = False
+    """Data-parallel over the processes of a torchrun job (NCCL, one GPU each; gloo on the CPU): num_envs is
+    per process, total_steps counts the steps of all (see gj_warp.ppo.distributed)."""
+    distributed_timeout_s: float = 300.0
+    """With distributed: a process waiting longer than this for the others in a collective ends the job."""
 
     def __post_init__(self) -> None:
         owner = "TrainConfig"
@@ -199,6 +204,9 @@ class TrainConfig:
         for name in ("stop_after_iterations", "log_episodes", "cpu_threads"):
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
+        _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)
+        if not isinstance(self.distributed, bool):
+            raise ConfigError(f"{owner}.distributed must be a bool, got {self.distributed!r}")
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.startswith("cuda")):
             raise ConfigError(f"TrainConfig.device = {self.device!r} is not allowed; expected 'cpu' or 'cuda[:i]'")
         if self.log_episodes > self.env.num_envs:

@@ -1,15 +1,25 @@
 """Where a data-parallel trainer exchanges data between processes: the single-process implementation.
 
-The trainer calls these hooks at the only three points where ranks must agree: after every backward pass
-(gradients), when the observation normaliser folds in a rollout (its moments), and when an iteration's
-episode statistics are read. In one process they return their input unchanged. A torch.distributed
-version (issue 8) all-reduces the same tensors (mean of gradients, sums of moments and statistics), so
-the trainer itself does not change.
+The trainer calls these hooks at the points where ranks must agree: at the start (device, seeds, the
+initial parameters), after every backward pass (gradients) and before every loss (advantage
+normalisation), when the observation normaliser folds in a rollout (its moments), when an iteration's
+metrics are read and it decides whether to stop, and at checkpoints (every rank's own state). In one
+process they return their input unchanged. gj_warp.ppo.distributed.DistributedSync (issue 8) answers
+them with torch.distributed collectives, so the trainer reads the same either way.
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
+
+from gj_warp.errors import CheckpointError
+
+# Rank r seeds its envs, action noise and minibatch order with seed + r·stride (mod 2**31): far enough apart
+# that rank r of seed s stays clear of rank 0 of the nearby seeds a study uses (the initial weights come
+# from the seed itself, the same on every rank).
+RANK_SEED_STRIDE = 100_003
 
 
 class LocalSync:
@@ -33,3 +43,38 @@ class LocalSync:
     def statistics(self, stats: torch.Tensor) -> torch.Tensor:
         """Sum an iteration's episode statistics (counts and sums) over ranks."""
         return stats
+
+    def torch_device(self, requested: str) -> torch.device:
+        """The device this process trains on (a distributed run takes cuda:LOCAL_RANK)."""
+        return torch.device(requested)
+
+    def rank_seed(self, seed: int) -> int:
+        """The seed of this rank's envs, action noise and minibatch order."""
+        return (seed + RANK_SEED_STRIDE * self.rank) % 2**31
+
+    def broadcast_parameters(self, params: list[torch.Tensor]) -> None:
+        """Make every rank start from rank 0's parameters (in place)."""
+
+    def normalize_advantages(self, advantages: torch.Tensor) -> torch.Tensor:
+        """A minibatch's advantages normalised with the mean and std of the minibatch over all ranks."""
+        return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+    def average(self, values: torch.Tensor) -> torch.Tensor:
+        """The mean over ranks of per-rank metrics (for the log)."""
+        return values
+
+    def any_rank(self, flag: bool) -> bool:
+        """Whether ``flag`` holds on any rank (so that all stop together)."""
+        return flag
+
+    def gather_rank_states(self, rank_state: Callable[[], dict]) -> dict:
+        """Extra checkpoint fields holding every rank's ``rank_state()`` (called on every rank); none here."""
+        return {}
+
+    def own_state(self, saved: dict) -> dict:
+        """The part of a loaded checkpoint that is this rank's own: its "rng", "env" and "carry"."""
+        if saved.get("world_size", 1) != 1:
+            raise CheckpointError(f"the checkpoint was written by a distributed run of {saved['world_size']} "
+                                  f"processes; resume it with torchrun --nproc-per-node=... scripts/train.py ... "
+                                  f"--distributed and as many processes")
+        return saved

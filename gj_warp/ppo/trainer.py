@@ -40,7 +40,7 @@ from gj_warp.results import atomic_write_text
 LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
 # Fields that may differ between a run and its resumption: they steer this process, not the learning.
 RUN_CONTROL_FIELDS = ("resume", "stop_after_iterations", "time_limit_s", "progress", "record", "checkpoint_every",
-                      "cpu_threads", "out")
+                      "cpu_threads", "out", "distributed_timeout_s")
 
 
 @dataclass
@@ -69,12 +69,12 @@ class TrainResult:
     episode_window: dict = field(default_factory=dict)
 
 
-def _schedule(cfg: TrainConfig, iteration: int) -> tuple[float, float, float]:
+def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[float, float, float]:
     """(learning rate, clip ε, entropy β) of an iteration: linear decay over the run when annealing."""
     ppo = cfg.ppo
     if not ppo.anneal:
         return ppo.learning_rate, ppo.clip_coef, ppo.ent_coef
-    frac = 1.0 - (iteration - 1.0) / cfg.num_iterations
+    frac = 1.0 - (iteration - 1.0) / num_iterations
     return (frac * ppo.learning_rate, ppo.clip_coef_final + frac * (ppo.clip_coef - ppo.clip_coef_final),
             ppo.ent_coef_final + frac * (ppo.ent_coef - ppo.ent_coef_final))
 
@@ -105,9 +105,12 @@ def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
 
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainResult:
     """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device."""
+    if cfg.distributed and sync is None:
+        raise ConfigError("TrainConfig.distributed = True trains under torchrun through "
+                          "gj_warp.ppo.distributed.train_distributed (as scripts/train.py --distributed does)")
     sync = sync or LocalSync()
     run_dir = Path(cfg.resume or cfg.run_dir)
-    device = torch.device(cfg.device)
+    device = sync.torch_device(cfg.device)
     ppo = cfg.ppo
     if env is None:
         from gj_warp.env import GroupJoinEnv
@@ -116,6 +119,9 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     if env.num_envs != cfg.env.num_envs:
         raise ConfigError(f"the env has {env.num_envs} envs but EnvConfig.num_envs = {cfg.env.num_envs}")
     num_envs, num_steps = env.num_envs, ppo.num_steps
+    # with W data-parallel ranks an iteration is one PPO iteration on W·N envs; total_steps counts them all
+    batch_size = cfg.batch_size * sync.world_size
+    num_iterations = cfg.total_steps // batch_size
 
     # ---- setup: networks, optimiser, normaliser, storage, one generator for action noise and minibatches
     if device.type == "cpu" and cfg.cpu_threads:
@@ -125,7 +131,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     torch.manual_seed(cfg.seed)
     # data-parallel ranks share the initial weights (torch.manual_seed above) but not their episodes or noise;
     # the offset keeps rank r of seed s clear of rank 0 of the nearby seeds a study uses
-    rank_seed = (cfg.seed + 100_003 * sync.rank) % 2**31
+    rank_seed = sync.rank_seed(cfg.seed)
     transform = make_observation_transform(env, cfg.net)
     action_dim = int(env.single_action_space.shape[0])
     agent = Agent(transform.input_dim, action_dim, cfg.net, speed_dim=transform.speed_dim).to(device)
@@ -147,9 +153,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         agent.load_state_dict(saved["agent"])
         optimizer.load_state_dict(saved["optimizer"])
         normalizer.load_state_dict(saved["normalizer"])
-        restore_rng(saved["rng"], generator)
-        load_env_state(env, saved["env"])
-        carry = RolloutCarry(**saved["carry"])
+        own = sync.own_state(saved)  # this rank's generators, envs and carry
+        restore_rng(own["rng"], generator)
+        load_env_state(env, own["env"])
+        carry = RolloutCarry(**own["carry"])
         start_iteration, global_step, wall_before = saved["iteration"], saved["global_step"], saved["wall_s"]
     else:
         obs, _ = env.reset(seed=rank_seed)
@@ -157,6 +164,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                              policy_hidden=agent.policy.initial_state(num_envs, device),
                              value_hidden=agent.value.initial_state(num_envs, device))
         start_iteration, global_step, wall_before = 0, 0, 0.0
+    sync.broadcast_parameters(params)
     if sync.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2) + "\n")
@@ -170,25 +178,28 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     if cfg.progress and sync.is_main:
         from tqdm import tqdm
 
-        progress = tqdm(total=cfg.num_iterations * cfg.batch_size, initial=global_step, unit="step",
+        progress = tqdm(total=num_iterations * batch_size, initial=global_step, unit="step",
                         unit_scale=True, dynamic_ncols=True, desc=cfg.preset)
 
-    def save(iteration: int, wall_s: float) -> None:
-        carry_state = {k: getattr(carry, k) for k in RolloutCarry.__dataclass_fields__}
+    def rank_state() -> dict:
+        """What is this rank's own: its random generators, its envs and its rollout carry."""
+        return {"rng": rng_state(generator), "env": env_state_dict(env),
+                "carry": {k: getattr(carry, k) for k in RolloutCarry.__dataclass_fields__}}
+
+    def save(iteration: int, wall_s: float, rank_states: dict) -> None:
         save_checkpoint(run_dir / CHECKPOINT_NAME, {
             "config": config_payload(cfg), "iteration": iteration, "global_step": global_step, "wall_s": wall_s,
             "agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "normalizer": normalizer.state_dict(),
-            "rng": rng_state(generator), "env": env_state_dict(env), "carry": carry_state,
-            "transform": transform.description,
+            **rank_state(), "transform": transform.description, **rank_states,
         })
 
     process_start = time.monotonic()
-    iteration, finished, row = start_iteration, start_iteration >= cfg.num_iterations, {}
+    iteration, finished, row = start_iteration, start_iteration >= num_iterations, {}
     try:
-        while iteration < cfg.num_iterations:
+        while iteration < num_iterations:
             iteration += 1
             iteration_start, iteration_cpu = time.perf_counter(), time.process_time()
-            learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration)
+            learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration, num_iterations)
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate
 
@@ -254,7 +265,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                     carry.value_hidden = _reset_where(value_hidden, done)
                     carry.episode_start = done
                 next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
-            global_step += cfg.batch_size
+            global_step += batch_size
 
             if device.type == "cuda":
                 torch.cuda.synchronize(device)  # once per iteration, to split the time into rollout and update
@@ -290,9 +301,11 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                         mean = agent.policy.step(mb["inputs"], None)[0]
                         new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
                     new_logprob = agent.log_prob(mean, mb["actions"])
-                    loss, metrics = ppo_loss(new_logprob, mb["logprobs"], mb["advantages"], new_value, mb["values"],
+                    # normalised with the statistics of the minibatch over all ranks
+                    advantages = sync.normalize_advantages(mb["advantages"]) if ppo.norm_adv else mb["advantages"]
+                    loss, metrics = ppo_loss(new_logprob, mb["logprobs"], advantages, new_value, mb["values"],
                                              mb["returns"], agent.entropy(), clip_coef, ent_coef, ppo.vf_coef,
-                                             ppo.clip_vloss, ppo.norm_adv)
+                                             ppo.clip_vloss, norm_adv=False)
                     optimizer.zero_grad(set_to_none=False)
                     loss.backward()
                     sync.gradients(params)
@@ -314,8 +327,9 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             observations = storage.raw_inputs if storage.raw_inputs is not None else storage.inputs
             episode_stats = sync.statistics(episode_stats)
             log_window = log_endings.min().reshape(1) if cfg.log_episodes else torch.zeros(1, device=device)
+            loss_means = sync.average(metric_sums / (ppo.update_epochs * ppo.num_minibatches))  # over ranks too
             host = _read_host({
-                "episodes": episode_stats, "losses": metric_sums / (ppo.update_epochs * ppo.num_minibatches),
+                "episodes": episode_stats, "losses": loss_means,
                 "explained_variance": explained_variance, "log_std_mean": agent.log_std.detach().mean(),
                 "log_window": log_window, "guard": guard.flags(observations, storage.rewards),
             })
@@ -330,7 +344,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             (explained,), (log_std_mean,) = host["explained_variance"], host["log_std_mean"]
             per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
             row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
-                   "sps": round(cfg.batch_size / (time.perf_counter() - iteration_start), 1),
+                   "sps": round(batch_size / (time.perf_counter() - iteration_start), 1),
                    "rollout_s": round(rollout_s, 4), "update_s": round(time.perf_counter() - iteration_start - rollout_s, 4),
                    "cpu_s": round(time.process_time() - iteration_cpu, 4),
                    "episodes": int(episodes), "success_rate": per_episode(success_sum),
@@ -339,17 +353,20 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                    **dict(zip(LOSS_METRICS, losses)), "explained_variance": explained, "log_std_mean": log_std_mean,
                    "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
             window.append((episodes, success_sum, return_sum))
-            finished = iteration >= cfg.num_iterations
+            finished = iteration >= num_iterations
             stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
                 cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
+            stop = sync.any_rank(bool(stop))  # ranks stop together (each reads the time limit on its own clock)
+            checkpoint_now = iteration % cfg.checkpoint_every == 0 or stop
+            rank_states = sync.gather_rank_states(rank_state) if checkpoint_now else {}
             if sync.is_main:
                 log.append(row)
-                if iteration % cfg.checkpoint_every == 0 or stop:
-                    save(iteration, wall_s)
+                if checkpoint_now:
+                    save(iteration, wall_s, rank_states)
                     plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
                 if progress is not None:
                     recent = _window_summary(window)
-                    progress.update(cfg.batch_size)
+                    progress.update(batch_size)
                     progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
                                          ret=f"{recent['return_mean']:.3f}", refresh=False)
             if stop:
