@@ -5,6 +5,11 @@
     python scripts/train.py quick --total-steps 200000 --num-envs 64 --ppo.learning-rate 3e-4
     python scripts/train.py quick --resume runs/quick-seed0    # continue exactly where it stopped
     python scripts/train.py quick --record                     # also evaluate and write RESULTS.md
+    torchrun --nproc-per-node=4 scripts/train.py vector-ff --distributed --num-envs 1024   # 4 GPUs of one host
+
+Data-parallel training (gj_warp.ppo.distributed) runs one process per GPU under torchrun; on several
+hosts, start on each: torchrun --nnodes=H --node-rank=h --nproc-per-node=G --rdzv-backend c10d
+--rdzv-endpoint HOST:PORT scripts/train.py PRESET --distributed ...
 
 Presets: vector-ff, vector-lstm, camera-saev-ff, camera-saev-lstm, camera-convae-ff, camera-convae-lstm,
 camera_speed-saev-ff, camera_speed-saev-lstm, quick. Writes <out>/checkpoint.pt, metrics.jsonl,
@@ -17,15 +22,21 @@ import shlex
 import sys
 
 import tyro
+from torch.distributed.elastic.multiprocessing.errors import record
 
+from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
 from gj_warp.ppo.trainer import train
 
 
+@record  # under torchrun, a failing worker's error appears in torchrun's summary
 def main() -> None:
     configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
     cfg = tyro.extras.overridable_config_cli(configs, use_underscores=False)
-    result = train(cfg)
+    check_launch(cfg)
+    result = train_distributed(cfg) if cfg.distributed else train(cfg)
+    if not is_main_process():
+        return
     window = result.episode_window
     state = "finished" if result.finished else "stopped (resume with --resume)"
     print(f"{cfg.preset}: {state} after {result.iteration} iterations, {result.global_step:,} env steps in "
