@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import tyro
 
 from gj_warp.config import EnvConfig
+from gj_warp.errors import GjWarpError
 from gj_warp.evaluation import evaluate_suite, results_table
 from gj_warp.results import git_commit, update_section
 
@@ -67,4 +68,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

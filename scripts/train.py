@@ -24,6 +24,7 @@ import sys
 import tyro
 from torch.distributed.elastic.multiprocessing.errors import record
 
+from gj_warp.errors import GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
 from gj_warp.ppo.trainer import train
@@ -50,4 +51,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")
