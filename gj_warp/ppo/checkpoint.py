@@ -40,16 +40,17 @@ def rng_state(generator: torch.Generator) -> dict:
 
 
 def restore_rng(state: dict, generator: torch.Generator) -> None:
-    """Put every random generator back to a saved rng_state()."""
-    torch.set_rng_state(state["torch"])
+    """Put every random generator back to a saved rng_state() (states are CPU byte tensors, whatever
+    map_location the checkpoint was loaded with)."""
+    torch.set_rng_state(state["torch"].cpu())
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
     if state["generator_device"] != str(generator.device):
         raise CheckpointError(f"the checkpoint's generator lived on {state['generator_device']}, this run is on "
                               f"{generator.device}; resume on the device the run was made on")
-    generator.set_state(state["generator"])
+    generator.set_state(state["generator"].cpu())
     if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
 
 
 def env_state_dict(env) -> dict:
