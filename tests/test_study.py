@@ -5,7 +5,9 @@ import importlib.util
 import json
 import math
 import re
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -13,7 +15,7 @@ import pytest
 from gj_warp.errors import ConfigError
 from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
 from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, summarise
-from gj_warp.study.plan import Step, plan
+from gj_warp.study.plan import Step, plan, prerequisites
 from gj_warp.study.runner import MARKER, read_marker, run_steps
 from gj_warp.study.training import sae_checkpoint, train_config
 
@@ -70,32 +72,37 @@ def test_plan_is_seed_major_with_baselines_per_group_size():
     assert [s.key for s in vector_only if s.kind == "sae"] == []
 
 
-def _fake_handlers(calls, stop_train_once=None):
-    def train(step, step_dir, left):
+def _fake_runner(calls, stop_once=None):
+    """A step runner that records its calls; ``stop_once`` = [key, False] stops that step once (budget used)."""
+    def run_step(step, step_dir, deadline):
         calls.append(step.key)
-        if stop_train_once is not None and step.key == stop_train_once[0] and not stop_train_once[1]:
-            stop_train_once[1] = True
+        if stop_once is not None and step.key == stop_once[0] and not stop_once[1]:
+            stop_once[1] = True
             (step_dir / "checkpoint.pt").write_text("half")
             return None  # the budget ran out inside this step
         return {"value": len(calls)}
 
-    return {"train": train, "evaluate": train, "sae": train, "baseline": train}
+    return run_step
+
+
+def quiet(message):
+    pass
 
 
 def test_runner_skips_done_steps_and_resumes_a_stopped_one(tmp_path):
     """A step stopped by the budget is left unmarked and rerun next time; finished steps are skipped."""
     steps = [Step("train", f"train/main/c/seed{i}", group="main", config="c", seed=i) for i in range(3)]
     calls, stop = [], ["train/main/c/seed1", False]
-    first = run_steps(steps, tmp_path, _fake_handlers(calls, stop), lambda s: {"seed": s.seed}, log=lambda m: None)
+    first = run_steps(steps, tmp_path, _fake_runner(calls, stop), lambda s: {"seed": s.seed}, log=quiet)
     assert calls == ["train/main/c/seed0", "train/main/c/seed1"]
     assert first.ran == ["train/main/c/seed0"] and first.stopped_at == "train/main/c/seed1" and not first.complete
     assert read_marker(tmp_path, "train/main/c/seed0")["result"] == {"value": 1}
     assert read_marker(tmp_path, "train/main/c/seed1") is None
-    second = run_steps(steps, tmp_path, _fake_handlers(calls, stop), lambda s: {"seed": s.seed}, log=lambda m: None)
+    second = run_steps(steps, tmp_path, _fake_runner(calls, stop), lambda s: {"seed": s.seed}, log=quiet)
     assert calls[2:] == ["train/main/c/seed1", "train/main/c/seed2"]
     assert second.skipped == ["train/main/c/seed0"] and second.ran == ["train/main/c/seed1", "train/main/c/seed2"]
     assert second.complete
-    third = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {"seed": s.seed}, log=lambda m: None)
+    third = run_steps(steps, tmp_path, _fake_runner(calls), lambda s: {"seed": s.seed}, log=quiet)
     assert len(calls) == 4 and third.ran == [] and len(third.skipped) == 3
     # markers are whole JSON files, written through a temporary file that does not stay behind
     marker_dir = tmp_path / "train/main/c/seed2"
@@ -107,23 +114,53 @@ def test_runner_stops_before_a_step_when_the_budget_is_used(tmp_path):
     """Past the deadline (or inside a step's reserve) no step starts; the outcome names where it stopped."""
     steps = [Step("sae", "sae/saev", model="saev"), Step("baseline", "eval/baselines/K2/sfm", policy="sfm")]
     calls = []
-    outcome = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {}, deadline=time.monotonic() - 1.0,
-                        log=lambda m: None)
+    outcome = run_steps(steps, tmp_path, _fake_runner(calls), lambda s: {}, deadline=time.monotonic() - 1.0, log=quiet)
     assert calls == [] and outcome.stopped_at == "sae/saev"
     reserve = {"sae": 0.0, "baseline": 3600.0}
-    outcome = run_steps(steps, tmp_path, _fake_handlers(calls), lambda s: {}, deadline=time.monotonic() + 60.0,
-                        reserve_s=lambda s: reserve[s.kind], log=lambda m: None)
+    outcome = run_steps(steps, tmp_path, _fake_runner(calls), lambda s: {}, deadline=time.monotonic() + 60.0,
+                        reserve_s=lambda s: reserve[s.kind], log=quiet)
     assert calls == ["sae/saev"] and outcome.stopped_at == "eval/baselines/K2/sfm"
+
+
+def test_runner_in_parallel_waits_for_prerequisites(tmp_path):
+    """With 2 workers an evaluation starts only after its run, a camera run only after its autoencoder; a failing
+    step is raised after the others have ended, and what finished keeps its marker."""
+    cfg = tiny_size().replace(configs=("vector-ff", "camera-saev-ff"), humans=(), ablation_config="")
+    steps = [s for s in plan(cfg) if s.kind != "baseline"]
+    log, lock, active, most = [], threading.Lock(), [0], [0]
+
+    def run_step(step, step_dir, deadline):
+        with lock:
+            missing = [k for k in prerequisites(step) if read_marker(tmp_path, k) is None]
+            active[0] += 1
+            most[0] = max(most[0], active[0])
+        time.sleep(0.02)
+        with lock:
+            active[0] -= 1
+            log.append((step.key, missing))
+        if step.key == "eval/main/camera-saev-ff/seed1":
+            raise RuntimeError("boom")
+        return {}
+
+    with ThreadPoolExecutor(2) as pool, pytest.raises(RuntimeError, match="boom"):
+        run_steps(steps, tmp_path, run_step, lambda s: {}, log=quiet, executor=pool, workers=2,
+                  prerequisites=prerequisites)
+    assert all(not missing for _, missing in log) and most[0] == 2
+    assert read_marker(tmp_path, "eval/main/camera-saev-ff/seed0") is not None
+    assert read_marker(tmp_path, "eval/main/camera-saev-ff/seed1") is None
 
 
 def test_runner_refuses_a_marker_made_with_other_settings(tmp_path):
     """Resuming with different settings stops with a ConfigError instead of mixing results."""
     steps = [Step("train", "train/main/c/seed0", group="main", config="c", seed=0)]
-    run_steps(steps, tmp_path, _fake_handlers([]), lambda s: {"total_steps": 100}, log=lambda m: None)
+    run_steps(steps, tmp_path, _fake_runner([]), lambda s: {"total_steps": 100}, log=quiet)
     message = (f"step train/main/c/seed0 in {tmp_path} was done with other settings than this study's; use another "
                f"--out, or delete {tmp_path / 'train/main/c/seed0'} to redo it")
     with pytest.raises(ConfigError, match=re.escape(message)):
-        run_steps(steps, tmp_path, _fake_handlers([]), lambda s: {"total_steps": 200}, log=lambda m: None)
+        run_steps(steps, tmp_path, _fake_runner([]), lambda s: {"total_steps": 200}, log=quiet)
+    # a setting the marker does not know (a field added to the code since) is not a difference
+    again = run_steps(steps, tmp_path, _fake_runner([]), lambda s: {"total_steps": 100, "new_field": 1}, log=quiet)
+    assert again.skipped == ["train/main/c/seed0"]
 
 
 def test_config_checks_and_sizes():
@@ -151,6 +188,8 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     ablation = train_config(full, Step("train", "k", group="ablation", config="camera_speed-saev-ff", seed=0))
     # 1024 envs × 64 steps = 65,536 samples / 256 per minibatch = 256 minibatches
     assert ablation.ppo.learning_rate == 1e-7 and ablation.ppo.num_minibatches == 256
+    lstm = train_config(full, Step("train", "k", group="main", config="vector-lstm", seed=0))
+    assert lstm.ppo.num_minibatches == full.lstm_num_minibatches == 4 and lstm.ppo.seq_len == 64
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
     assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"

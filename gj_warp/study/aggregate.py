@@ -129,7 +129,8 @@ def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_gro
     baseline_summaries = [summarise(p, rows, 1, random_return, reference_returns, baseline=True)
                           for p, rows in baselines.items()]
     return {"configs": configs, "baselines": baseline_summaries, "reference": reference,
-            "reference_group": source.name}
+            "reference_group": source.name, "reference_return": mean_std(reference_returns).mean,
+            "random_return": math.nan if random_return is None else random_return}
 
 
 def study_groups(cfg: StudyConfig) -> dict[str, Group]:

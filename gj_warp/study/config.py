@@ -41,6 +41,9 @@ class StudyConfig:
     new step starts, and the next invocation resumes where this one stopped."""
     report_only: bool = False
     """Run nothing: regenerate the figures and the RESULTS.md sections from what <out> holds."""
+    workers: int = 1
+    """Steps run at once, each in its own process sharing the device (1 = one after another, in this process).
+    Most steps leave a GPU idle between small kernel launches, so 3 make better use of one GPU; on a CPU, 1."""
 
     configs: tuple[str, ...] = THESIS_CONFIGS
     """Configurations of the main study (K = 2 humans)."""
@@ -52,15 +55,20 @@ class StudyConfig:
     """Rollout length T per iteration (0 = the preset's: 64); LSTM runs need a multiple of lstm_seq_len."""
     num_minibatches: int = 0
     """Minibatches per epoch (0 = the preset's: 32)."""
+    lstm_num_minibatches: int = 4
+    """Minibatches per epoch of recurrent runs (0 = as feed-forward runs). Each minibatch replays its sequences
+    step by step through the LSTM (64 cell steps, forward and backward, per minibatch), which bounds
+    recurrent training on a GPU (vector-lstm: 8.4k env-steps/s with the preset's 32, BENCHMARKS.md train-cuda);
+    fewer, larger minibatches cut that replay count."""
     lstm_seq_len: int = 0
     """Sequence length of recurrent training (0 = the preset's: 64)."""
-    vector_steps: int = 2_000_000
+    vector_steps: int = 1_500_000
     """Env steps of a feed-forward vector run (the thesis: 3M)."""
     vector_lstm_steps: int = 1_000_000
     """Env steps of a vector+LSTM run."""
-    camera_steps: int = 500_000
+    camera_steps: int = 400_000
     """Env steps of a feed-forward camera or camera_speed run."""
-    camera_lstm_steps: int = 400_000
+    camera_lstm_steps: int = 262_144
     """Env steps of a camera or camera_speed run with an LSTM."""
     vector_hidden: tuple[int, ...] = ()
     """Hidden widths of vector networks (() = the preset's 3×512)."""
@@ -84,7 +92,7 @@ class StudyConfig:
     reward_preset: Literal["v0.2a", "v0.1a", "v0.2b"] = "v0.2a"
     """Reward weights of SPEC §5."""
 
-    sae_steps: int = 2000
+    sae_steps: int = 1500
     """Most optimiser steps of each autoencoder (SAEV, ConvAE); held-out patience may stop it earlier."""
     sae_batch_size: int = 64
     """Triplets per autoencoder step."""
@@ -96,7 +104,7 @@ class StudyConfig:
     """Autoencoder steps between held-out evaluations."""
     sae_patience: int = 10
     """Held-out evaluations without improvement before an autoencoder stops."""
-    sae_max_minutes: float = 1.5
+    sae_max_minutes: float = 1.0
     """Wall-clock limit of each autoencoder's training (a step starts only with this much budget left)."""
 
     eval_episodes: int = 1000
@@ -127,8 +135,8 @@ class StudyConfig:
     ablation_minibatch_size: int = 256
     """The original's camera batch size (samples per minibatch, ML-Agents' batch_size)."""
 
-    video_every: int = 2
-    """Steps between two frames of the side-by-side MP4 (2 = 30 frames per simulated second)."""
+    video_every: int = 3
+    """Steps between two frames of the side-by-side MP4 (3 = 20 frames per simulated second, real time)."""
 
     def __post_init__(self) -> None:
         _choice("size", self.size, ("full", "quick", "tiny"))
@@ -147,7 +155,8 @@ class StudyConfig:
         least = 2 if self.size == "tiny" else 3
         _number("seeds", self.seeds, least, 1000, integer=True,
                 note=" (2 only at the tiny size)" if self.size != "tiny" else "")
-        for name in ("num_envs", "num_steps", "num_minibatches", "lstm_seq_len", "lstm_size"):
+        _number("workers", self.workers, 1, 64, integer=True)
+        for name in ("num_envs", "num_steps", "num_minibatches", "lstm_num_minibatches", "lstm_seq_len", "lstm_size"):
             _number(name, getattr(self, name), 0, 1 << 24, integer=True)
         for name in ("vector_steps", "vector_lstm_steps", "camera_steps", "camera_lstm_steps", "sae_steps",
                      "sae_batch_size", "sae_num_envs", "sae_heldout_triplets", "sae_eval_every", "sae_patience",
@@ -186,7 +195,8 @@ class StudyConfig:
 
 def _choice(name: str, value, choices) -> None:
     if value not in choices:
-        raise ConfigError(f"StudyConfig.{name}: {value!r} is not allowed; choose one of {', '.join(map(repr, choices))}")
+        allowed = ", ".join(map(repr, choices))
+        raise ConfigError(f"StudyConfig.{name}: {value!r} is not allowed; choose one of {allowed}")
 
 
 def _number(name: str, value, low, high, integer: bool = False, note: str = "") -> None:
@@ -199,16 +209,20 @@ def _number(name: str, value, low, high, integer: bool = False, note: str = "") 
 
 
 def full_size(device: str = "cuda") -> StudyConfig:
-    """The study on one GPU, meant to total under ~12 minutes of an H100 (estimated, not yet measured).
+    """The study on one GPU, meant to total under ~12 minutes of an H100: an estimate, not yet measured.
 
-    Estimate (H100, from FLOP counts and launch overheads, to be replaced by the lead's measurement):
-    vector runs are launch-bound at ~200k env-steps/s (2M steps: ~12 s with start-up), vector+LSTM
-    ~40k/s (its sequence replay steps the LSTM cell 64 times per minibatch; 1M: ~28 s), camera runs
-    ~50k/s at 96×96 (the SAEV encoder is ~1 GFLOP per frame; 0.5M: ~12 s), camera+LSTM ~25k/s
-    (0.4M: ~18 s), the ablation's 256-sample minibatches ~30k/s (0.5M: ~18 s); 27 camera-mode and 12
-    vector runs ≈ 9 min; two autoencoders ≤ 1.5 min each; 48 evaluations of 1000 episodes ≈ 1.5 min.
+    Estimate, from the H200 rows of BENCHMARKS.md (train-cuda, sae-cuda, camera-cuda; an H100 is likely
+    10-30 % slower): vector-ff trains at 87k env-steps/s (1.5M steps: ~22 s with start-up, 9 runs);
+    vector-lstm at 8.4k/s with the preset's 32 minibatches, so recurrent runs use 4 (~5× fewer sequential
+    LSTM replays; guessed ~40k/s: 1M steps ~30 s, 3 runs); camera runs at 20k/s with the 'final_obs'
+    bootstrap, ~30k/s without its second encoding (0.4M: ~21 s, 15 runs; camera+LSTM 0.26M: ~21 s, 9 runs;
+    the ablation's 256-sample minibatches ~30 s, 3 runs); two autoencoders ~55 s each (9k images/s of
+    training); 48 evaluations of 1000 episodes + 8 demo starts, ~12 s for camera policies (the SAEV encoder
+    at ~50k frames/s), ~5 s otherwise. One after another ≈ 23 min; the GPU-bound part (rendering and
+    encoding ~15M frames) ≈ 6 min, the rest is launch-bound, hence 3 workers sharing the GPU ≈ 10-12 min.
+    Check it on the first invocation (the overview section lists the measured time per step kind).
     """
-    return StudyConfig(size="full", device=device)
+    return StudyConfig(size="full", device=device, workers=3)
 
 
 def quick_size() -> StudyConfig:
@@ -219,7 +233,8 @@ def quick_size() -> StudyConfig:
     measurement of what the configurations can learn.
     """
     return StudyConfig(
-        size="quick", device="cpu", num_envs=32, num_steps=32, num_minibatches=2, lstm_seq_len=16,
+        size="quick", device="cpu", num_envs=32, num_steps=32, num_minibatches=2, lstm_num_minibatches=0,
+        lstm_seq_len=16,
         vector_steps=98_304, vector_lstm_steps=49_152, camera_steps=6_144, camera_lstm_steps=4_096,
         vector_hidden=(64, 64), camera_hidden=(128, 128), speed_hidden=(32, 32), lstm_size=32,
         vector_learning_rate=1e-3, camera_learning_rate=3e-4, image_size=32,
@@ -232,7 +247,8 @@ def quick_size() -> StudyConfig:
 def tiny_size() -> StudyConfig:
     """The end-to-end test size (with --quick): seconds to a couple of minutes on a CPU, 2 seeds."""
     return StudyConfig(
-        size="tiny", device="cpu", seeds=2, num_envs=4, num_steps=16, num_minibatches=2, lstm_seq_len=8,
+        size="tiny", device="cpu", seeds=2, num_envs=4, num_steps=16, num_minibatches=2, lstm_num_minibatches=0,
+        lstm_seq_len=8,
         vector_steps=128, vector_lstm_steps=64, camera_steps=64, camera_lstm_steps=64,
         vector_hidden=(16,), camera_hidden=(16,), speed_hidden=(8,), lstm_size=8,
         vector_learning_rate=1e-3, camera_learning_rate=1e-3, image_size=24, episode_steps=40,

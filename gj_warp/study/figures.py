@@ -39,21 +39,26 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def seed_curves(metric_rows: list[list[dict]]) -> dict[str, np.ndarray]:
-    """Per-iteration arrays over seeds: steps (I,), and return / success (S, I) with NaN where a seed had no
-    finished episode in that iteration or had not got that far."""
-    length = max((len(rows) for rows in metric_rows), default=0)
-    steps = np.full(length, np.nan)
-    values = {"return_mean": np.full((len(metric_rows), length), np.nan),
-              "success_rate": np.full((len(metric_rows), length), np.nan)}
+def seed_curves(metric_rows: list[list[dict]], bins: int = 40) -> dict[str, np.ndarray]:
+    """Training curves of several seeds on one grid: ``bins`` equal spans of env steps (the x value is each
+    span's end); per seed and span, the return and success rate of the training episodes that ended in it
+    (the iterations' means weighted by their episode counts: a short rollout ends few episodes, so single
+    iterations are noisy). NaN where a seed ended no episode in a span or did not get that far.
+    Returns steps (B,), return_mean and success_rate (S, B)."""
+    last = max((row["global_step"] for rows in metric_rows for row in rows), default=0)
+    edges = np.linspace(0.0, float(last), bins + 1)
+    sums = np.zeros((3, len(metric_rows), bins))  # episodes, return × episodes, success × episodes
     for s, rows in enumerate(metric_rows):
-        for i, row in enumerate(rows):
-            steps[i] = row["global_step"]
-            if row.get("episodes"):
-                for key in values:
-                    if row.get(key) is not None:
-                        values[key][s, i] = row[key]
-    return {"steps": steps, **values}
+        for row in rows:
+            episodes = row.get("episodes") or 0
+            if not episodes or row.get("return_mean") is None:
+                continue
+            b = min(int(np.searchsorted(edges, row["global_step"], side="left")) - 1, bins - 1)
+            b = max(b, 0)
+            sums[:, s, b] += (episodes, episodes * row["return_mean"], episodes * (row.get("success_rate") or 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {"steps": edges[1:], "return_mean": sums[1] / np.where(sums[0] > 0, sums[0], np.nan),
+                "success_rate": sums[2] / np.where(sums[0] > 0, sums[0], np.nan)}
 
 
 def _band(ax, steps: np.ndarray, matrix: np.ndarray, colour, label: str, scale: float = 1.0) -> None:
@@ -62,7 +67,9 @@ def _band(ax, steps: np.ndarray, matrix: np.ndarray, colour, label: str, scale: 
         mean = np.nanmean(matrix, axis=0) * scale
         std = np.where(count > 1, np.nanstd(matrix, axis=0, ddof=1), 0.0) * scale
     ok = np.isfinite(mean) & np.isfinite(steps)
-    ax.plot(steps[ok], mean[ok], color=colour, label=label)
+    if not ok.any():
+        label += " (no training episode ended)"
+    ax.plot(steps[ok], mean[ok], ".-", color=colour, label=label, markersize=3)
     ax.fill_between(steps[ok], (mean - std)[ok], (mean + std)[ok], color=colour, alpha=0.2, linewidth=0)
 
 
@@ -104,9 +111,9 @@ def plot_group_curves(curves_by_config: dict[str, list[list[dict]]], path: Path,
     for i, (name, rows) in enumerate(curves_by_config.items()):
         curves = seed_curves(rows)
         steps = curves["steps"]
-        if not np.isfinite(steps).any():
+        if not len(steps) or steps[-1] <= 0:
             continue
-        _band(ax, steps / np.nanmax(steps), curves["return_mean"], f"C{i % 10}", name)
+        _band(ax, steps / steps[-1], curves["return_mean"], f"C{i % 10}", name)
     ax.set(xlabel="fraction of the run's env steps", ylabel="training episode return")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)

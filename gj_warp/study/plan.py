@@ -87,6 +87,16 @@ def sae_key(model: str) -> str:
     return f"sae/{model}"
 
 
+def prerequisites(step: Step) -> tuple[str, ...]:
+    """Keys of the steps that must be done before ``step`` starts: a run before its evaluation, an autoencoder
+    before the runs that use its features."""
+    if step.kind == "evaluate":
+        return (run_key(step.group, step.config, step.seed),)
+    if step.kind == "train" and encoder_of(step.config):
+        return (sae_key(encoder_of(step.config)),)
+    return ()
+
+
 def plan(cfg: StudyConfig) -> list[Step]:
     """Every step of the study, in order (see the module docstring)."""
     study_groups = groups(cfg)

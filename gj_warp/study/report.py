@@ -9,7 +9,6 @@ autoencoders, the SAEV feature points and their tracking error).
 from __future__ import annotations
 
 import datetime
-import json
 import math
 import os
 from collections.abc import Callable
@@ -20,7 +19,7 @@ from gj_warp.study import figures
 from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Group, baseline_key, eval_key, plan, run_key, sae_key
-from gj_warp.study.runner import read_marker
+from gj_warp.study.runner import read_invocations, read_marker
 
 SIZE_LABELS = {
     "full": "full size, one GPU",
@@ -47,7 +46,8 @@ def summary_table(summaries: list[ConfigSummary], original: bool = False) -> str
     """One row per configuration (mean ± std over seeds) and per baseline (one evaluation)."""
     rows = []
     for summary in summaries:
-        row = {"policy": summary.name, "seeds": "baseline" if summary.baseline else f"{summary.seeds}/{summary.planned}"}
+        seeds = "baseline" if summary.baseline else f"{summary.seeds}/{summary.planned}"
+        row = {"policy": summary.name, "seeds": seeds}
         for key, title in METRICS:
             value = summary.metrics[key]
             text = value.format()
@@ -73,9 +73,13 @@ def group_markdown(cfg: StudyConfig, group: Group, reference_group: Group | None
     for episode_set in ("random", "demo"):
         tables = group_tables(cfg, group, episode_set, reference_group)
         reference = tables["reference"] or "none (no vector configuration)"
-        parts += [f"**{group.name}, K = {group.num_humans}: {_episode_note(cfg, episode_set)}.** Mean ± sample std over "
-                  f"training seeds; relative performance against random and the mean return of `{reference}` "
-                  f"({tables['reference_group']}) on the same episodes.", "",
+        caveat = ""
+        if not tables["reference_return"] > tables["random_return"]:  # also when either is missing (NaN)
+            caveat = (f" **Relative performance means nothing here:** the reference's mean return "
+                      f"({tables['reference_return']:.3g}) is not above random's ({tables['random_return']:.3g}).")
+        parts += [f"**{group.name}, K = {group.num_humans}: {_episode_note(cfg, episode_set)}.** Mean ± sample std "
+                  f"over training seeds; relative performance against random and the mean return of `{reference}` "
+                  f"({tables['reference_group']}) on the same episodes.{caveat}", "",
                   summary_table(tables["configs"] + tables["baselines"], original=original), ""]
     return parts
 
@@ -121,18 +125,14 @@ def _time_spent(cfg: StudyConfig) -> tuple[dict[str, float], int, int]:
     return spent, done, len(steps)
 
 
-def _invocations(cfg: StudyConfig) -> list[dict]:
-    path = Path(cfg.out) / "invocations.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
-
-
 def targets_markdown(cfg: StudyConfig, spent_s: float) -> list[str]:
     """The issue's targets, checked against what the main study measured on random episodes."""
     groups = study_groups(cfg)
     tables = group_tables(cfg, groups["main"], "random")
     by_name = {s.name: s for s in tables["configs"] + tables["baselines"]}
     lines = []
-    speed = [by_name[c] for c in ("camera_speed-saev-ff", "camera_speed-saev-lstm") if c in by_name and by_name[c].seeds]
+    speed = [by_name[c] for c in ("camera_speed-saev-ff", "camera_speed-saev-lstm")
+             if c in by_name and by_name[c].seeds]
     if speed:
         best = max(speed, key=lambda s: s.metrics["relative_performance"].mean
                    if math.isfinite(s.metrics["relative_performance"].mean) else -math.inf)
@@ -157,17 +157,21 @@ def targets_markdown(cfg: StudyConfig, spent_s: float) -> list[str]:
 
 
 def overview_markdown(cfg: StudyConfig) -> str:
-    from gj_warp.ppo.report import device_name
-
     spent, done, planned = _time_spent(cfg)
     total = sum(spent.values())
-    invocations = _invocations(cfg)
-    command_file = Path(cfg.out) / "command.txt"
-    command = command_file.read_text().strip() if command_file.is_file() else "(unknown)"
+    invocations = read_invocations(cfg.out)
+    invocation_rows = [{"finished": i["finished"], "device": i.get("device", "?"), "commit": i.get("commit", "?"),
+                        "workers": i.get("workers", 1), "minutes": round(i["seconds"] / 60.0, 2),
+                        "steps run": i["ran"], "command": f"`{i.get('command', '(not recorded)')}`"}
+                       for i in invocations]
     budget_rows = [
         {"budget": "seeds per configuration", "value": cfg.seeds},
         {"budget": "env steps: vector-ff / vector-lstm / camera ff / camera lstm",
-         "value": f"{cfg.vector_steps:,} / {cfg.vector_lstm_steps:,} / {cfg.camera_steps:,} / {cfg.camera_lstm_steps:,}"},
+         "value": " / ".join(f"{n:,}" for n in (cfg.vector_steps, cfg.vector_lstm_steps, cfg.camera_steps,
+                                                 cfg.camera_lstm_steps))},
+        {"budget": "minibatches per epoch: feed-forward / LSTM (0 = preset)",
+         "value": f"{cfg.num_minibatches} / {cfg.lstm_num_minibatches or cfg.num_minibatches}"},
+        {"budget": "steps run at once (worker processes)", "value": cfg.workers},
         {"budget": "training envs × rollout steps (0 = preset)", "value": f"{cfg.num_envs} × {cfg.num_steps}"},
         {"budget": "networks (vector / camera / speeds / LSTM; () = preset)",
          "value": f"{cfg.vector_hidden} / {cfg.camera_hidden} / {cfg.speed_hidden} / {cfg.lstm_size}"},
@@ -184,11 +188,12 @@ def overview_markdown(cfg: StudyConfig) -> str:
     lines = [
         f"## Study, {SIZE_LABELS[cfg.size]}",
         "",
-        f"Device: {device_name(cfg.device)}; commit {git_commit()}, {datetime.date.today().isoformat()}.  ",
-        f"Command: `{command}`  ",
         f"Steps done: {done} of {planned}" + ("" if done == planned else " (the study is incomplete: rerun the "
                                               "command to resume)") + f"; {len(invocations)} invocation(s), "
-        f"{sum(i['seconds'] for i in invocations) / 60:.1f} min of wall time in all.",
+        f"{sum(i['seconds'] for i in invocations) / 60:.1f} min of wall time in all (report generated "
+        f"{datetime.date.today().isoformat()} at commit {git_commit()}).",
+        "",
+        markdown_table(invocation_rows) if invocation_rows else "(no invocation recorded)",
         "",
         markdown_table(budget_rows),
         "",
@@ -212,7 +217,8 @@ def best_learned(cfg: StudyConfig) -> tuple[str, int] | None:
         return None
     best = max(trained, key=lambda s: s.metrics["mean_return"].mean)
     seeds = [s for s in range(cfg.seeds) if read_marker(cfg.out, eval_key("main", best.name, s)) is not None]
-    seed = max(seeds, key=lambda s: read_marker(cfg.out, eval_key("main", best.name, s))["result"]["random"]["mean_return"])
+    seed = max(seeds, key=lambda s: read_marker(cfg.out, eval_key("main", best.name, s))["result"]["random"][
+        "mean_return"])
     return best.name, seed
 
 
@@ -226,7 +232,8 @@ def trajectories_markdown(cfg: StudyConfig) -> str:
     if best is not None:
         logs = {"learned": Path(cfg.out) / eval_key("main", *best) / DEMO_LOG, **logs}
     if best is None or not all(p.is_file() for p in logs.values()):
-        return "### Trajectory comparison\n\nNot yet: it needs an evaluated learned policy and the sfm and straight demo logs."
+        return ("### Trajectory comparison\n\nNot yet: it needs an evaluated learned policy and the sfm and straight "
+                "demo logs.")
     runs = {name: figures.first_episodes(read_episodes(path)) for name, path in logs.items()}
     label = f"learned: {best[0]} seed {best[1]}"
     picture = figures.plot_trajectories(runs, figures_dir(cfg) / "trajectories.png",
@@ -244,12 +251,14 @@ def trajectories_markdown(cfg: StudyConfig) -> str:
     return "\n".join([
         "### Trajectory comparison (the thesis' demo starts)",
         "",
-        f"Best learned policy of the main study (highest mean return on random episodes): **{best[0]}, seed {best[1]}**, "
-        "against sfm and straight from the same 8 starts; drawn from the evaluation's MCAP logs.",
+        "Best learned policy of the main study (highest mean return on random episodes): "
+        f"**{best[0]}, seed {best[1]}**, against sfm and straight from the same 8 starts; drawn from the "
+        "evaluation's MCAP logs.",
         "",
         f"![trajectories]({_link(cfg, picture)})",
         "",
-        f"Side by side, the learned policy (left) and sfm (right) from each start in turn: [{video.name}]({_link(cfg, video)})",
+        "Side by side, the learned policy (left) and sfm (right) from each start in turn: "
+        f"[{video.name}]({_link(cfg, video)})",
         "",
         markdown_table(rows),
     ])
@@ -268,8 +277,8 @@ def sae_markdown(cfg: StudyConfig) -> str:
                      "minutes": round(result["train_minutes"], 2), "held-out MSE": heldout.get("mse", math.nan),
                      "mean-frame MSE": result["heldout_mean_frame_mse"],
                      "held-out presence ρ": heldout.get("presence_mean", "")})
-        figure = figures.copy_figure(result["figures"]["reconstructions"],
-                                     figures_dir(cfg) / f"{model}_{'feature_points' if model == 'saev' else 'reconstructions'}.png")
+        name = "saev_feature_points.png" if model == "saev" else f"{model}_reconstructions.png"
+        figure = figures.copy_figure(result["figures"]["reconstructions"], figures_dir(cfg) / name)
         lines_fig = f"{label} inputs and reconstructions" + (" with the 16 feature points" if model == "saev" else "")
         tracking += [f"{lines_fig}: ![{model}]({_link(cfg, figure)})", ""]
         if model == "saev":
@@ -293,9 +302,9 @@ def ablation_markdown(cfg: StudyConfig) -> str:
     config = cfg.ablation_config
     lines = [f"### Ablation: the original's camera learning rate and batch on {config}", "",
              f"The same configuration trained with lr {cfg.ablation_learning_rate:g} and minibatches of "
-             f"{cfg.ablation_minibatch_size} samples (the original's camera settings, SPEC §8) against the main study's "
-             "run of it (our defaults); both evaluated on the same episodes, relative performance against the main "
-             "study's references.", ""]
+             f"{cfg.ablation_minibatch_size} samples (the original's camera settings, SPEC §8) against the main "
+             "study's run of it (our defaults); both evaluated on the same episodes, relative performance against the "
+             "main study's references.", ""]
     for episode_set in ("random", "demo"):
         ours = [s for s in group_tables(cfg, main, episode_set)["configs"] if s.name == config]
         theirs = group_tables(cfg, ablation, episode_set, reference_group=main)["configs"]
@@ -306,16 +315,16 @@ def ablation_markdown(cfg: StudyConfig) -> str:
     return "\n".join(lines + curves_markdown(cfg, ablation))
 
 
-def write_report(cfg: StudyConfig, outcome=None, log: Callable[[str], None] = print) -> None:
+def write_report(cfg: StudyConfig, log: Callable[[str], None] = print) -> None:
     """Draw the figures and rewrite the study-<size>-* sections of cfg.results_path."""
-    _record_invocation(cfg, outcome)
     groups = study_groups(cfg)
     prefix = f"study-{cfg.size}"
     path = cfg.results_path
     update_section(path, f"{prefix}-overview", overview_markdown(cfg), title="Results")
     main = groups["main"]
     original_note = ("The original's early numbers (SPEC §9, probably with the v0.1a reward): random −1.18 (0 %), "
-                     "Vector+LSTM 0.88 (100 %), CameraOnly+SAEV+LSTM −0.014 (56.5 %), CameraOnly+ConvAE+LSTM 0.133 (63.7 %).")
+                     "Vector+LSTM 0.88 (100 %), CameraOnly+SAEV+LSTM −0.014 (56.5 %), CameraOnly+ConvAE+LSTM 0.133 "
+                     "(63.7 %).")
     update_section(path, f"{prefix}-main", "\n".join(
         ["### Main study: the thesis' configurations (K = 2)", "", *group_markdown(cfg, main, original=True),
          original_note, "", *curves_markdown(cfg, main)]))
@@ -330,16 +339,3 @@ def write_report(cfg: StudyConfig, outcome=None, log: Callable[[str], None] = pr
     update_section(path, f"{prefix}-trajectories", trajectories_markdown(cfg))
     update_section(path, f"{prefix}-sae", sae_markdown(cfg))
     log(f"[study] wrote sections {prefix}-* of {path}; figures in {figures_dir(cfg)}")
-
-
-def _record_invocation(cfg: StudyConfig, outcome) -> None:
-    from gj_warp.results import atomic_write_text
-
-    if outcome is None or getattr(outcome, "seconds", None) is None:
-        return
-    path = Path(cfg.out) / "invocations.jsonl"
-    lines = path.read_text().splitlines() if path.is_file() else []
-    lines.append(json.dumps({"finished": datetime.datetime.now().isoformat(timespec="seconds"),
-                             "seconds": round(outcome.seconds, 1), "ran": len(outcome.ran),
-                             "stopped_at": outcome.stopped_at}))
-    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -2,8 +2,9 @@
 
 Each step writes ``<out>/<key>/done.json`` (atomically) when it has finished: what it measured, how long
 it took, and the settings it ran with (its *fingerprint*). A later invocation skips a step whose marker
-exists; if the marker's fingerprint differs from what the step would run now, the study stops with a
-ConfigError instead of mixing results made with different settings.
+exists; if a setting of the marker's fingerprint differs from what the step would run now, the study stops
+with a ConfigError instead of mixing results made with different settings (settings only one side knows,
+fields added to the code since, are not compared).
 
 Time budget (``max_minutes``): training runs get the time that is left and stop with a checkpoint (the
 next invocation resumes them exactly); autoencoders and evaluations start only while their reserve is
@@ -12,22 +13,25 @@ left; ``report_reserve_s`` is kept for the figures and the report at the end.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
+import functools
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from gj_warp.errors import ConfigError
 from gj_warp.results import atomic_write_text
 from gj_warp.study.config import StudyConfig
-from gj_warp.study.plan import Step, plan
+from gj_warp.study.plan import Step, plan, prerequisites
 
 MARKER = "done.json"
-StepHandler = Callable[[Step, Path, float], "dict | None"]
-"""(step, its folder, seconds left or inf) → what it measured, or None when the budget stopped it."""
+StepRunner = Callable[[Step, Path, float], "dict | None"]
+"""(step, its folder, the deadline) → what it measured, or None when the budget stopped it."""
 
 
 @dataclass
@@ -83,43 +87,115 @@ def _normalised(value):
     return json.loads(json.dumps(value, default=_json_default))
 
 
-def run_steps(steps: list[Step], out: str | Path, handlers: Mapping[str, StepHandler],
-              fingerprint: Callable[[Step], dict], deadline: float = math.inf,
-              reserve_s: Callable[[Step], float] = lambda step: 0.0,
-              log: Callable[[str], None] = print) -> RunOutcome:
-    """Run every step not yet done, in order, until ``deadline`` (a time.monotonic() value)."""
+def _agree(saved, wanted) -> bool:
+    """Whether the settings both fingerprints name are equal. A setting only one of them names is a field
+    added to (or removed from) the code since the marker was written, at its default: it changed nothing."""
+    if isinstance(saved, dict) and isinstance(wanted, dict):
+        return all(_agree(saved[k], wanted[k]) for k in saved.keys() & wanted.keys())
+    return saved == wanted
+
+
+def _check_done(out: str | Path, step: Step, wanted: dict) -> bool:
+    """Whether ``step`` is done; ConfigError when its marker was made with other settings."""
+    marker = read_marker(out, step.key)
+    if marker is None:
+        return False
+    if not _agree(marker.get("fingerprint"), wanted):
+        raise ConfigError(
+            f"step {step.key} in {out} was done with other settings than this study's; use another --out, "
+            f"or delete {marker_path(out, step.key).parent} to redo it")
+    return True
+
+
+def _inline(run_step: StepRunner, *args) -> Future:
+    """Run now, in this process, and hand the outcome back as a finished Future (workers = 1)."""
+    future: Future = Future()
+    try:
+        future.set_result(run_step(*args))
+    except BaseException as err:  # noqa: BLE001  (re-raised by the scheduler, in order)
+        future.set_exception(err)
+    return future
+
+
+def run_steps(steps: list[Step], out: str | Path, run_step: StepRunner, fingerprint: Callable[[Step], dict],
+              deadline: float = math.inf, reserve_s: Callable[[Step], float] = lambda step: 0.0,
+              log: Callable[[str], None] = print, executor: Executor | None = None, workers: int = 1,
+              prerequisites: Callable[[Step], tuple[str, ...]] = lambda step: ()) -> RunOutcome:
+    """Run every step not yet done until ``deadline`` (a time.monotonic() value, the same in every process).
+
+    Steps start in plan order once their prerequisites are done: one at a time in this process, or up to
+    ``workers`` at once on ``executor`` (a process pool on a GPU). A step the budget stopped stays unmarked,
+    and so do the steps that need it; the first failure stops new starts and is raised once the running
+    steps have ended (their results are kept)."""
     outcome = RunOutcome()
-    for index, step in enumerate(steps):
+    pending = []
+    for step in steps:
         wanted = _normalised(fingerprint(step))
-        marker = read_marker(out, step.key)
-        if marker is not None:
-            if marker.get("fingerprint") != wanted:
-                raise ConfigError(
-                    f"step {step.key} in {out} was done with other settings than this study's; use another --out, "
-                    f"or delete {marker_path(out, step.key).parent} to redo it")
+        if _check_done(out, step, wanted):
             outcome.skipped.append(step.key)
-            continue
-        left = deadline - time.monotonic()
-        if left <= reserve_s(step):
-            outcome.stopped_at = step.key
-            log(f"[study] time budget used: stopping before {step.key} ({len(steps) - index} steps left); "
-                "run the same command again to resume")
-            return outcome
-        log(f"[study] {index + 1}/{len(steps)} {step.key} ...")
-        started = time.monotonic()
-        step_dir = Path(out) / step.key
-        step_dir.mkdir(parents=True, exist_ok=True)
-        result = handlers[step.kind](step, step_dir, left)
-        wall_s = time.monotonic() - started
-        if result is None:
-            outcome.stopped_at = step.key
-            log(f"[study] time budget used during {step.key} after {wall_s:.1f} s (checkpointed); "
-                "run the same command again to resume")
-            return outcome
-        write_marker(out, step, wanted, result, wall_s)
-        outcome.ran.append(step.key)
-        log(f"[study] {step.key} done in {wall_s:.1f} s")
+        else:
+            pending.append((step, wanted))
+    done = set(outcome.skipped)
+    running: dict[Future, tuple[Step, dict, float]] = {}
+    failure: BaseException | None = None
+    out_of_budget = False
+    while True:
+        while not out_of_budget and failure is None and len(running) < (workers if executor else 1):
+            ready = next((p for p in pending if all(k in done for k in prerequisites(p[0]))), None)
+            if ready is None:
+                break
+            step, wanted = ready
+            if deadline - time.monotonic() <= reserve_s(step):
+                out_of_budget = True
+                log(f"[study] time budget used: no new step after {len(done)} of {len(steps)}; "
+                    "run the same command again to resume")
+                break
+            pending.remove(ready)
+            step_dir = Path(out) / step.key
+            step_dir.mkdir(parents=True, exist_ok=True)
+            log(f"[study] {steps.index(step) + 1}/{len(steps)} {step.key} ...")
+            started = time.monotonic()
+            args = (step, step_dir, deadline)
+            future = executor.submit(run_step, *args) if executor else _inline(run_step, *args)
+            running[future] = (step, wanted, started)
+            if executor is None:
+                break  # inline: handle this step's end before choosing the next
+        if not running:
+            break
+        finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+        for future in sorted(finished, key=lambda f: steps.index(running[f][0])):
+            step, wanted, started = running.pop(future)
+            wall_s = time.monotonic() - started
+            if future.exception() is not None:
+                failure = failure or future.exception()
+                log(f"[study] {step.key} failed after {wall_s:.1f} s: {future.exception()!r}")
+                continue
+            result = future.result()
+            if result is None:
+                out_of_budget = True
+                log(f"[study] time budget used during {step.key} after {wall_s:.1f} s (checkpointed); "
+                    "run the same command again to resume")
+                continue
+            write_marker(out, step, wanted, result, wall_s)
+            done.add(step.key)
+            outcome.ran.append(step.key)
+            log(f"[study] {step.key} done in {wall_s:.1f} s")
+    if failure is not None:
+        raise failure
+    outcome.stopped_at = next((s.key for s in steps if s.key not in done), "")
     return outcome
+
+
+def run_study_step(cfg: StudyConfig, step: Step, step_dir: Path, deadline: float) -> dict | None:
+    """Run one step of the study (in this process or a worker process); None when the budget stopped it."""
+    from gj_warp.study.evaluation import run_evaluation_step
+    from gj_warp.study.training import run_sae_step, run_training_step
+
+    if step.kind == "sae":
+        return run_sae_step(cfg, step)
+    if step.kind == "train":
+        return run_training_step(cfg, step, deadline - time.monotonic())
+    return run_evaluation_step(cfg, step, step_dir)
 
 
 def step_fingerprint(cfg: StudyConfig, step: Step) -> dict:
@@ -139,19 +215,6 @@ def step_fingerprint(cfg: StudyConfig, step: Step) -> dict:
     return {"train": fields, **(evaluation if step.kind == "evaluate" else {})}
 
 
-def study_handlers(cfg: StudyConfig) -> dict[str, StepHandler]:
-    """The function that runs each kind of step."""
-    from gj_warp.study.evaluation import run_evaluation_step
-    from gj_warp.study.training import run_sae_step, run_training_step
-
-    return {
-        "sae": lambda step, step_dir, left: run_sae_step(cfg, step),
-        "train": lambda step, step_dir, left: run_training_step(cfg, step, left),
-        "evaluate": lambda step, step_dir, left: run_evaluation_step(cfg, step, step_dir),
-        "baseline": lambda step, step_dir, left: run_evaluation_step(cfg, step, step_dir),
-    }
-
-
 def step_reserve(cfg: StudyConfig, step: Step) -> float:
     """Seconds a step needs left to start (beyond the report's reserve)."""
     if step.kind == "sae":
@@ -161,6 +224,39 @@ def step_reserve(cfg: StudyConfig, step: Step) -> float:
     return 0.0
 
 
+def _executor(cfg: StudyConfig):
+    """A pool of ``cfg.workers`` processes (spawned: CUDA cannot be forked), or nothing for one worker."""
+    if cfg.workers <= 1:
+        return contextlib.nullcontext(None)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+INVOCATIONS = "invocations.jsonl"
+
+
+def record_invocation(cfg: StudyConfig, outcome: RunOutcome, command: str) -> None:
+    """Append what this invocation did to <out>/invocations.jsonl (the report's record of how the study ran)."""
+    from gj_warp.ppo.report import device_name
+    from gj_warp.results import git_commit
+
+    path = Path(cfg.out) / INVOCATIONS
+    lines = path.read_text().splitlines() if path.is_file() else []
+    lines.append(json.dumps({
+        "finished": datetime.datetime.now().isoformat(timespec="seconds"), "seconds": round(outcome.seconds, 1),
+        "ran": len(outcome.ran), "stopped_at": outcome.stopped_at, "command": command or "(not recorded)",
+        "device": device_name(cfg.device), "commit": git_commit(), "workers": cfg.workers}))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_invocations(out: str | Path) -> list[dict]:
+    """The invocations recorded in <out>/invocations.jsonl, oldest first."""
+    path = Path(out) / INVOCATIONS
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
 def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = print) -> RunOutcome:
     """Run (or resume) the study, then write its figures and RESULTS.md sections."""
     from gj_warp.study.report import write_report
@@ -168,15 +264,16 @@ def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = 
     started = time.monotonic()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    if command:
-        atomic_write_text(out / "command.txt", command + "\n")
     outcome = RunOutcome()
     if not cfg.report_only:
         deadline = started + 60.0 * cfg.max_minutes - cfg.report_reserve_s if cfg.max_minutes else math.inf
-        outcome = run_steps(plan(cfg), out, study_handlers(cfg), lambda step: step_fingerprint(cfg, step),
-                            deadline, lambda step: step_reserve(cfg, step), log)
+        with _executor(cfg) as executor:
+            outcome = run_steps(plan(cfg), out, functools.partial(run_study_step, cfg),
+                                lambda step: step_fingerprint(cfg, step), deadline,
+                                lambda step: step_reserve(cfg, step), log, executor, cfg.workers, prerequisites)
         outcome.seconds = time.monotonic() - started
-    write_report(cfg, outcome, log=log)
+        record_invocation(cfg, outcome, command)
+    write_report(cfg, log=log)
     if cfg.report_only:
         log(f"[study] report regenerated from {out} in {time.monotonic() - started:.0f} s")
         return outcome

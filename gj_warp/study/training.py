@@ -56,6 +56,8 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
     learning_rate = (cfg.camera_learning_rate if camera else cfg.vector_learning_rate) or base.ppo.learning_rate
     num_steps = cfg.num_steps or base.ppo.num_steps
     num_minibatches = cfg.num_minibatches or base.ppo.num_minibatches
+    if net.recurrent and cfg.lstm_num_minibatches:
+        num_minibatches = cfg.lstm_num_minibatches
     if step.group == "ablation":
         learning_rate = cfg.ablation_learning_rate
         samples = env.num_envs * num_steps
@@ -72,7 +74,7 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
         truncation_bootstrap=cfg.camera_truncation_bootstrap if camera else "final_obs")
     return dataclasses.replace(
         base, env=env, ppo=ppo, net=net, total_steps=cfg.steps_of(step.config), seed=step.seed, device=cfg.device,
-        out=str(Path(cfg.out) / run_key(step.group, step.config, step.seed)), progress=False, checkpoint_every=max(1, base.checkpoint_every))
+        out=str(Path(cfg.out) / run_key(step.group, step.config, step.seed)), progress=False)
 
 
 def learning_fields(train_cfg: TrainConfig) -> dict:
