@@ -1,14 +1,19 @@
 """A run's metrics: one JSON line per iteration (cut back to the checkpoint on resume), optional TensorBoard
-scalars, and the learning-curve PNG drawn from the JSONL."""
+scalars, the learning-curve PNG drawn from the JSONL, the one host read per iteration, and the MCAP
+recorder of training episodes."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+from collections import deque
 from pathlib import Path
 
+import torch
+
 from gj_warp.errors import ConfigError
+from gj_warp.ppo.config import config_to_dict
 from gj_warp.results import atomic_write_text
 
 METRICS_NAME = "metrics.jsonl"
@@ -89,3 +94,33 @@ def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = 
     fig.savefig(tmp, dpi=90)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:
+    """Copy several device tensors to the host in one transfer (one sync), split back by name."""
+    flat = [t.reshape(-1).float() for t in parts.values()]
+    values = torch.cat(flat).tolist()
+    out, start = {}, 0
+    for name, t in zip(parts, flat):
+        out[name] = values[start:start + t.numel()]
+        start += t.numel()
+    return out
+
+
+def open_episode_recorder(cfg, env, run_dir: Path, start_iteration: int):
+    """An MCAP recorder of envs 0..log_episodes−1 (a resumed run starts a new file beside the first one)."""
+    from gj_warp.episodes import EpisodeRecorder
+
+    name = "episodes.mcap" if start_iteration == 0 else f"episodes-from-iteration-{start_iteration}.mcap"
+    metadata = {"preset": cfg.preset, "seed": cfg.seed, "log_every": cfg.log_every, "source": "scripts/train.py",
+                "train_config": config_to_dict(cfg)}
+    return EpisodeRecorder(run_dir / name, env, env_ids=list(range(cfg.log_episodes)), metadata=metadata)
+
+
+def window_summary(window: deque) -> dict:
+    """Success rate and mean return over the episodes finished in the last few iterations."""
+    episodes = sum(w[0] for w in window)
+    if not episodes:
+        return {"episodes": 0, "success_rate": math.nan, "return_mean": math.nan}
+    return {"episodes": int(episodes), "success_rate": sum(w[1] for w in window) / episodes,
+            "return_mean": sum(w[2] for w in window) / episodes}

@@ -10,7 +10,6 @@ and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_co
 from __future__ import annotations
 
 import json
-import math
 import random
 import time
 from collections import deque
@@ -32,7 +31,9 @@ from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
-from gj_warp.ppo.run_log import CURVE_NAME, MetricsLog, plot_learning_curve
+from gj_warp.ppo.run_log import (
+    CURVE_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
+)
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.results import atomic_write_text
@@ -169,7 +170,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2) + "\n")
         log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
-    recorder = _open_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
+    recorder = open_episode_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
     log_ids = torch.arange(cfg.log_episodes, device=device)
     log_endings = torch.zeros(cfg.log_episodes, device=device)  # episode endings seen by the logging window
     logging_now = False
@@ -328,7 +329,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             episode_stats = sync.statistics(episode_stats)
             log_window = log_endings.min().reshape(1) if cfg.log_episodes else torch.zeros(1, device=device)
             loss_means = sync.average(metric_sums / (ppo.update_epochs * ppo.num_minibatches))  # over ranks too
-            host = _read_host({
+            host = read_host({
                 "episodes": episode_stats, "losses": loss_means,
                 "explained_variance": explained_variance, "log_std_mean": agent.log_std.detach().mean(),
                 "log_window": log_window, "guard": guard.flags(observations, storage.rewards),
@@ -365,7 +366,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                     save(iteration, wall_s, rank_states)
                     plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
                 if progress is not None:
-                    recent = _window_summary(window)
+                    recent = window_summary(window)
                     progress.update(batch_size)
                     progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
                                          ret=f"{recent['return_mean']:.3f}", refresh=False)
@@ -382,34 +383,4 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     if recorder is not None:
         row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start
-    return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, _window_summary(window))
-
-
-def _read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:
-    """Copy several device tensors to the host in one transfer (one sync), split back by name."""
-    flat = [t.reshape(-1).float() for t in parts.values()]
-    values = torch.cat(flat).tolist()
-    out, start = {}, 0
-    for name, t in zip(parts, flat):
-        out[name] = values[start:start + t.numel()]
-        start += t.numel()
-    return out
-
-
-def _open_recorder(cfg: TrainConfig, env, run_dir: Path, start_iteration: int):
-    """An MCAP recorder of envs 0..log_episodes−1 (a resumed run starts a new file beside the first one)."""
-    from gj_warp.episodes import EpisodeRecorder
-
-    name = "episodes.mcap" if start_iteration == 0 else f"episodes-from-iteration-{start_iteration}.mcap"
-    metadata = {"preset": cfg.preset, "seed": cfg.seed, "log_every": cfg.log_every, "source": "scripts/train.py",
-                "train_config": config_to_dict(cfg)}
-    return EpisodeRecorder(run_dir / name, env, env_ids=list(range(cfg.log_episodes)), metadata=metadata)
-
-
-def _window_summary(window: deque) -> dict:
-    """Success rate and mean return over the episodes finished in the last few iterations."""
-    episodes = sum(w[0] for w in window)
-    if not episodes:
-        return {"episodes": 0, "success_rate": math.nan, "return_mean": math.nan}
-    return {"episodes": int(episodes), "success_rate": sum(w[1] for w in window) / episodes,
-            "return_mean": sum(w[2] for w in window) / episodes}
+    return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, window_summary(window))
