@@ -55,7 +55,7 @@ class StudyConfig:
     """Rollout length T per iteration (0 = the preset's: 64); LSTM runs need a multiple of lstm_seq_len."""
     num_minibatches: int = 0
     """Minibatches per epoch (0 = the preset's: 32)."""
-    lstm_num_minibatches: int = 4
+    lstm_num_minibatches: int = 0
     """Minibatches per epoch of recurrent runs (0 = as feed-forward runs). Each minibatch replays its sequences
     step by step through the LSTM (64 cell steps, forward and backward, per minibatch), which bounds
     recurrent training on a GPU (vector-lstm: 8.4k env-steps/s with the preset's 32, BENCHMARKS.md train-cuda);
@@ -211,18 +211,24 @@ def _number(name: str, value, low, high, integer: bool = False, note: str = "") 
 def full_size(device: str = "cuda") -> StudyConfig:
     """The study on one GPU, meant to total under ~12 minutes of an H100: an estimate, not yet measured.
 
-    Estimate, from the H200 rows of BENCHMARKS.md (train-cuda, sae-cuda, camera-cuda; an H100 is likely
-    10-30 % slower): vector-ff trains at 87k env-steps/s (1.5M steps: ~22 s with start-up, 9 runs);
-    vector-lstm at 8.4k/s with the preset's 32 minibatches, so recurrent runs use 4 (~5× fewer sequential
-    LSTM replays; guessed ~40k/s: 1M steps ~30 s, 3 runs); camera runs at 20k/s with the 'final_obs'
-    bootstrap, ~30k/s without its second encoding (0.4M: ~21 s, 15 runs; camera+LSTM 0.26M: ~21 s, 9 runs;
-    the ablation's 256-sample minibatches ~30 s, 3 runs); two autoencoders ~55 s each (9k images/s of
-    training); 48 evaluations of 1000 episodes + 8 demo starts, ~12 s for camera policies (the SAEV encoder
-    at ~50k frames/s), ~5 s otherwise. One after another ≈ 23 min; the GPU-bound part (rendering and
-    encoding ~15M frames) ≈ 6 min, the rest is launch-bound, hence 3 workers sharing the GPU ≈ 10-12 min.
-    Check it on the first invocation (the overview section lists the measured time per step kind).
+    Batch shape: 256 envs × 64 steps per iteration in minibatches of 2048 samples (the original's vector
+    batch), instead of the presets' 1024 envs: the same samples per update, but 4× more PPO iterations in
+    a short budget (6 iterations of 65k samples would barely move a policy). Recurrent runs use 2 larger
+    minibatches (8192 samples), because each minibatch replays its sequences through the LSTM one step at a
+    time (~80 ms of launches): with the preset's shape vector-lstm trains at 8.4k env-steps/s.
+
+    Estimate from the H200 rows of BENCHMARKS.md (train-cuda, sae-cuda, camera-cuda; an H100 is likely
+    10-30 % slower), guessed for this shape: vector-ff ~90k env-steps/s (1.5M: ~22 s with start-up, 9 runs),
+    vector-lstm ~28k/s (1M: ~40 s, 3 runs), camera ~30k/s at 96×96 with the 'current_value' bootstrap (the
+    SAEV encoder does ~50k frames/s at any batch from 256 up; 0.4M: ~20 s, 15 runs), camera+LSTM ~16k/s
+    (0.26M: ~24 s, 9 runs), the ablation's 256-sample minibatches ~16k/s (0.4M: ~33 s, 3 runs); two
+    autoencoders ~55 s each (9k images/s of training); 48 evaluations of 1000 episodes + 8 demo starts,
+    ~12 s for camera policies, ~5 s otherwise. One after another ≈ 24 min; the GPU-bound part (rendering and
+    encoding ~15M frames) ≈ 6 min and the rest is launch-bound, hence 3 workers sharing the GPU: ≈ 10-12 min.
+    The overview section reports the measured time per step kind after the first invocation.
     """
-    return StudyConfig(size="full", device=device, workers=3)
+    return StudyConfig(size="full", device=device, workers=3, num_envs=256, num_minibatches=8,
+                       lstm_num_minibatches=2)
 
 
 def quick_size() -> StudyConfig:
