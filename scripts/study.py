@@ -17,6 +17,7 @@ import sys
 
 import tyro
 
+from gj_warp.errors import GjWarpError
 from gj_warp.study import StudyConfig, run_study, study_size
 
 SIZE_FLAGS = ("--quick", "--tiny")
@@ -30,4 +31,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

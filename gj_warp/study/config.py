@@ -11,7 +11,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from gj_warp.errors import ConfigError
 
@@ -26,8 +28,8 @@ Size = Literal["full", "quick", "tiny"]
 class StudyConfig:
     """One study: what to train and evaluate, with which budgets, and where the results go."""
 
-    size: Size = "full"
-    """Name of the size (labels the RESULTS.md sections: study-<size>-...); set by --quick / --tiny."""
+    size: Annotated[Size, tyro.conf.Suppress] = "full"
+    """Name of the size (labels the RESULTS.md sections: study-<size>-...); set by --quick / --tiny only."""
     out: str = "runs/study"
     """Folder of every step's outputs and its done.json marker (the study resumes from it)."""
     device: str = "cpu"
