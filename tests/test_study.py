@@ -208,7 +208,6 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     from gj_warp.episodes import read_episodes
 
     repo_results = REPO / "RESULTS.md"
-    before = repo_results.stat().st_mtime_ns if repo_results.exists() else None
     out, results, figures = tmp_path / "study", tmp_path / "RESULTS.md", tmp_path / "figures"
     args = ["--quick", "--tiny", "--out", str(out), "--results-path", str(results), "--figures-dir", str(figures)]
     script = _load_script()
@@ -230,7 +229,8 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     demo = read_episodes(out / "eval/main/camera_speed-saev-lstm/seed1/demo_starts.mcap")
     assert {e.env_id for e in demo} == set(range(8))
     assert (out / "eval/baselines/K4/sfm/random_episodes.mcap").is_file()
-    assert (repo_results.stat().st_mtime_ns if repo_results.exists() else None) == before
+    # the report went to --results-path only (others may write the repository's RESULTS.md meanwhile)
+    assert not repo_results.exists() or "study-tiny" not in repo_results.read_text()
 
     mtime = (out / "train/main/vector-ff/seed0/checkpoint.pt").stat().st_mtime_ns
     script.main(args)  # everything is done: nothing is trained again, the report is rewritten
