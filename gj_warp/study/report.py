@@ -52,7 +52,7 @@ def summary_table(summaries: list[ConfigSummary], original: bool = False) -> str
             value = summary.metrics[key]
             text = value.format()
             if not summary.baseline and 0 < value.n < summary.seeds:
-                text += f" ({value.n} seeds)"
+                text += f" ({value.n} seed{'s' if value.n != 1 else ''})"
             row[title] = text
         if original:
             early = ORIGINAL_EARLY.get(summary.name)
