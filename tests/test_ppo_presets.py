@@ -49,7 +49,7 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
     iterations run with finite losses."""
     full = preset(name)
     if name == "quick":
-        assert full.net.hidden == (64, 64) and full.env.obs_mode == "vector"
+        assert full.net.hidden == (64, 64) and full.env.obs_mode == "vector" and full.env.episode_steps == 1200
     elif name.startswith("vector"):
         assert full.net.hidden == (512, 512, 512) and full.net.bias and full.env.obs_mode == "vector"
     else:

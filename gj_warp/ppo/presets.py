@@ -85,12 +85,18 @@ def camera_speed_saev_lstm() -> TrainConfig:
 
 
 def quick() -> TrainConfig:
-    """A small vector run for a 2-core CPU: 4M steps in a few minutes (what it reaches: RESULTS.md)."""
+    """A small vector run for a 2-core CPU (6M steps, minutes), with 20 s episodes instead of SPEC's 5 s.
+
+    Why 20 s: under the v0.2a reward the pace that maximises return is slow (a member-like approach along
+    F_robot earns the ego bonus), and from most starts it does not reach the group within 300 steps;
+    RESULTS.md's eval-pace section measures the trade-off with straight@V baselines. With 5 s episodes this
+    preset learns to approach slowly and rarely joins in time; with 1200 steps it learns to join.
+    """
     return TrainConfig(
-        env=EnvConfig(num_envs=128, obs_mode="vector"),
+        env=EnvConfig(num_envs=128, obs_mode="vector", episode_steps=1200),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3),
         net=NetConfig(hidden=(64, 64)),
-        preset="quick", total_steps=4_000_000, device="cpu",
+        preset="quick", total_steps=6_000_000, device="cpu",
     )
 
 
