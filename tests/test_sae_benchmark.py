@@ -1,5 +1,6 @@
 """The SAE benchmark runs at a tiny size and returns one row per variant plus the training row."""
 
+import pytest
 import torch
 
 from gj_warp.benchmarks.sae import Config, run
@@ -18,4 +19,4 @@ def test_benchmark_rows_on_the_cpu():
         ("train", "Adam step, SPEC §7 loss"),
     ]
     assert all(r["images/s"] > 0 and r["device"].startswith("cpu") for r in rows)
-    assert rows[-1]["images/s"] == rows[-1]["triplets/s"] * 3
+    assert rows[-1]["images/s"] == pytest.approx(rows[-1]["triplets/s"] * 3, rel=1e-12)  # 3 frames a triplet
