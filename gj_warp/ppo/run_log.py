@@ -12,6 +12,7 @@ from pathlib import Path
 
 import torch
 
+from gj_warp.atomic import save_figure
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.config import config_to_dict
 from gj_warp.results import atomic_write_text
@@ -89,11 +90,7 @@ def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = 
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path, dpi=90)
 
 
 def read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:

@@ -10,6 +10,7 @@ matplotlib.use("Agg")  # files only: no display on the training machines
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
+from gj_warp.atomic import save_figure  # noqa: E402
 from gj_warp.sae.data import TripletBatch  # noqa: E402
 from gj_warp.sae.models import ConvAE  # noqa: E402
 from gj_warp.sae.spatial import points_to_pixels, split_features  # noqa: E402
@@ -30,11 +31,7 @@ def plot_loss_curves(history: list[dict], path: str | Path, title: str = "") -> 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 @torch.no_grad()
@@ -70,8 +67,4 @@ def plot_reconstructions(model: torch.nn.Module, frames: TripletBatch, path: str
     axes[0, 0].set_title("input + points", fontsize=8, loc="left")
     axes[1, 0].set_title("reconstruction", fontsize=8, loc="left")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -23,6 +23,7 @@ import cv2  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gj_warp.atomic import save_figure  # noqa: E402
 from gj_warp.camera import HUMAN_COLOURS  # noqa: E402
 from gj_warp.errors import EpisodeLogError  # noqa: E402
 
@@ -31,12 +32,7 @@ POLICY_COLOURS = {"learned": "#d62728", "sfm": "#9467bd", "straight": "#7f7f7f"}
 
 
 def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path, dpi=90)
 
 
 def seed_curves(metric_rows: list[list[dict]], bins: int = 40) -> dict[str, np.ndarray]:
