@@ -2,11 +2,15 @@
 
 Each script that measures something owns one named section of a markdown file and rewrites only that
 section, between ``<!-- BEGIN name -->`` and ``<!-- END name -->`` markers, so several scripts can
-contribute to one file and no number in it is typed by hand. The file is replaced atomically.
+contribute to one file and no number in it is typed by hand. The file is replaced atomically, and the
+read-modify-write holds an exclusive lock on ``<file>.lock``, so processes recording at the same time
+(parallel training runs, the study's workers) cannot drop each other's sections.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import re
 import subprocess
@@ -47,15 +51,27 @@ def update_section(path: str | os.PathLike, name: str, markdown: str, title: str
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise ValueError(f"section name must be letters, digits, '_', '.', '-'; got {name!r}")
     path = Path(path)
-    text = path.read_text() if path.exists() else (f"# {title}\n\n" if title else "")
     begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
     block = f"{begin}\n{markdown.strip()}\n{end}"
     pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.DOTALL)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: block, text)
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    atomic_write_text(path, text)
+    with _locked(path):
+        text = path.read_text() if path.exists() else (f"# {title}\n\n" if title else "")
+        if pattern.search(text):
+            text = pattern.sub(lambda _: block, text)
+        else:
+            text = text.rstrip("\n") + "\n\n" + block + "\n"
+        atomic_write_text(path, text)
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive advisory lock beside ``path`` (the file itself is replaced by rename, so it cannot hold one)."""
+    with open(path.with_name(path.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:

@@ -57,6 +57,9 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
         assert full.env.obs_mode == ("camera_speed" if name.startswith("camera_speed") else "camera")
         assert full.net.speed_hidden == (512, 512, 512)
     assert full.net.lstm_size == (64 if name.endswith("lstm") else 0) and full.ppo.seq_len == 64
+    if name != "quick":  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
+        assert full.env.num_envs == 256 and full.env.episode_steps == 1200
+        assert full.ppo.num_minibatches == (2 if full.net.lstm_size else 8)
     assert full.ppo.gamma == 0.99 and full.ppo.gae_lambda == 0.95 and full.ppo.update_epochs in (3, 4)
 
     cfg = tiny(full, tmp_path / "run", tiny_encoders)

@@ -183,5 +183,9 @@ def test_config_errors_name_field_value_and_range(tmp_path):
         TrainConfig(ppo=PPOConfig(num_steps=32), net=NetConfig(lstm_size=64))
     with pytest.raises(ConfigError, match=re.escape("NetConfig.hidden = () is not allowed")):
         NetConfig(hidden=())
+    with pytest.raises(ConfigError, match=re.escape("NetConfig.encoder_bf16 must be a bool, got 'yes'")):
+        NetConfig(encoder_bf16="yes")
+    with pytest.raises(ConfigError, match=re.escape("TrainConfig.tf32 must be a bool, got 1")):
+        TrainConfig(tf32=1)
     with pytest.raises(CheckpointError, match=re.escape("no checkpoint at")):
         load_checkpoint(tmp_path / "nothing")

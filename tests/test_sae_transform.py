@@ -85,6 +85,24 @@ def test_bad_observations_are_clear_errors(saev):
         FrozenEncoder(saev, obs_mode="image")
 
 
+def test_ppo_transform_runs_the_encoder_in_bf16_when_asked(saev, tmp_path):
+    """NetConfig.encoder_bf16 reaches the frozen encoder: features near the float32 ones, not equal to them."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.observations import make_observation_transform
+    from gj_warp.sae import save_checkpoint
+
+    path = tmp_path / "saev.pt"
+    save_checkpoint(path, saev)
+    env = camera_env("camera")
+    obs, _ = env.reset(seed=2)
+    plain = make_observation_transform(env, NetConfig(encoder=str(path)))
+    bf16 = make_observation_transform(env, NetConfig(encoder=str(path), encoder_bf16=True))
+    assert bf16.description.endswith("(bf16)") and not plain.description.endswith("(bf16)")
+    a, b = plain(obs), bf16(obs)
+    assert a.dtype == b.dtype == torch.float32 and not torch.equal(a, b)
+    torch.testing.assert_close(b, a, rtol=0.0, atol=0.05)  # x, y in [-1, 1]: bf16 keeps them within a few %
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_encoder_on_the_cpu_for_a_cuda_env(saev):
     """A CPU encoder on a CUDA env copies explicitly and returns features on the env's device."""

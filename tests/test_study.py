@@ -189,7 +189,8 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     # 256 envs × 64 steps = 16,384 samples / 256 per minibatch = 64 minibatches
     assert ablation.ppo.learning_rate == 1e-7 and ablation.ppo.num_minibatches == 64
     lstm = train_config(full, Step("train", "k", group="main", config="vector-lstm", seed=0))
-    assert lstm.ppo.num_minibatches == full.lstm_num_minibatches == 2 and lstm.ppo.seq_len == 64
+    assert lstm.ppo.num_minibatches == 2 and lstm.ppo.seq_len == 64  # the preset's: 2 of 128 sequences
+    assert camera.env.episode_steps == lstm.env.episode_steps == 1200 and camera.net.encoder_bf16 is False  # cpu
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
     assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"

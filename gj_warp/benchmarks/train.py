@@ -24,7 +24,8 @@ class Config:
     device: str = "cpu"
     """'cpu' or 'cuda[:N]'."""
     presets: list[str] = field(default_factory=lambda: ["quick", "vector-ff", "vector-lstm", "camera_speed-saev-ff"])
-    """Training presets to measure."""
+    """Training presets to measure; ``NAME@N`` runs a preset with N envs (e.g. vector-ff@16384: the
+    throughput shape, whose 8 minibatches are then 131,072 samples each)."""
     num_envs: int = 0
     """Envs per vector configuration (0: each preset's own)."""
     camera_num_envs: int = 0
@@ -39,8 +40,15 @@ class Config:
 
 
 def _configure(cfg: Config, name: str, out: str):
+    name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
+    if envs:
+        if not envs.isdigit() or int(envs) < 1:
+            from gj_warp.errors import ConfigError
+
+            raise ConfigError(f"preset {name}@{envs}: expected NAME@N with N a positive number of envs")
+        num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
     net = dataclasses.replace(run.net, encoder=cfg.encoder) if cfg.encoder else run.net
     run = dataclasses.replace(run, env=env, net=net)

@@ -129,6 +129,9 @@ class NetConfig:
     """Initial log σ of the Gaussian policy."""
     encoder: str = "saev-small"
     """Camera modes: the frozen encoder, a name for gj_warp.sae.load_pretrained or a checkpoint path."""
+    encoder_bf16: bool = False
+    """Camera modes: run the frozen encoder's convolutions under bf16 autocast (its soft-argmax stays float32);
+    on an H200 1.7x the float32 encoder's images/s (BENCHMARKS.md sae-cuda). The camera presets turn it on for CUDA."""
 
     def __post_init__(self) -> None:
         owner = "NetConfig"
@@ -137,8 +140,9 @@ class NetConfig:
         _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
-        if not isinstance(self.bias, bool):
-            raise ConfigError(f"{owner}.bias must be a bool, got {self.bias!r}")
+        for name in ("bias", "encoder_bf16"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.encoder, str) or not self.encoder:
             raise ConfigError(f"{owner}.encoder must be a pretrained encoder name or a path, got {self.encoder!r}")
 
@@ -166,6 +170,9 @@ class TrainConfig:
     """Seed of the env resets, the network initialisation, action noise and minibatch order."""
     device: str = "cpu"
     """Device of the env, networks and rollout storage ('cpu', 'cuda', 'cuda:0', ...)."""
+    tf32: bool = True
+    """On CUDA, let float32 matrix products use TF32 tensor cores (10-bit mantissa, float32 range): several
+    times faster for the 3×2048 camera networks, and PPO's noisy gradients do not need more precision."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
@@ -205,8 +212,9 @@ class TrainConfig:
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)
-        if not isinstance(self.distributed, bool):
-            raise ConfigError(f"{owner}.distributed must be a bool, got {self.distributed!r}")
+        for name in ("distributed", "tf32"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.startswith("cuda")):
             raise ConfigError(f"TrainConfig.device = {self.device!r} is not allowed; expected 'cpu' or 'cuda[:i]'")
         if self.log_episodes > self.env.num_envs:

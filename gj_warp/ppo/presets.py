@@ -3,9 +3,21 @@
 The thesis presets keep its architectures (vector 3×512 tanh; camera 3×2048 tanh without bias on frozen
 encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, sequences of 64), its
 γ, λ, 3 epochs, time horizon 64, value weight 0.5 and the linear decay of lr, ε (0.2 → 0.1) and β
-(1e-3 → 1e-5) over the run. The batch shape is batched-GPU instead of one Unity instance: 1024 envs × 64
-steps per iteration in minibatches of 2048 (the original's vector batch size). The camera runs' learning
-rate is ours (the original's 1e-7 barely learns); issue 7's ablation runs the original's.
+(1e-3 → 1e-5) over the run. Ours, and said where they differ from SPEC:
+
+- Episodes of 20 s (1200 steps) instead of SPEC §1's 5 s. Under the v0.2a reward the ego bonus of a
+  member-like approach (+0.0096 a step) exceeds the step cost (0.008), so the return-maximising pace is
+  slow and from most starts does not reach the group within 300 steps: RESULTS.md's eval-pace section
+  measures it (straight@1.5 m/s, 43.5 % success, has about the best return; the quick preset trained on 5 s
+  episodes joins in 2.5 % of them). With 1200 steps the same learner joins in 96.5 %. Evaluation runs on the
+  checkpoint's own config, so baselines are compared on the same 20 s episodes.
+- The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
+  minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
+  iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
+  steps in 3M, as these do). Recurrent runs use 2 minibatches of 128 sequences (8,192 samples): each
+  minibatch replays its sequences through the LSTM one step at a time, so fewer, larger ones train faster.
+- The camera runs' learning rate is ours (the original's 1e-7 barely learns); issue 7's ablation runs the
+  original's. On CUDA their frozen encoder runs in bf16.
 """
 
 from __future__ import annotations
@@ -25,15 +37,19 @@ def _accelerator() -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
+LEARNING_EPISODE_STEPS = 1200
+"""Episode limit of the learning presets: 20 s (SPEC §1 says 5 s; the module docstring says why not)."""
+
+
 def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, total_steps: int) -> TrainConfig:
-    num_envs = 1024
     lstm = net.lstm_size > 0
-    # minibatches of 2048 samples: 32 of the 65,536 samples, or of the 1024 sequences of 64 steps
+    # 256 envs x 64 steps: 8 minibatches of 2048 samples, or 2 of 128 sequences of 64 steps when recurrent
     return TrainConfig(
-        env=EnvConfig(num_envs=num_envs, obs_mode=obs_mode),
-        ppo=PPOConfig(num_steps=64, num_minibatches=32, update_epochs=3, learning_rate=learning_rate, seq_len=64),
+        env=EnvConfig(num_envs=256, obs_mode=obs_mode, episode_steps=LEARNING_EPISODE_STEPS),
+        ppo=PPOConfig(num_steps=64, num_minibatches=2 if lstm else 8, update_epochs=3, learning_rate=learning_rate,
+                      seq_len=64),
         net=net, preset=name, total_steps=total_steps, device=_accelerator(),
-        checkpoint_every=10 if not lstm else 5,
+        checkpoint_every=20,
     )
 
 
@@ -50,7 +66,7 @@ def vector_lstm() -> TrainConfig:
 
 def _camera(name: str, obs_mode: str, encoder: str, lstm: bool) -> TrainConfig:
     net = NetConfig(hidden=THESIS_CAMERA_HIDDEN, bias=False, speed_hidden=THESIS_SPEED_HIDDEN,
-                    lstm_size=THESIS_LSTM if lstm else 0, encoder=encoder)
+                    lstm_size=THESIS_LSTM if lstm else 0, encoder=encoder, encoder_bf16=_accelerator() == "cuda")
     return _thesis(name, obs_mode, net, 3e-5, 3_000_000)
 
 

@@ -127,6 +127,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     # ---- setup: networks, optimiser, normaliser, storage, one generator for action noise and minibatches
     if device.type == "cpu" and cfg.cpu_threads:
         torch.set_num_threads(cfg.cpu_threads)
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = cfg.tf32  # process-wide: one training run per process
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)

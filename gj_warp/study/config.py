@@ -211,26 +211,21 @@ def _number(name: str, value, low, high, integer: bool = False, note: str = "") 
 
 
 def full_size(device: str = "cuda") -> StudyConfig:
-    """The study on one GPU, meant to total under ~12 minutes of an H100: an estimate, not yet measured.
+    """The study on one GPU with the presets' shape (256 envs × 64 steps, minibatches of 2048 samples, 2 per
+    epoch when recurrent) and their 20 s episodes (gj_warp.ppo.presets says why not SPEC's 5 s).
 
-    Batch shape: 256 envs × 64 steps per iteration in minibatches of 2048 samples (the original's vector
-    batch), instead of the presets' 1024 envs: the same samples per update, but 4× more PPO iterations in
-    a short budget (6 iterations of 65k samples would barely move a policy). Recurrent runs use 2 larger
-    minibatches (8192 samples), because each minibatch replays its sequences through the LSTM one step at a
-    time (~80 ms of launches): with the preset's shape vector-lstm trains at 8.4k env-steps/s.
-
-    Estimate from the H200 rows of BENCHMARKS.md (train-cuda, sae-cuda, camera-cuda; an H100 is likely
-    10-30 % slower), guessed for this shape: vector-ff ~90k env-steps/s (1.5M: ~22 s with start-up, 9 runs),
-    vector-lstm ~28k/s (1M: ~40 s, 3 runs), camera ~30k/s at 96×96 with the 'current_value' bootstrap (the
-    SAEV encoder does ~50k frames/s at any batch from 256 up; 0.4M: ~20 s, 15 runs), camera+LSTM ~16k/s
-    (0.26M: ~24 s, 9 runs), the ablation's 256-sample minibatches ~16k/s (0.4M: ~33 s, 3 runs); two
-    autoencoders ~55 s each (9k images/s of training); 48 evaluations of 1000 episodes + 8 demo starts,
-    ~12 s for camera policies, ~5 s otherwise. One after another ≈ 24 min; the GPU-bound part (rendering and
-    encoding ~15M frames) ≈ 6 min and the rest is launch-bound, hence 3 workers sharing the GPU: ≈ 10-12 min.
-    The overview section reports the measured time per step kind after the first invocation.
+    Budgets: vector-ff 3M env steps (the thesis'), vector-lstm 2M, camera feed-forward 1M, camera+LSTM 0.5M;
+    each autoencoder at most 2 minutes; 500 evaluation episodes per policy (each episode may last 1200
+    steps, and camera policies render and encode every one of them). Four workers share the GPU: most steps
+    are bound by kernel launches and leave it idle between them. The overview section reports the measured
+    time of every step.
     """
-    return StudyConfig(size="full", device=device, workers=3, num_envs=256, num_minibatches=8,
-                       lstm_num_minibatches=2)
+    from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS
+
+    return StudyConfig(size="full", device=device, workers=4, episode_steps=LEARNING_EPISODE_STEPS,
+                       vector_steps=3_000_000, vector_lstm_steps=2_000_000, camera_steps=1_000_000,
+                       camera_lstm_steps=524_288, sae_steps=4000, sae_max_minutes=2.0, sae_patience=8,
+                       eval_episodes=500, eval_num_envs=500)
 
 
 def quick_size() -> StudyConfig:

@@ -1,0 +1,45 @@
+"""Generated markdown sections: replaced in place, appended when new, and never lost to a concurrent writer."""
+
+import multiprocessing
+
+import pytest
+
+from gj_warp.results import markdown_table, update_section
+
+
+def test_section_is_replaced_in_place_and_new_ones_appended(tmp_path):
+    """A second write of a section replaces its body between the markers; other text stays as it was."""
+    path = tmp_path / "R.md"
+    update_section(path, "a", "first", title="Results")
+    update_section(path, "b", "bee")
+    update_section(path, "a", "second")
+    assert path.read_text() == ("# Results\n\n<!-- BEGIN a -->\nsecond\n<!-- END a -->\n\n"
+                                "<!-- BEGIN b -->\nbee\n<!-- END b -->\n")
+    with pytest.raises(ValueError, match="section name must be letters"):
+        update_section(path, "a b", "x")
+
+
+def _writer(path, worker):
+    for i in range(15):
+        update_section(path, f"w{worker}-{i}", f"worker {worker} write {i}")
+
+
+def test_concurrent_writers_keep_every_section(tmp_path):
+    """Six processes each append 15 sections at once: all 90 are in the file afterwards."""
+    path = tmp_path / "R.md"
+    path.write_text("# Results\n")
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_writer, args=(path, w)) for w in range(6)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    text = path.read_text()
+    missing = [f"w{w}-{i}" for w in range(6) for i in range(15) if f"<!-- BEGIN w{w}-{i} -->" not in text]
+    assert not missing and all(p.exitcode == 0 for p in procs)
+
+
+def test_markdown_table_formats_numbers():
+    """Floats to 4 significant digits (thousands separated when large), ints with separators."""
+    table = markdown_table([{"a": 1234567, "b": 0.123456, "c": 123456.7}])
+    assert table.splitlines()[2] == "| 1,234,567 | 0.1235 | 123,457 |"
