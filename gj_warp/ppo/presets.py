@@ -16,8 +16,11 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
   steps in 3M, as these do). Recurrent runs use 2 minibatches of 128 sequences (8,192 samples): each
   minibatch replays its sequences through the LSTM one step at a time, so fewer, larger ones train faster.
-- The camera runs' learning rate is ours (the original's 1e-7 barely learns); issue 7's ablation runs the
-  original's. On CUDA their frozen encoder runs in bf16.
+- Learning rates are ours. Vector 3e-4 instead of the thesis' 1e-4: in this shape on the CPU (seed 0,
+  20 s episodes) 1e-4 had 60 % training success at 1.4M steps and 3e-4 85 %. Camera 1e-4 (the original's
+  1e-7 barely learns; issue 7's ablation runs it): the hidden-to-hidden layers of the 3×2048 networks have 4x
+  the fan-in of the vector ones, so under Adam the same step moves their pre-activations about 4x more,
+  and 1e-4 there is about vector 3e-4 by that measure. On CUDA the camera runs' frozen encoder runs in bf16.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ THESIS_VECTOR_HIDDEN = (512, 512, 512)
 THESIS_CAMERA_HIDDEN = (2048, 2048, 2048)
 THESIS_SPEED_HIDDEN = (512, 512, 512)
 THESIS_LSTM = 64
+VECTOR_LEARNING_RATE = 3e-4
+CAMERA_LEARNING_RATE = 1e-4
 
 
 def _accelerator() -> str:
@@ -54,20 +59,20 @@ def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, tota
 
 
 def vector_ff() -> TrainConfig:
-    """Vector observations, 3×512 tanh, lr 1e-4, 3M steps (the thesis' vector configuration, feed-forward)."""
-    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), 1e-4, 3_000_000)
+    """Vector observations, 3×512 tanh, lr 3e-4, 3M steps (the thesis' vector configuration, feed-forward)."""
+    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), VECTOR_LEARNING_RATE, 3_000_000)
 
 
 def vector_lstm() -> TrainConfig:
     """Vector+LSTM, the thesis' upper baseline: 3×512 tanh then an LSTM of 64 per stream."""
     return _thesis("vector-lstm", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN, lstm_size=THESIS_LSTM),
-                   1e-4, 3_000_000)
+                   VECTOR_LEARNING_RATE, 3_000_000)
 
 
 def _camera(name: str, obs_mode: str, encoder: str, lstm: bool) -> TrainConfig:
     net = NetConfig(hidden=THESIS_CAMERA_HIDDEN, bias=False, speed_hidden=THESIS_SPEED_HIDDEN,
                     lstm_size=THESIS_LSTM if lstm else 0, encoder=encoder, encoder_bf16=_accelerator() == "cuda")
-    return _thesis(name, obs_mode, net, 3e-5, 3_000_000)
+    return _thesis(name, obs_mode, net, CAMERA_LEARNING_RATE, 3_000_000)
 
 
 def camera_saev_ff() -> TrainConfig:

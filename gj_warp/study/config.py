@@ -81,9 +81,9 @@ class StudyConfig:
     lstm_size: int = 0
     """LSTM units per stream in the recurrent configurations (0 = the preset's: 64)."""
     vector_learning_rate: float = 0.0
-    """Adam learning rate of vector runs (0 = the preset's: 1e-4)."""
+    """Adam learning rate of vector runs (0 = the preset's: 3e-4)."""
     camera_learning_rate: float = 0.0
-    """Adam learning rate of camera runs (0 = the preset's: 3e-5)."""
+    """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
     camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "current_value"
     """How camera runs bootstrap truncated episodes: 'current_value' saves the second encoding of every step
     that 'final_obs' costs (see PPOConfig.truncation_bootstrap); vector runs always use 'final_obs'."""

@@ -125,7 +125,7 @@ def _time_spent(cfg: StudyConfig) -> tuple[dict[str, float], int, int]:
     return spent, done, len(steps)
 
 
-def targets_markdown(cfg: StudyConfig, spent_s: float) -> list[str]:
+def targets_markdown(cfg: StudyConfig, spent_s: float, wall_s: float = 0.0) -> list[str]:
     """The issue's targets, checked against what the main study measured on random episodes."""
     groups = study_groups(cfg)
     tables = group_tables(cfg, groups["main"], "random")
@@ -150,9 +150,11 @@ def targets_markdown(cfg: StudyConfig, spent_s: float) -> list[str]:
             verdict = "met" if not worse else "missed by " + ", ".join(worse)
             lines.append(f"- every learned configuration has fewer {label} than straight ({limit:.3g}): **{verdict}**.")
     if cfg.size == "full":
-        verdict = "met" if spent_s < 15 * 60 else "missed"
-        lines.append(f"- the full study needs under 15 minutes of one GPU: **{verdict}** ({spent_s / 60:.1f} min "
-                     "measured in the steps).")
+        # with several workers the steps overlap, so the GPU was held for the invocations' wall time
+        held_s = wall_s or spent_s
+        verdict = "met" if held_s < 15 * 60 else "missed"
+        lines.append(f"- the full study needs under 15 minutes of one GPU: **{verdict}** ({held_s / 60:.1f} min of "
+                     f"wall time in the invocations; the steps' own times add up to {spent_s / 60:.1f} min).")
     return lines or ["- (no evaluated configuration yet)"]
 
 
@@ -176,6 +178,7 @@ def overview_markdown(cfg: StudyConfig) -> str:
         {"budget": "networks (vector / camera / speeds / LSTM; () = preset)",
          "value": f"{cfg.vector_hidden} / {cfg.camera_hidden} / {cfg.speed_hidden} / {cfg.lstm_size}"},
         {"budget": "camera image", "value": f"{cfg.image_size}×{cfg.image_size}"},
+        {"budget": "episode limit", "value": f"{cfg.episode_steps} steps ({cfg.episode_steps / 60:g} s)"},
         {"budget": "autoencoder steps × batch (max minutes)",
          "value": f"{cfg.sae_steps} × {cfg.sae_batch_size} ({cfg.sae_max_minutes:g})"},
         {"budget": "evaluation episodes per policy (+ 8 demo starts)", "value": cfg.eval_episodes},
@@ -203,7 +206,7 @@ def overview_markdown(cfg: StudyConfig) -> str:
         "",
         "Targets of issue 7 (main study, random episodes):",
         "",
-        *targets_markdown(cfg, total),
+        *targets_markdown(cfg, total, sum(i["seconds"] for i in invocations)),
     ]
     return "\n".join(lines)
 
