@@ -16,8 +16,9 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
   steps in 3M, as these do). Recurrent runs use 2 minibatches of 128 sequences (8,192 samples): each
   minibatch replays its sequences through the LSTM one step at a time, so fewer, larger ones train faster.
-- Learning rates are ours. Vector 3e-4 instead of the thesis' 1e-4: in this shape on the CPU (seed 0,
-  20 s episodes) 1e-4 had 60 % training success at 1.4M steps and 3e-4 85 %. Camera 1e-4 (the original's
+- Learning rates are ours. Vector 3e-4 instead of the thesis' 1e-4: vector-ff trained for 3M steps in this
+  shape on the CPU (seed 0) joins in 98.3 % of 1000 evaluation episodes with 3e-4 and 94.6 % with 1e-4
+  (mean return +0.58 vs −1.51; RESULTS.md eval-vector-lr-cpu). Camera 1e-4 (the original's
   1e-7 barely learns; issue 7's ablation runs it): the hidden-to-hidden layers of the 3×2048 networks have 4x
   the fan-in of the vector ones, so under Adam the same step moves their pre-activations about 4x more,
   and 1e-4 there is about vector 3e-4 by that measure. On CUDA the camera runs' frozen encoder runs in bf16.
