@@ -215,8 +215,8 @@ def full_size(device: str = "cuda") -> StudyConfig:
     epoch when recurrent) and their 20 s episodes (gj_warp.ppo.presets says why not SPEC's 5 s).
 
     Budgets: vector-ff 3M env steps (the thesis'), vector-lstm 2M, camera feed-forward 1M, camera+LSTM 0.5M;
-    each autoencoder at most 2 minutes; 500 evaluation episodes per policy (each episode may last 1200
-    steps, and camera policies render and encode every one of them). Four workers share the GPU: most steps
+    each autoencoder at most 2 minutes; 256 evaluation episodes per policy (each may last 1200 steps, and a
+    camera policy's evaluation renders and encodes every one of them: up to 300k frames). Four workers share the GPU: most steps
     are bound by kernel launches and leave it idle between them. The overview section reports the measured
     time of every step.
     """
@@ -225,7 +225,7 @@ def full_size(device: str = "cuda") -> StudyConfig:
     return StudyConfig(size="full", device=device, workers=4, episode_steps=LEARNING_EPISODE_STEPS,
                        vector_steps=3_000_000, vector_lstm_steps=2_000_000, camera_steps=1_000_000,
                        camera_lstm_steps=524_288, sae_steps=4000, sae_max_minutes=2.0, sae_patience=8,
-                       eval_episodes=500, eval_num_envs=500)
+                       eval_episodes=256, eval_num_envs=256)
 
 
 def quick_size() -> StudyConfig:
