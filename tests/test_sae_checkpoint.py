@@ -92,14 +92,16 @@ def test_unknown_pretrained_name_lists_the_available_ones():
         load_pretrained("saev-huge")
 
 
-def test_shipped_saev_small_beats_the_mean_frame_on_fresh_simulator_frames():
-    """load_pretrained('saev-small') is a SAEV < 2 MB whose reconstructions beat the frames' own mean frame."""
-    from gj_warp.sae import CHECKPOINT_DIR
+@pytest.mark.parametrize("name", ["saev-small", "saev-h100"])
+def test_shipped_saev_beats_the_mean_frame_on_fresh_simulator_frames(name):
+    """Each shipped SAEV (CPU-trained saev-small, H100-trained saev-h100) is < 2 MB and its reconstructions
+    beat the frames' own mean frame."""
+    from gj_warp.sae import CHECKPOINT_DIR, pretrained_names
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
     from gj_warp.sae.train import evaluate, mean_image_mse
 
-    assert (CHECKPOINT_DIR / "saev-small.pt").stat().st_size < 2_000_000
-    model = load_pretrained("saev-small")
+    assert name in pretrained_names() and (CHECKPOINT_DIR / f"{name}.pt").stat().st_size < 2_000_000
+    model = load_pretrained(name)
     assert isinstance(model, SAEV) and not model.training
     frames = collect_frames(SimulatorTriplets(32, num_envs=32, seed=5, stride=30), 32)
     assert evaluate(model, frames)["mse"] < 0.85 * mean_image_mse(frames)
