@@ -12,7 +12,6 @@ import pkgutil
 import platform
 import shlex
 import sys
-from dataclasses import dataclass, fields, make_dataclass
 
 import torch
 import tyro

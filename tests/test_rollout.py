@@ -4,7 +4,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.episodes import read_episodes
