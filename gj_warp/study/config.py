@@ -84,6 +84,10 @@ class StudyConfig:
     """Adam learning rate of vector runs (0 = the preset's: 3e-4)."""
     camera_learning_rate: float = 0.0
     """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
+    gamma: float = 0.0
+    """Discount factor of every run (0 = the preset's: SPEC §8's 0.99). RESULTS.md eval-cpu-vector-ff-gamma
+    measures vector-ff at 0.998 on the CPU: seeds 0 and 2 join in 99 % of episodes within 3.5 s, seed 1 in
+    33 % (the same late drift into lingering on the approach as at 0.99)."""
     camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "current_value"
     """How camera runs bootstrap truncated episodes: 'current_value' saves the second encoding of every step
     that 'final_obs' costs (see PPOConfig.truncation_bootstrap); vector runs always use 'final_obs'."""
@@ -167,7 +171,7 @@ class StudyConfig:
         _number("log_eval_envs", self.log_eval_envs, 0, self.eval_num_envs, integer=True)
         _number("eval_seed", self.eval_seed, 0, (1 << 31) - 1, integer=True)
         _number("image_size", self.image_size, 16, 1024, integer=True)
-        for name in ("vector_learning_rate", "camera_learning_rate"):
+        for name in ("vector_learning_rate", "camera_learning_rate", "gamma"):
             _number(name, getattr(self, name), 0.0, 1.0)
         _number("ablation_learning_rate", self.ablation_learning_rate, 1e-12, 1.0)
         for name in ("max_minutes", "sae_max_minutes", "eval_reserve_s", "report_reserve_s"):

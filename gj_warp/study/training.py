@@ -70,6 +70,7 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
                               "samples, so it needs a feed-forward configuration")
     ppo = dataclasses.replace(
         base.ppo, num_steps=num_steps, num_minibatches=num_minibatches, learning_rate=learning_rate,
+        gamma=cfg.gamma or base.ppo.gamma,
         seq_len=cfg.lstm_seq_len or base.ppo.seq_len,
         truncation_bootstrap=cfg.camera_truncation_bootstrap if camera else "final_obs")
     return dataclasses.replace(
