@@ -10,7 +10,10 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   slow and from most starts does not reach the group within 300 steps: RESULTS.md's eval-pace section
   measures it (straight@1.5 m/s, 43.5 % success, has about the best return; the quick preset trained on 5 s
   episodes joins in 2.5 % of them). With 1200 steps the same learner joins in 96.5 %. Evaluation runs on the
-  checkpoint's own config, so baselines are compared on the same 20 s episodes.
+  checkpoint's own config, so baselines are compared on the same 20 s episodes. Known problem: over 1200
+  steps lingering on the approach can outearn a join (up to 1200 × 0.0016 ≈ 1.9 against +1), and some
+  vector-ff seeds drift into it late in training (H100 seed 0: 39.7 % success; RESULTS.md eval-gpu and
+  eval-cpu-vector-ff-*); vector-lstm and camera_speed-saev-ff did not.
 - The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
   minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
