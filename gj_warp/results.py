@@ -65,13 +65,11 @@ def update_section(path: str | os.PathLike, name: str, markdown: str, title: str
 
 @contextlib.contextmanager
 def _locked(path: Path):
-    """An exclusive advisory lock beside ``path`` (the file itself is replaced by rename, so it cannot hold one)."""
+    """An exclusive advisory lock beside ``path`` (the file itself is replaced by rename, so it cannot hold
+    one); closing the lock file releases it."""
     with open(path.with_name(path.name + ".lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+        yield
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:

@@ -13,8 +13,8 @@
 set -euo pipefail
 out=${1:-runs/gpu}
 shift || true
-presets=("${@:-vector-ff vector-lstm camera_speed-saev-ff}")
-read -r -a presets <<< "${presets[*]}"
+presets=("$@")
+(( ${#presets[@]} )) || presets=(vector-ff vector-lstm camera_speed-saev-ff)
 mkdir -p "$out"
 first=${presets[0]}
 python3 scripts/train.py "$first" --out "$out/$first" --record --no-progress

@@ -18,6 +18,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gj_warp.benchmarks.train import fitting_minibatches
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.run_log import read_metrics
 
@@ -58,14 +59,9 @@ def _train_args(cfg: Config, name: str, processes: int, out: str) -> tuple[list[
     """scripts/train.py arguments of one job, its envs per process and its global samples per iteration."""
     run = preset(name)
     num_envs = (cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs) or run.env.num_envs
-    per_process = num_envs * run.ppo.num_steps
-    units = per_process // run.ppo.seq_len if run.net.recurrent else per_process
-    minibatches = run.ppo.num_minibatches
-    while units % minibatches:  # fewer envs than the preset's: keep a divisor
-        minibatches //= 2
-    batch = per_process * processes
+    batch = num_envs * run.ppo.num_steps * processes
     args = [name, "--distributed", "--device", cfg.device, "--num-envs", str(num_envs),
-            "--ppo.num-minibatches", str(max(minibatches, 1)), "--total-steps", str(batch * (cfg.warmup + cfg.iterations)),
+            "--ppo.num-minibatches", str(fitting_minibatches(run, num_envs)), "--total-steps", str(batch * (cfg.warmup + cfg.iterations)),
             "--out", out, "--no-progress", "--checkpoint-every", str(10**6)]
     if cfg.encoder:
         args += ["--net.encoder", cfg.encoder]

@@ -39,6 +39,17 @@ class Config:
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
 
 
+def fitting_minibatches(run, num_envs: int) -> int:
+    """The preset's minibatches per epoch, halved until they divide the samples (or, when recurrent, the
+    sequences) of ``num_envs`` envs: a benchmark may run fewer envs than the preset."""
+    samples = num_envs * run.ppo.num_steps
+    units = samples // run.ppo.seq_len if run.net.recurrent else samples
+    minibatches = run.ppo.num_minibatches
+    while units % minibatches:
+        minibatches //= 2
+    return minibatches
+
+
 def _configure(cfg: Config, name: str, out: str):
     name, _, envs = name.partition("@")
     run = preset(name)
@@ -51,12 +62,9 @@ def _configure(cfg: Config, name: str, out: str):
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
     net = dataclasses.replace(run.net, encoder=cfg.encoder) if cfg.encoder else run.net
-    run = dataclasses.replace(run, env=env, net=net)
-    minibatches = run.ppo.num_minibatches
-    units = run.num_sequences if run.net.recurrent else run.batch_size
-    while units % minibatches:  # a smaller batch than the preset's: keep a divisor
-        minibatches //= 2
-    return dataclasses.replace(run, ppo=dataclasses.replace(run.ppo, num_minibatches=max(minibatches, 1)),
+    ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
+    run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
+    return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
                                out=out, progress=False, checkpoint_every=10**6)
 
