@@ -179,6 +179,9 @@ class TrainConfig:
     """Continue the run saved in this directory exactly where its last checkpoint stopped."""
     checkpoint_every: int = 10
     """Write the checkpoint every this many iterations (and always at the end)."""
+    best_window: int = 256
+    """Also keep best.pt, the checkpoint whose last best_window finished training episodes joined most often
+    (ties: higher mean return); 0 = off. Why: gj_warp/ppo/best.py."""
     stop_after_iterations: int = 0
     """Stop (with a checkpoint) once this many iterations are done in total; 0 = train to total_steps."""
     time_limit_s: float = 0.0
@@ -208,7 +211,7 @@ class TrainConfig:
         _number(owner, "seed", self.seed, 0, (1 << 31) - 1, integer=True)
         for name in ("checkpoint_every", "log_every"):
             _number(owner, name, getattr(self, name), 1, 1 << 30, integer=True)
-        for name in ("stop_after_iterations", "log_episodes", "cpu_threads"):
+        for name in ("stop_after_iterations", "log_episodes", "cpu_threads", "best_window"):
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)

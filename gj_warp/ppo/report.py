@@ -6,10 +6,13 @@ from __future__ import annotations
 import datetime
 import math
 import platform
+from pathlib import Path
 
 import torch
 
 from gj_warp.evaluation import evaluate_suite, results_table
+from gj_warp.ppo.best import BEST_NAME
+from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import TrainConfig
 from gj_warp.results import git_commit, markdown_table, update_section
 
@@ -37,13 +40,20 @@ def training_summary(cfg: TrainConfig, result, command: str) -> str:
 
 def record_training(cfg: TrainConfig, result, command: str, results_path: str = "RESULTS.md",
                     episodes: int = 1000, vector_reference: str = "") -> str:
-    """Evaluate the run's final checkpoint and the baselines on the run's env config (1000 random episodes
-    and the 8 demo starts) and write section ``train-<preset>`` of RESULTS.md; returns the markdown."""
-    specs = [str(result.run_dir), *BASELINES]
+    """Evaluate the run's final checkpoint, its best.pt when kept, and the baselines on the run's env config
+    (1000 random episodes and the 8 demo starts) and write section ``train-<preset>`` of RESULTS.md; returns
+    the markdown."""
+    best = Path(result.run_dir) / BEST_NAME
+    specs = [str(result.run_dir), *([str(best)] if best.is_file() else []), *BASELINES]
     suite = evaluate_suite(specs, cfg.env, episodes=episodes, device=cfg.device,
                            vector_reference=vector_reference or (str(result.run_dir) if cfg.env.obs_mode == "vector"
                                                                  else ""))
     parts = [f"### Training run `{cfg.preset}`", training_summary(cfg, result, command)]
+    if best.is_file():
+        kept = load_checkpoint(best)["best"]
+        parts.append(f"`{BEST_NAME}` (gj_warp/ppo/best.py): taken at env step {kept['global_step']:,} (iteration "
+                     f"{kept['iteration']}), where the last {kept['episodes']} training episodes joined in "
+                     f"{kept['success_rate']:.3f} with mean return {kept['return_mean']:.3f}.")
     for label, results in suite.items():
         parts += [f"**Evaluation, {label}** (deterministic policy; relative performance against random and "
                   f"{'this run' if not vector_reference else vector_reference} on the same config):",

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from gj_warp.errors import ConfigError
+from gj_warp.ppo.best import BEST_NAME, BestTracker
 from gj_warp.ppo.checkpoint import (
     CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
     save_checkpoint,
@@ -177,6 +178,9 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     log_endings = torch.zeros(cfg.log_episodes, device=device)  # episode endings seen by the logging window
     logging_now = False
     window: deque = deque(maxlen=max(1, 20))  # recent iterations' (episodes, successes, return sum) for display
+    best = BestTracker(cfg.best_window) if cfg.best_window else None
+    if best is not None and cfg.resume and "best" in saved:
+        best.load_state_dict(saved["best"])
     progress = None
     if cfg.progress and sync.is_main:
         from tqdm import tqdm
@@ -189,11 +193,12 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
         return {"rng": rng_state(generator), "env": env_state_dict(env),
                 "carry": {k: getattr(carry, k) for k in RolloutCarry.__dataclass_fields__}}
 
-    def save(iteration: int, wall_s: float, rank_states: dict) -> None:
-        save_checkpoint(run_dir / CHECKPOINT_NAME, {
+    def save(iteration: int, wall_s: float, rank_states: dict, name: str = CHECKPOINT_NAME) -> None:
+        save_checkpoint(run_dir / name, {
             "config": config_payload(cfg), "iteration": iteration, "global_step": global_step, "wall_s": wall_s,
             "agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "normalizer": normalizer.state_dict(),
             **rank_state(), "transform": transform.description, **rank_states,
+            **({"best": best.state_dict()} if best is not None else {}),
         })
 
     process_start = time.monotonic()
@@ -364,6 +369,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             rank_states = sync.gather_rank_states(rank_state) if checkpoint_now else {}
             if sync.is_main:
                 log.append(row)
+                # every rank reads the same summed statistics, but only this one writes best.pt (for evaluation:
+                # it holds the main rank's own state only)
+                if best is not None and best.update(iteration, global_step, episodes, success_sum, return_sum):
+                    save(iteration, wall_s, {}, BEST_NAME)
                 if checkpoint_now:
                     save(iteration, wall_s, rank_states)
                     plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
