@@ -119,6 +119,9 @@ class StudyConfig:
     """Envs stepped together for the random episodes."""
     eval_seed: int = 12345
     """Seed of the evaluation starts, the same for every policy."""
+    evaluate_checkpoint: str = "best"
+    """Which checkpoint of a trained run is evaluated: 'best' (its best.pt, the best window of training
+    episodes, gj_warp/ppo/best.py; the final one when a run kept none) or 'final'."""
     log_eval_envs: int = 8
     """Envs of the random episodes whose episodes go to MCAP (the 8 demo envs are always logged)."""
     eval_reserve_s: float = 45.0
@@ -186,6 +189,7 @@ class StudyConfig:
             _number("humans", k, 2, 8, integer=True)
         _choice("camera_truncation_bootstrap", self.camera_truncation_bootstrap, ("final_obs", "current_value"))
         _choice("reward_preset", self.reward_preset, ("v0.2a", "v0.1a", "v0.2b"))
+        _choice("evaluate_checkpoint", self.evaluate_checkpoint, ("best", "final"))
 
     def replace(self, **changes) -> "StudyConfig":
         """A copy with some fields changed (validated again)."""

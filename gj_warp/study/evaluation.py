@@ -15,6 +15,7 @@ from pathlib import Path
 
 from gj_warp.config import EnvConfig
 from gj_warp.evaluation import evaluate, make_eval_policy
+from gj_warp.ppo.best import BEST_NAME
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Step
 from gj_warp.study.training import train_config
@@ -74,8 +75,11 @@ def run_evaluation_step(cfg: StudyConfig, step: Step, step_dir: Path) -> dict:
         spec, name = step.policy, step.policy
     else:
         spec, name = train_config(cfg, step).out, step.config
+        if cfg.evaluate_checkpoint == "best" and (Path(spec) / BEST_NAME).is_file():
+            spec = str(Path(spec) / BEST_NAME)
     config = eval_env_config(cfg, step)
-    metadata = {"source": "scripts/study.py", "step": step.key, "policy": name, "seed": step.seed}
+    metadata = {"source": "scripts/study.py", "step": step.key, "policy": name, "seed": step.seed,
+                "checkpoint": Path(spec).name if step.kind != "baseline" else ""}
     random_config = config.replace(spawn="random", num_envs=min(cfg.eval_num_envs, cfg.eval_episodes))
     random_result = evaluate_logged(random_config, spec, cfg.eval_episodes, cfg.device, cfg.eval_seed,
                                     step_dir / RANDOM_LOG, min(cfg.log_eval_envs, random_config.num_envs), name,
@@ -83,4 +87,4 @@ def run_evaluation_step(cfg: StudyConfig, step: Step, step_dir: Path) -> dict:
     demo_config = config.replace(spawn="demo", num_envs=DEMO_STARTS)
     demo_result = evaluate_logged(demo_config, spec, DEMO_STARTS, cfg.device, cfg.eval_seed, step_dir / DEMO_LOG,
                                   DEMO_STARTS, name, {**metadata, "episodes": "demo starts"})
-    return {"random": random_result.row(), "demo": demo_result.row()}
+    return {"random": random_result.row(), "demo": demo_result.row(), "checkpoint": metadata["checkpoint"]}
