@@ -52,16 +52,16 @@ class StudyConfig:
     seeds: int = 3
     """Training seeds per configuration (seeds 0..seeds-1); at least 3 (2 at the tiny size)."""
     num_envs: int = 0
-    """Training envs per run (0 = the preset's: 1024)."""
+    """Training envs per run (0 = the preset's: 256)."""
     num_steps: int = 0
     """Rollout length T per iteration (0 = the preset's: 64); LSTM runs need a multiple of lstm_seq_len."""
     num_minibatches: int = 0
-    """Minibatches per epoch (0 = the preset's: 32)."""
+    """Minibatches per epoch (0 = the preset's: 8, or 2 for recurrent runs)."""
     lstm_num_minibatches: int = 0
-    """Minibatches per epoch of recurrent runs (0 = as feed-forward runs). Each minibatch replays its sequences
-    step by step through the LSTM (64 cell steps, forward and backward, per minibatch), which bounds
-    recurrent training on a GPU (vector-lstm: 8.4k env-steps/s with the preset's 32, BENCHMARKS.md train-cuda);
-    fewer, larger minibatches cut that replay count."""
+    """Minibatches per epoch of recurrent runs (0 = the preset's, or num_minibatches when that is set). Each
+    minibatch replays its sequences step by step through the LSTM (64 cell steps, forward and backward, per
+    minibatch), which bounds recurrent training on a GPU; fewer, larger minibatches cut that replay count
+    (the presets' 2 give vector-lstm 37.6k env-steps/s on an H100, BENCHMARKS.md train-cuda)."""
     lstm_seq_len: int = 0
     """Sequence length of recurrent training (0 = the preset's: 64)."""
     vector_steps: int = 1_500_000
