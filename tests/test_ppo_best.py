@@ -1,5 +1,5 @@
-"""best.pt: the sliding window of training episodes on hand-worked numbers, and the trainer keeping the
-checkpoint of the best window (against the run's own metrics, a run stopped there, and a resumed run)."""
+"""best.pt: the deterministic evaluation it is chosen by (hand-worked numbers), the tracker's order, and the
+trainer keeping the best checkpoint (against a run stopped there, across a resume, without changing training)."""
 
 import json
 
@@ -8,91 +8,120 @@ import torch
 
 from gj_warp.config import EnvConfig
 from gj_warp.errors import ConfigError
-from gj_warp.ppo.best import BEST_NAME, BestTracker
+from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.trainer import train
 
-
-def test_window_keeps_whole_iterations_of_at_least_window_episodes():
-    """Window 4 over iterations of 2, 1, 3, 0, 4, 4 episodes: full from the third, best 2/4 then 4/4, not 3/4."""
-    best = BestTracker(4)
-    iterations = [(2, 2, 1.0), (1, 1, 0.0), (3, 1, 0.0), (0, 0, 0.0), (4, 4, 4.0), (4, 3, 8.0)]
-    kept = [best.update(i, 10 * i, *stats) for i, stats in enumerate(iterations, 1)]
-    assert kept == [False, False, True, False, True, False]
-    assert best.summary() == {"iteration": 5, "global_step": 50, "episodes": 4, "success_rate": 1.0,
-                              "return_mean": 1.0}
-    assert list(best.recent) == [(4, 3.0, 8.0)]  # the last iteration alone is a full window
+TIMING_KEYS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 
 
-def test_equal_success_goes_to_the_higher_return():
-    """Two full windows at 100 % success: the later one is kept only when its mean return is higher."""
-    best = BestTracker(2)
-    assert best.update(1, 1, 2, 2, 1.0) and not best.update(2, 2, 2, 2, 0.5) and best.update(3, 3, 2, 2, 1.5)
-    assert best.summary()["iteration"] == 3 and best.return_mean == pytest.approx(0.75)
+class ConstantPolicy:
+    """The same action in every env; counts the episode endings it is told of."""
+
+    def __init__(self, action, num_envs):
+        self.action, self.endings = torch.tensor(action).expand(num_envs, 2), 0
+
+    def __call__(self, obs):
+        return self.action
+
+    def episode_ended(self, done):
+        self.endings += int(done.sum())
+
+
+def test_greedy_score_of_a_standing_policy_is_the_step_cost_of_whole_episodes():
+    """Standing still where no goal can be reached: success 0, return −0.01 × 12 steps, every env's first episode."""
+    env = PointGoalEnv(8, episode_steps=12, goal_radius=0.0)
+    policy = ConstantPolicy([0.0, 0.0], 8)
+    success, mean_return = greedy_score(env, policy, seed=3, max_steps=12)
+    assert success == 0.0 and mean_return == pytest.approx(-0.12, abs=1e-6) and policy.endings == 8
+
+
+def test_greedy_score_counts_first_episodes_only():
+    """With the goal everywhere (radius 10) every env succeeds on its first step: success 1, return +1 − 0.01 + progress."""
+    env = PointGoalEnv(4, episode_steps=12, goal_radius=10.0)
+    success, mean_return = greedy_score(env, ConstantPolicy([0.0, 0.0], 4), seed=0, max_steps=12)
+    assert success == 1.0 and mean_return == pytest.approx(0.99, abs=1e-6)  # no progress when standing
+
+
+def test_tracker_prefers_success_then_return():
+    """(0.5, 1) is kept, (0.25, 9) is not, (0.5, 2) is; the tracker remembers where the best was taken."""
+    best = BestTracker()
+    assert [best.update(i, 10 * i, *score) for i, score in enumerate([(0.5, 1.0), (0.25, 9.0), (0.5, 2.0)], 1)] == \
+           [True, False, True]
+    assert best.state_dict() == {"iteration": 3, "global_step": 30, "success_rate": 0.5, "return_mean": 2.0}
+
+
+class ShrinkingGoalEnv(PointGoalEnv):
+    """An evaluation env whose goal vanishes after its first 12 steps: evaluations after the first can only
+    score worse, so the best checkpoint is the first one evaluated."""
+
+    def step(self, actions):
+        self.goal_radius = 0.5 if self.total_steps < 12 else 0.0
+        return super().step(actions)
 
 
 def config(tmp_path, name, iterations=6, **top):
     return TrainConfig(env=EnvConfig(num_envs=16), ppo=PPOConfig(num_steps=16, num_minibatches=4, update_epochs=2,
                                                                  learning_rate=3e-3),
                        net=NetConfig(hidden=(32, 32)), total_steps=16 * 16 * iterations, out=str(tmp_path / name),
-                       progress=False, checkpoint_every=1000, best_window=24, **top)
+                       progress=False, checkpoint_every=1000, best_every=2, **top)
 
 
-def best_from_rows(rows, window):
-    """The best window recomputed from metrics.jsonl the way best.py defines it."""
-    tracker = BestTracker(window)
-    for row in rows:
-        episodes = row["episodes"]
-        if episodes:
-            tracker.update(row["iteration"], row["global_step"], episodes, row["success_rate"] * episodes,
-                           row["return_mean"] * episodes)
-    return tracker.summary()
+def rows_of(path):
+    return [json.loads(x) for x in (path / "metrics.jsonl").read_text().splitlines()]
 
 
-class ShrinkingGoalEnv(PointGoalEnv):
-    """PointGoalEnv whose goal disappears after 3 iterations of 16 steps: success drops to 0 from then on."""
-
-    def step(self, actions):
-        self.goal_radius = 0.5 if self.total_steps < 48 else 0.0
-        return super().step(actions)
-
-
-def test_trainer_keeps_the_checkpoint_of_the_best_window(tmp_path):
-    """When success drops late, best.pt is an early checkpoint: its window matches the metrics, and its weights
-    equal those of the same run stopped at that iteration."""
-    train(config(tmp_path, "whole"), env=ShrinkingGoalEnv(16, episode_steps=12))
-    rows = [json.loads(x) for x in (tmp_path / "whole/metrics.jsonl").read_text().splitlines()]
+def test_trainer_keeps_the_best_evaluated_checkpoint(tmp_path):
+    """Evaluated at iterations 2, 4, 6 with the first scoring best: best.pt holds the weights of iteration 2."""
+    train(config(tmp_path, "whole"), env=PointGoalEnv(16, episode_steps=12),
+          best_env=ShrinkingGoalEnv(8, episode_steps=12))
+    rows = rows_of(tmp_path / "whole")
+    assert [r["iteration"] for r in rows if "greedy_success_rate" in r] == [2, 4, 6]
     saved = load_checkpoint(tmp_path / "whole" / BEST_NAME)
-    expected = best_from_rows(rows, 24)
-    assert expected["iteration"] <= 4 and expected["success_rate"] > 0.2 and rows[-1]["success_rate"] == 0.0
-    assert {k: saved["best"][k] for k in ("iteration", "global_step", "episodes")} == \
-           {k: expected[k] for k in ("iteration", "global_step", "episodes")}
-    assert saved["best"]["success_rate"] == pytest.approx(expected["success_rate"])
-    assert saved["iteration"] == expected["iteration"]
-    stopped = config(tmp_path, "stopped").replace(stop_after_iterations=saved["iteration"])
-    train(stopped, env=ShrinkingGoalEnv(16, episode_steps=12))
+    assert saved["iteration"] == saved["best"]["iteration"] == 2
+    assert saved["best"]["success_rate"] == rows[1]["greedy_success_rate"] > rows[3]["greedy_success_rate"] == 0.0
+    stopped = config(tmp_path, "stopped").replace(stop_after_iterations=2, best_every=0)
+    train(stopped, env=PointGoalEnv(16, episode_steps=12))
     there = load_checkpoint(tmp_path / "stopped")
     for name, tensor in saved["agent"].items():
         assert torch.equal(tensor, there["agent"][name]), name
+    final = load_checkpoint(tmp_path / "whole")
+    assert not all(torch.equal(t, final["agent"][n]) for n, t in saved["agent"].items())
+
+
+def test_best_evaluations_leave_training_unchanged(tmp_path):
+    """With and without best.pt the metrics (less timings and the evaluation's columns) and final weights agree."""
+    train(config(tmp_path, "with"), env=PointGoalEnv(16, episode_steps=12), best_env=PointGoalEnv(8, episode_steps=12))
+    train(config(tmp_path, "without").replace(best_every=0), env=PointGoalEnv(16, episode_steps=12))
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS and not k.startswith("greedy")}
+                          for r in rows]
+    assert strip(rows_of(tmp_path / "with")) == strip(rows_of(tmp_path / "without"))
+    assert not (tmp_path / "without" / BEST_NAME).exists() and (tmp_path / "with" / BEST_NAME).exists()
+    a, b = load_checkpoint(tmp_path / "with"), load_checkpoint(tmp_path / "without")
+    for name, tensor in a["agent"].items():
+        assert torch.equal(tensor, b["agent"][name]), name
 
 
 def test_resumed_run_keeps_the_same_best_checkpoint(tmp_path):
-    """Stopped after 2 of 6 iterations and resumed, the run ends with the best.pt of an uninterrupted run."""
-    train(config(tmp_path, "whole"), env=PointGoalEnv(16, episode_steps=12))
+    """Stopped after 3 of 6 iterations and resumed, the run ends with the best.pt of an uninterrupted run."""
+    train(config(tmp_path, "whole"), env=PointGoalEnv(16, episode_steps=12), best_env=PointGoalEnv(8, episode_steps=12))
     part = config(tmp_path, "part")
-    train(part.replace(stop_after_iterations=2), env=PointGoalEnv(16, episode_steps=12))
-    train(part.replace(resume=str(tmp_path / "part")), env=PointGoalEnv(16, episode_steps=12))
+    train(part.replace(stop_after_iterations=3), env=PointGoalEnv(16, episode_steps=12),
+          best_env=PointGoalEnv(8, episode_steps=12))
+    train(part.replace(resume=str(tmp_path / "part")), env=PointGoalEnv(16, episode_steps=12),
+          best_env=PointGoalEnv(8, episode_steps=12))
     a, b = load_checkpoint(tmp_path / "whole" / BEST_NAME), load_checkpoint(tmp_path / "part" / BEST_NAME)
     assert a["best"] == b["best"] and a["iteration"] == b["iteration"]
     for name, tensor in a["agent"].items():
         assert torch.equal(tensor, b["agent"][name]), name
 
 
-def test_best_window_off_and_out_of_range(tmp_path):
-    """best_window = 0 writes no best.pt; a negative window is a ConfigError naming the field."""
-    train(config(tmp_path, "off", iterations=2).replace(best_window=0), env=PointGoalEnv(16, episode_steps=12))
-    assert not (tmp_path / "off" / BEST_NAME).exists()
-    with pytest.raises(ConfigError, match="best_window"):
-        config(tmp_path, "bad").replace(best_window=-1)
+def test_best_settings_out_of_range():
+    """A negative best_every or zero best_episodes is a ConfigError naming the field."""
+    base = config(__import__("pathlib").Path("/tmp"), "unused")
+    with pytest.raises(ConfigError, match="best_every"):
+        base.replace(best_every=-1)
+    with pytest.raises(ConfigError, match="best_episodes"):
+        base.replace(best_episodes=0)

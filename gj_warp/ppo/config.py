@@ -179,9 +179,14 @@ class TrainConfig:
     """Continue the run saved in this directory exactly where its last checkpoint stopped."""
     checkpoint_every: int = 10
     """Write the checkpoint every this many iterations (and always at the end)."""
-    best_window: int = 256
-    """Also keep best.pt, the checkpoint whose last best_window finished training episodes joined most often
-    (ties: higher mean return); 0 = off. Why: gj_warp/ppo/best.py."""
+    best_every: int = 20
+    """Every this many iterations, and at the end, run the policy deterministically for one episode in each of
+    best_episodes envs and keep best.pt, the checkpoint that joined most often (ties: higher mean return);
+    0 = off. Why: gj_warp/ppo/best.py."""
+    best_episodes: int = 128
+    """Episodes (one per env) of each of those evaluations."""
+    best_seed: int = 20191
+    """Seed of their starts (the same every time; not scripts/evaluate.py's 12345)."""
     stop_after_iterations: int = 0
     """Stop (with a checkpoint) once this many iterations are done in total; 0 = train to total_steps."""
     time_limit_s: float = 0.0
@@ -209,9 +214,11 @@ class TrainConfig:
         owner = "TrainConfig"
         _number(owner, "total_steps", self.total_steps, 1, 1 << 50, integer=True)
         _number(owner, "seed", self.seed, 0, (1 << 31) - 1, integer=True)
+        _number(owner, "best_seed", self.best_seed, 0, (1 << 31) - 1, integer=True)
+        _number(owner, "best_episodes", self.best_episodes, 1, 1 << 20, integer=True)
         for name in ("checkpoint_every", "log_every"):
             _number(owner, name, getattr(self, name), 1, 1 << 30, integer=True)
-        for name in ("stop_after_iterations", "log_episodes", "cpu_threads", "best_window"):
+        for name in ("stop_after_iterations", "log_episodes", "cpu_threads", "best_every"):
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)

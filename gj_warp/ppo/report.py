@@ -52,8 +52,8 @@ def record_training(cfg: TrainConfig, result, command: str, results_path: str = 
     if best.is_file():
         kept = load_checkpoint(best)["best"]
         parts.append(f"`{BEST_NAME}` (gj_warp/ppo/best.py): taken at env step {kept['global_step']:,} (iteration "
-                     f"{kept['iteration']}), where the last {kept['episodes']} training episodes joined in "
-                     f"{kept['success_rate']:.3f} with mean return {kept['return_mean']:.3f}.")
+                     f"{kept['iteration']}), where the deterministic policy joined in {kept['success_rate']:.3f} of "
+                     f"{cfg.best_episodes} episodes (seed {cfg.best_seed}) with mean return {kept['return_mean']:.3f}.")
     for label, results in suite.items():
         parts += [f"**Evaluation, {label}** (deterministic policy; relative performance against random and "
                   f"{'this run' if not vector_reference else vector_reference} on the same config):",

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from gj_warp.errors import ConfigError
-from gj_warp.ppo.best import BEST_NAME, BestTracker
+from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import (
     CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
     save_checkpoint,
@@ -32,6 +32,7 @@ from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
+from gj_warp.ppo.policy import LearnedPolicy
 from gj_warp.ppo.run_log import (
     CURVE_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
 )
@@ -105,8 +106,10 @@ def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
     return hidden[0] * keep, hidden[1] * keep
 
 
-def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainResult:
-    """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device."""
+def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
+    """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device. ``best_env`` is
+    where best.pt is chosen (gj_warp/ppo/best.py): by default a GroupJoinEnv of cfg.env with best_episodes
+    envs when the trainer made ``env`` itself; a run on a given env keeps no best.pt unless one is given."""
     if cfg.distributed and sync is None:
         raise ConfigError("TrainConfig.distributed = True trains under torchrun through "
                           "gj_warp.ppo.distributed.train_distributed (as scripts/train.py --distributed does)")
@@ -114,10 +117,14 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     run_dir = Path(cfg.resume or cfg.run_dir)
     device = sync.torch_device(cfg.device)
     ppo = cfg.ppo
+    own_envs = []
     if env is None:
         from gj_warp.env import GroupJoinEnv
 
         env = GroupJoinEnv(cfg.env, device=device)
+        if cfg.best_every and best_env is None and sync.is_main:
+            best_env = GroupJoinEnv(cfg.env.replace(num_envs=cfg.best_episodes, spawn="random"), device=device)
+            own_envs.append(best_env)
     if env.num_envs != cfg.env.num_envs:
         raise ConfigError(f"the env has {env.num_envs} envs but EnvConfig.num_envs = {cfg.env.num_envs}")
     num_envs, num_steps = env.num_envs, ppo.num_steps
@@ -178,9 +185,12 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
     log_endings = torch.zeros(cfg.log_episodes, device=device)  # episode endings seen by the logging window
     logging_now = False
     window: deque = deque(maxlen=max(1, 20))  # recent iterations' (episodes, successes, return sum) for display
-    best = BestTracker(cfg.best_window) if cfg.best_window else None
-    if best is not None and cfg.resume and "best" in saved:
-        best.load_state_dict(saved["best"])
+    best = BestTracker() if cfg.best_every and best_env is not None and sync.is_main else None
+    if best is not None:
+        best_transform = make_observation_transform(best_env, cfg.net)
+        best_steps = best_env.config.episode_steps if hasattr(best_env, "config") else best_env.episode_steps
+        if cfg.resume and "best" in saved:
+            best.load_state_dict(saved["best"])
     progress = None
     if cfg.progress and sync.is_main:
         from tqdm import tqdm
@@ -362,6 +372,12 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
                    "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
             window.append((episodes, success_sum, return_sum))
             finished = iteration >= num_iterations
+            greedy = None
+            if best is not None and (iteration % cfg.best_every == 0 or finished):  # not at other stops: exact resume
+                policy = LearnedPolicy(agent, normalizer, best_transform, best_env.num_envs, device)
+                greedy = greedy_score(best_env, policy, cfg.best_seed, best_steps)
+                agent.train()
+                row["greedy_success_rate"], row["greedy_return_mean"] = greedy
             stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
                 cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
             stop = sync.any_rank(bool(stop))  # ranks stop together (each reads the time limit on its own clock)
@@ -369,10 +385,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             rank_states = sync.gather_rank_states(rank_state) if checkpoint_now else {}
             if sync.is_main:
                 log.append(row)
-                # every rank reads the same summed statistics, but only this one writes best.pt (for evaluation:
-                # it holds the main rank's own state only)
-                if best is not None and best.update(iteration, global_step, episodes, success_sum, return_sum):
-                    save(iteration, wall_s, {}, BEST_NAME)
+                if greedy is not None and best.update(iteration, global_step, *greedy):
+                    save(iteration, wall_s, {}, BEST_NAME)  # for evaluation: the main rank's own state only
                 if checkpoint_now:
                     save(iteration, wall_s, rank_states)
                     plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
@@ -391,6 +405,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None) -> TrainRes
             log.close()
         if recorder is not None:
             recorder.close()  # episodes in progress are written as unfinished
+        for own in own_envs:
+            own.close()
     if recorder is not None:
         row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start
