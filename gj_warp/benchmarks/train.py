@@ -66,7 +66,8 @@ def _configure(cfg: Config, name: str, out: str):
     run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
     return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
-                               out=out, progress=False, checkpoint_every=10**6)
+                               out=out, progress=False, checkpoint_every=10**6,
+                               best_every=0)  # best.pt's evaluations are not training throughput
 
 
 def run(cfg: Config) -> list[dict]:

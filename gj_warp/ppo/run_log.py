@@ -72,7 +72,8 @@ class MetricsLog:
 
 
 def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = "") -> None:
-    """Success rate and mean episode return against env steps (iterations without finished episodes skipped)."""
+    """Success rate and mean episode return against env steps (iterations without finished episodes skipped),
+    with the deterministic evaluations that choose best.pt as points."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,6 +85,13 @@ def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = 
     ax_success.plot(steps, [100.0 * r["success_rate"] for r in done])
     ax_success.set(xlabel="env steps", ylabel="success rate (%)", ylim=(-2, 102))
     ax_return.plot(steps, [r["return_mean"] for r in done])
+    greedy = [r for r in rows if r.get("greedy_success_rate") is not None]
+    if greedy:
+        label = "deterministic policy (best.pt evaluations)"
+        ax_success.plot([r["global_step"] for r in greedy], [100.0 * r["greedy_success_rate"] for r in greedy], "o",
+                        ms=3, label=label)
+        ax_return.plot([r["global_step"] for r in greedy], [r["greedy_return_mean"] for r in greedy], "o", ms=3)
+        ax_success.legend(fontsize=7, loc="lower right")
     ax_return.set(xlabel="env steps", ylabel="mean episode return")
     for ax in (ax_success, ax_return):
         ax.grid(alpha=0.3)
