@@ -14,6 +14,9 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   steps lingering on the approach can outearn a join (up to 1200 × 0.0016 ≈ 1.9 against +1), and some
   vector-ff seeds drift into it late in training (H100 seed 0: 39.7 % success; RESULTS.md eval-gpu and
   eval-cpu-vector-ff-*); vector-lstm and camera_speed-saev-ff did not.
+- Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy is run
+  deterministically on 128 fixed episodes every 20 iterations (9 times in 3M steps) and the checkpoint that
+  joined most often is kept, because of the lingering drift above.
 - The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
   minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
@@ -122,6 +125,7 @@ def quick() -> TrainConfig:
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3),
         net=NetConfig(hidden=(64, 64)),
         preset="quick", total_steps=6_000_000, device="cpu",
+        best_every=150,  # ~10 evaluations for best.pt in its 1,464 short iterations, as the thesis presets' 20 in 183
     )
 
 
