@@ -34,6 +34,7 @@ for log in "$out"/*.log; do echo "== $log"; grep -v "^Warp" "$log" | tail -n 4; 
 runs=(); reference=""
 for name in "${presets[@]}"; do
   [[ -f "$out/$name/checkpoint.pt" ]] && runs+=("$out/$name")
+  [[ -f "$out/$name/best.pt" ]] && runs+=("$out/$name/best.pt")
   [[ $name == vector-lstm || ( $name == vector-ff && -z $reference ) ]] && reference="$out/$name"
 done
 for steps in 1200 300; do
