@@ -2,6 +2,7 @@
 of SPEC §9, on random episodes and on the 8 demo starts (definitions: gj_warp/evaluation.py).
 
     python scripts/evaluate.py runs/quick-seed0 sfm straight random
+    python scripts/evaluate.py runs/vector-ff-seed0 runs/vector-ff-seed0/best.pt    # final and best checkpoint
     python scripts/evaluate.py runs/camera-saev-ff-seed0 --vector-reference runs/vector-ff-seed0
     python scripts/evaluate.py runs/quick-seed0 sfm straight random --record eval-quick   # into RESULTS.md
     python scripts/evaluate.py straight@1 straight@2 straight@3 straight@5 random   # the reward's pace trade-off
@@ -28,8 +29,8 @@ from gj_warp.results import git_commit, update_section
 @dataclass(frozen=True)
 class EvaluateArgs:
     policies: tyro.conf.Positional[tuple[str, ...]]
-    """Checkpoints (a run directory or checkpoint.pt) and/or baselines: random, sfm, straight, straight@V
-    (V m/s straight at C)."""
+    """Checkpoints (a run directory for its final checkpoint.pt, or a checkpoint file such as RUN/best.pt) and/or
+    baselines: random, sfm, straight, straight@V (V m/s straight at C)."""
     episodes: int = 1000
     """Random episodes per policy (the demo starts are always 8)."""
     num_envs: int = 0
