@@ -8,8 +8,9 @@ trainer runs the current policy as evaluation does (the Gaussian's mean, frozen 
 in each env of a separate env with fixed starts (seed ``best_seed``, not the evaluation's), and writes
 ``best.pt`` when the success rate is higher than before, ties going to the higher mean return.
 The training episodes are no guide to this: early in training the action noise itself reaches the group
-(a CPU vector-ff run whose last 261 training episodes joined in 96 % joined in 40 % of 1000 evaluation
-episodes with its mean actions; RESULTS.md eval-cpu-vector-ff-best).
+(choosing by the last 256+ training episodes instead, a CPU vector-ff run's pick, whose 261 training
+episodes had joined in 96 %, joined in 40 % of 1000 evaluation episodes with its mean actions; RESULTS.md
+eval-cpu-vector-ff-best-window. Chosen as here: 96.4 %, eval-cpu-vector-ff-best).
 """
 
 from __future__ import annotations
