@@ -18,7 +18,8 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   deterministically on 128 fixed episodes every 20 iterations (9 times in 3M steps) and the checkpoint that
   joined most often is kept, because of the lingering drift above. On the CPU it turned two drifted
   vector-ff runs (final 89.3 % and, at γ 0.998, 33.2 %) into 97.5 % and 96.4 % on 1000 evaluation episodes
-  (RESULTS.md eval-cpu-vector-ff-best).
+  (RESULTS.md eval-cpu-vector-ff-best). It cannot rescue a run that never joined reliably: seed 2 peaked at
+  80 % in its evaluations and its best.pt joins in 80.6 % (seed 0: 99.0 %; eval-cpu-vector-ff-best-seeds02).
 - The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
   minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
