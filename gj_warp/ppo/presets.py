@@ -2,7 +2,7 @@
 
 The thesis presets keep its architectures (vector 3×512 tanh; camera 3×2048 tanh without bias on frozen
 encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, sequences of 64), its
-γ, λ, 3 epochs, time horizon 64, value weight 0.5 and the linear decay of lr, ε (0.2 → 0.1) and β
+γ (except vector-ff's), λ, 3 epochs, time horizon 64, value weight 0.5 and the linear decay of lr, ε (0.2 → 0.1) and β
 (1e-3 → 1e-5) over the run. Ours, and said where they differ from SPEC:
 
 - Episodes of 20 s (1200 steps) instead of SPEC §1's 5 s. Under the v0.2a reward the ego bonus of a
@@ -12,7 +12,7 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   episodes joins in 2.5 % of them). With 1200 steps the same learner joins in 96.5 %. Evaluation runs on the
   checkpoint's own config, so baselines are compared on the same 20 s episodes. Known problem: over 1200
   steps lingering on the approach can outearn a join (up to 1200 × 0.0016 ≈ 1.9 against +1), and some
-  vector-ff seeds drift into it late in training (H100 seed 0: 39.7 % success; RESULTS.md eval-gpu and
+  vector-ff seeds drift into it late in training (at γ 0.99, H100 seed 0: 39.7 % success; RESULTS.md eval-gpu and
   eval-cpu-vector-ff-*); vector-lstm and camera_speed-saev-ff did not.
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy is run
   deterministically on 128 fixed episodes every 20 iterations (9 times in 3M steps) and the checkpoint that
@@ -20,6 +20,12 @@ encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, se
   vector-ff runs (final 89.3 % and, at γ 0.998, 33.2 %) into 97.5 % and 96.4 % on 1000 evaluation episodes
   (RESULTS.md eval-cpu-vector-ff-best). It cannot rescue a run that never joined reliably: seed 2 peaked at
   80 % in its evaluations and its best.pt joins in 80.6 % (seed 0: 99.0 %; eval-cpu-vector-ff-best-seeds02).
+- vector-ff discounts with γ 0.998 instead of 0.99: at 60 steps a second, 0.99 looks about 100 steps
+  (1.7 s) ahead, less than most approaches take, and 0.998 (500 steps, 8 s) fits the 20 s episodes.
+  Measured on the CPU, 3 seeds each, best.pt on 1000 evaluation episodes: γ 0.99 joins in 99.0 / 97.5 /
+  80.6 %, γ 0.998 in 99.8 / 96.4 / 99.4 %, and sooner (3.4-5.0 s against 6.9-9.2 s to join; RESULTS.md
+  eval-cpu-vector-ff-best*, eval-cpu-vector-ff-gamma0.998-best). vector-lstm keeps 0.99: it joined in 100 %
+  with it on the H100 and on the CPU, and 0.998 has not been measured for it.
 - The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
   minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
   iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
@@ -56,21 +62,27 @@ LEARNING_EPISODE_STEPS = 1200
 """Episode limit of the learning presets: 20 s (SPEC §1 says 5 s; the module docstring says why not)."""
 
 
-def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, total_steps: int) -> TrainConfig:
+VECTOR_FF_GAMMA = 0.998
+"""γ of vector-ff (the thesis' 0.99 elsewhere; the module docstring says why)."""
+
+
+def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, total_steps: int,
+            gamma: float = 0.99) -> TrainConfig:
     lstm = net.lstm_size > 0
     # 256 envs x 64 steps: 8 minibatches of 2048 samples, or 2 of 128 sequences of 64 steps when recurrent
     return TrainConfig(
         env=EnvConfig(num_envs=256, obs_mode=obs_mode, episode_steps=LEARNING_EPISODE_STEPS),
         ppo=PPOConfig(num_steps=64, num_minibatches=2 if lstm else 8, update_epochs=3, learning_rate=learning_rate,
-                      seq_len=64),
+                      seq_len=64, gamma=gamma),
         net=net, preset=name, total_steps=total_steps, device=_accelerator(),
         checkpoint_every=20,
     )
 
 
 def vector_ff() -> TrainConfig:
-    """Vector observations, 3×512 tanh, lr 3e-4, 3M steps (the thesis' vector configuration, feed-forward)."""
-    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), VECTOR_LEARNING_RATE, 3_000_000)
+    """Vector observations, 3×512 tanh, lr 3e-4, γ 0.998, 3M steps (the thesis' vector configuration, feed-forward)."""
+    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), VECTOR_LEARNING_RATE, 3_000_000,
+                   gamma=VECTOR_FF_GAMMA)
 
 
 def vector_lstm() -> TrainConfig:

@@ -85,9 +85,8 @@ class StudyConfig:
     camera_learning_rate: float = 0.0
     """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
     gamma: float = 0.0
-    """Discount factor of every run (0 = the preset's: SPEC §8's 0.99). RESULTS.md eval-cpu-vector-ff-gamma
-    measures vector-ff at 0.998 on the CPU: seeds 0 and 2 join in 99 % of episodes within 3.5 s, seed 1 in
-    33 % (the same late drift into lingering on the approach as at 0.99)."""
+    """Discount factor of every run (0 = the preset's: 0.998 for vector-ff, SPEC §8's 0.99 for the others;
+    gj_warp/ppo/presets.py says why)."""
     camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "current_value"
     """How camera runs bootstrap truncated episodes: 'current_value' saves the second encoding of every step
     that 'final_obs' costs (see PPOConfig.truncation_bootstrap); vector runs always use 'final_obs'."""
