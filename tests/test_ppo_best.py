@@ -2,6 +2,7 @@
 trainer keeping the best checkpoint (against a run stopped there, across a resume, without changing training)."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -120,7 +121,7 @@ def test_resumed_run_keeps_the_same_best_checkpoint(tmp_path):
 
 def test_best_settings_out_of_range():
     """A negative best_every or zero best_episodes is a ConfigError naming the field."""
-    base = config(__import__("pathlib").Path("/tmp"), "unused")
+    base = config(Path("/tmp"), "unused")
     with pytest.raises(ConfigError, match="best_every"):
         base.replace(best_every=-1)
     with pytest.raises(ConfigError, match="best_episodes"):

@@ -67,7 +67,7 @@ VECTOR_FF_GAMMA = 0.998
 
 
 def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, total_steps: int,
-            gamma: float = 0.99) -> TrainConfig:
+            gamma: float = PPOConfig.gamma) -> TrainConfig:
     lstm = net.lstm_size > 0
     # 256 envs x 64 steps: 8 minibatches of 2048 samples, or 2 of 128 sequences of 64 steps when recurrent
     return TrainConfig(

@@ -118,9 +118,10 @@ class StudyConfig:
     """Envs stepped together for the random episodes."""
     eval_seed: int = 12345
     """Seed of the evaluation starts, the same for every policy."""
-    evaluate_checkpoint: str = "best"
-    """Which checkpoint of a trained run is evaluated: 'best' (its best.pt, the best window of training
-    episodes, gj_warp/ppo/best.py; the final one when a run kept none) or 'final'."""
+    evaluate_checkpoint: Literal["best", "final"] = "best"
+    """Which checkpoint of a trained run is evaluated: 'best' (its best.pt, the checkpoint whose deterministic
+    policy joined most often in the trainer's evaluations, gj_warp/ppo/best.py; the final one when a run kept
+    none) or 'final'."""
     log_eval_envs: int = 8
     """Envs of the random episodes whose episodes go to MCAP (the 8 demo envs are always logged)."""
     eval_reserve_s: float = 45.0
