@@ -14,12 +14,24 @@ import pytest
 
 from gj_warp.errors import ConfigError
 from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
-from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, summarise
+from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, summarise
 from gj_warp.study.plan import Step, plan, prerequisites
 from gj_warp.study.runner import MARKER, read_marker, run_steps
 from gj_warp.study.training import sae_checkpoint, train_config
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+def test_reference_caveat_needs_the_reference_two_standard_errors_above_random():
+    """Reference returns [1, 2, 3]: mean 2, 2·SE = 2/√3 ≈ 1.155; random 0.5 is clearly below, 1.0 is not."""
+    reference = mean_std([1, 2, 3])
+    assert reference_caveat(reference, 0.5) == ""  # margin 1.5 > 1.155
+    assert reference_caveat(reference, 1.0) == ("the reference's mean return (2 over 3 seeds, 2 standard errors: "
+                                                 "1.15) is not clearly above random's (1)")  # margin 1.0
+    assert reference_caveat(mean_std([2.0]), 1.9) == ""  # one seed: above at all
+    assert reference_caveat(mean_std([2.0]), 2.0).startswith("the reference's mean return (2) is not clearly")
+    assert reference_caveat(mean_std([]), 0.0) == "there is no reference return or no random return yet"
+    assert reference_caveat(reference, None) == "there is no reference return or no random return yet"
 
 
 def test_mean_std_hand_worked():

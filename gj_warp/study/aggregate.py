@@ -8,6 +8,8 @@ Relative performance (SPEC §9) of a seed: 100·(R − R_random)/(R̄_ref − R_
 return, R_random the random baseline's on the same group size and evaluation episodes, and R̄_ref the
 mean over seeds of the reference configuration (Vector+LSTM, the thesis' 100 %; vector-ff where a group
 did not train it). The reference itself therefore averages 100 %, with the spread of its own seeds.
+The scale means something only when the reference clearly beats random (``reference_caveat``): with a
+denominator inside the seeds' noise, an untrained policy can score 1000 %.
 """
 
 from __future__ import annotations
@@ -84,6 +86,23 @@ def per_seed_relative(returns: list[float], random_return: float, reference_retu
     return [relative_performance(r, random_return, reference.mean) for r in returns]
 
 
+def reference_caveat(reference: MeanStd, random_return: float) -> str:
+    """Why relative performance means nothing for this reference ('' when it means something).
+
+    It means something when the reference's mean return over seeds is above random's by more than twice the
+    standard error of that mean (2·std/√n; with one seed, above at all): otherwise the denominator
+    R̄_ref − R_random could as well be zero or negative, and every ratio over it is noise."""
+    if reference.n == 0 or random_return is None or not math.isfinite(random_return):
+        return "there is no reference return or no random return yet"
+    margin = reference.mean - random_return
+    noise = 2.0 * reference.std / math.sqrt(reference.n) if reference.n > 1 else 0.0
+    if margin <= noise:
+        spread = f" over {reference.n} seeds, 2 standard errors: {noise:.3g}" if reference.n > 1 else ""
+        return (f"the reference's mean return ({reference.mean:.3g}{spread}) is not clearly above random's "
+                f"({random_return:.3g})")
+    return ""
+
+
 def summarise(name: str, rows: list[dict], planned: int, random_return: float | None,
               reference_returns: list[float], baseline: bool = False) -> ConfigSummary:
     """Metrics over the seeds' evaluation rows (of one episode set), with relative performance added."""
@@ -130,7 +149,8 @@ def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_gro
                           for p, rows in baselines.items()]
     return {"configs": configs, "baselines": baseline_summaries, "reference": reference,
             "reference_group": source.name, "reference_return": mean_std(reference_returns).mean,
-            "random_return": math.nan if random_return is None else random_return}
+            "random_return": math.nan if random_return is None else random_return,
+            "reference_caveat": reference_caveat(mean_std(reference_returns), random_return)}
 
 
 def study_groups(cfg: StudyConfig) -> dict[str, Group]:

@@ -74,9 +74,8 @@ def group_markdown(cfg: StudyConfig, group: Group, reference_group: Group | None
         tables = group_tables(cfg, group, episode_set, reference_group)
         reference = tables["reference"] or "none (no vector configuration)"
         caveat = ""
-        if not tables["reference_return"] > tables["random_return"]:  # also when either is missing (NaN)
-            caveat = (f" **Relative performance means nothing here:** the reference's mean return "
-                      f"({tables['reference_return']:.3g}) is not above random's ({tables['random_return']:.3g}).")
+        if tables["reference_caveat"]:
+            caveat = f" **Relative performance means nothing here:** {tables['reference_caveat']}."
         parts += [f"**{group.name}, K = {group.num_humans}: {_episode_note(cfg, episode_set)}.** Mean ± sample std "
                   f"over training seeds; relative performance against random and the mean return of `{reference}` "
                   f"({tables['reference_group']}) on the same episodes.{caveat}", "",
@@ -137,8 +136,10 @@ def targets_markdown(cfg: StudyConfig, spent_s: float, wall_s: float = 0.0) -> l
         best = max(speed, key=lambda s: s.metrics["relative_performance"].mean
                    if math.isfinite(s.metrics["relative_performance"].mean) else -math.inf)
         value = best.metrics["relative_performance"].mean
-        verdict = "met" if math.isfinite(value) and value >= 90.0 else "missed"
-        lines.append(f"- camera_speed+SAEV reaches ≥ 90 % relative performance: **{verdict}** (best: {best.name}, "
+        verdict = "**met**" if math.isfinite(value) and value >= 90.0 else "**missed**"
+        if tables["reference_caveat"]:
+            verdict = f"**not measurable**, {tables['reference_caveat']}"
+        lines.append(f"- camera_speed+SAEV reaches ≥ 90 % relative performance: {verdict} (best: {best.name}, "
                      f"{best.metrics['relative_performance'].format()} %).")
     straight = by_name.get("straight")
     learned = [s for s in tables["configs"] if s.seeds]
