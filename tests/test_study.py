@@ -253,3 +253,19 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     assert (out / "train/main/vector-ff/seed0/checkpoint.pt").stat().st_mtime_ns == mtime
     lines = (out / "invocations.jsonl").read_text().splitlines()
     assert [json.loads(line)["ran"] for line in lines] == [63, 0]
+
+
+def test_best_learned_joins_most_often_then_has_the_higher_return(tmp_path):
+    """The figure's policy: highest mean success over seeds beats a higher return; the seed by the same order."""
+    from gj_warp.study.report import best_learned
+
+    cfg = tiny_size().replace(out=str(tmp_path), configs=("vector-ff", "camera-saev-lstm"), humans=(),
+                              ablation_config="")
+    results = {("vector-ff", 0): (0.5, -1.5), ("vector-ff", 1): (0.75, -2.0),  # mean success 0.625
+               ("camera-saev-lstm", 0): (0.0, -0.8), ("camera-saev-lstm", 1): (0.0, -0.7)}  # higher returns
+    for (config, seed), (success, ret) in results.items():
+        path = tmp_path / "eval" / "main" / config / f"seed{seed}" / MARKER
+        path.parent.mkdir(parents=True)
+        row = {"success_rate": success, "mean_return": ret}
+        path.write_text(json.dumps({"result": {"random": row, "demo": row}}))
+    assert best_learned(cfg) == ("vector-ff", 1)  # seed 1 joined more often, despite its lower return

@@ -216,16 +216,22 @@ def overview_markdown(cfg: StudyConfig) -> str:
 
 
 def best_learned(cfg: StudyConfig) -> tuple[str, int] | None:
-    """(configuration, seed) of the main study with the highest mean return on random episodes: the
-    configuration with the best mean over seeds, then its best seed."""
+    """(configuration, seed) of the main study whose policy the trajectory figure and the MP4 show: the
+    configuration that joined most often on random episodes (mean over seeds; ties: higher mean return),
+    then its seed by the same order. Success comes first because the figure shows how a policy joins: at
+    small budgets the highest return can belong to a policy that stays where it starts."""
     tables = group_tables(cfg, study_groups(cfg)["main"], "random")
     trained = [s for s in tables["configs"] if s.seeds]
     if not trained:
         return None
-    best = max(trained, key=lambda s: s.metrics["mean_return"].mean)
-    seeds = [s for s in range(cfg.seeds) if read_marker(cfg.out, eval_key("main", best.name, s)) is not None]
-    seed = max(seeds, key=lambda s: read_marker(cfg.out, eval_key("main", best.name, s))["result"]["random"][
-        "mean_return"])
+
+    def order(success: float, ret: float) -> tuple[float, float]:
+        return tuple(v if math.isfinite(v) else -math.inf for v in (success, ret))
+
+    best = max(trained, key=lambda s: order(s.metrics["success_rate"].mean, s.metrics["mean_return"].mean))
+    rows = {s: read_marker(cfg.out, eval_key("main", best.name, s)) for s in range(cfg.seeds)}
+    rows = {s: m["result"]["random"] for s, m in rows.items() if m is not None}
+    seed = max(rows, key=lambda s: order(rows[s]["success_rate"], rows[s]["mean_return"]))
     return best.name, seed
 
 
@@ -258,7 +264,7 @@ def trajectories_markdown(cfg: StudyConfig) -> str:
     return "\n".join([
         "### Trajectory comparison (the thesis' demo starts)",
         "",
-        "Best learned policy of the main study (highest mean return on random episodes): "
+        "Best learned policy of the main study (highest success rate on random episodes, then mean return): "
         f"**{best[0]}, seed {best[1]}**, against sfm and straight from the same 8 starts; drawn from the "
         "evaluation's MCAP logs.",
         "",
