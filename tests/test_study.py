@@ -14,7 +14,7 @@ import pytest
 
 from gj_warp.errors import ConfigError
 from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
-from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, summarise
+from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, study_groups, summarise
 from gj_warp.study.plan import Step, plan, prerequisites
 from gj_warp.study.runner import MARKER, read_marker, run_steps
 from gj_warp.study.training import sae_checkpoint, train_config
@@ -255,17 +255,42 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     assert [json.loads(line)["ran"] for line in lines] == [63, 0]
 
 
+def _write_evaluations(out: Path, results: dict) -> None:
+    """Evaluation markers as the study writes them: {(key, seed or None): (success, return)} → done.json."""
+    for (key, seed), (success, ret) in results.items():
+        path = out / key / (f"seed{seed}" if seed is not None else "") / MARKER
+        path.parent.mkdir(parents=True, exist_ok=True)
+        row = {"success_rate": success, "mean_return": ret}
+        path.write_text(json.dumps({"result": {"random": row, "demo": row}}))
+
+
 def test_best_learned_joins_most_often_then_has_the_higher_return(tmp_path):
     """The figure's policy: highest mean success over seeds beats a higher return; the seed by the same order."""
     from gj_warp.study.report import best_learned
 
     cfg = tiny_size().replace(out=str(tmp_path), configs=("vector-ff", "camera-saev-lstm"), humans=(),
                               ablation_config="")
-    results = {("vector-ff", 0): (0.5, -1.5), ("vector-ff", 1): (0.75, -2.0),  # mean success 0.625
-               ("camera-saev-lstm", 0): (0.0, -0.8), ("camera-saev-lstm", 1): (0.0, -0.7)}  # higher returns
-    for (config, seed), (success, ret) in results.items():
-        path = tmp_path / "eval" / "main" / config / f"seed{seed}" / MARKER
-        path.parent.mkdir(parents=True)
-        row = {"success_rate": success, "mean_return": ret}
-        path.write_text(json.dumps({"result": {"random": row, "demo": row}}))
+    _write_evaluations(tmp_path, {("eval/main/vector-ff", 0): (0.5, -1.5), ("eval/main/vector-ff", 1): (0.75, -2.0),
+                                  ("eval/main/camera-saev-lstm", 0): (0.0, -0.8),  # higher returns, no joins
+                                  ("eval/main/camera-saev-lstm", 1): (0.0, -0.7)})
     assert best_learned(cfg) == ("vector-ff", 1)  # seed 1 joined more often, despite its lower return
+
+
+def test_report_says_relative_performance_means_nothing_when_the_reference_did_not_learn(tmp_path):
+    """Reference returns [-1.6, -1.7] (2·SE = 0.1) vs random -1.72: caveat in main and ablation, target not measurable."""
+    from gj_warp.study.report import ablation_markdown, group_markdown, targets_markdown
+
+    cfg = tiny_size().replace(out=str(tmp_path), seeds=2, configs=("vector-lstm", "camera_speed-saev-ff"),
+                              humans=(), ablation_config="camera_speed-saev-ff")
+    runs = {(f"eval/{group}/{config}", seed): (0.0, ret) for group, config, returns in (
+        ("main", "vector-lstm", (-1.6, -1.7)), ("main", "camera_speed-saev-ff", (-1.0, -1.1)),
+        ("ablation", "camera_speed-saev-ff", (-1.2, -1.3))) for seed, ret in enumerate(returns)}
+    _write_evaluations(tmp_path, {**runs, **{(f"eval/baselines/K2/{p}", None): (0.0, r)
+                                             for p, r in (("random", -1.72), ("sfm", -0.2), ("straight", -1.1))}})
+    caveat = ("**Relative performance means nothing here:** the reference's mean return (-1.65 over 2 seeds, "
+              "2 standard errors: 0.1) is not clearly above random's (-1.72).")
+    assert "\n".join(group_markdown(cfg, study_groups(cfg)["main"])).count(caveat) == 2  # random and demo
+    assert ablation_markdown(cfg).count(caveat) == 2
+    target = targets_markdown(cfg, spent_s=0.0)[0]
+    assert target.startswith("- camera_speed+SAEV reaches ≥ 90 % relative performance: **not measurable**, the "
+                             "reference's mean return (-1.65 over 2 seeds")

@@ -319,12 +319,15 @@ def ablation_markdown(cfg: StudyConfig) -> str:
              "study's run of it (our defaults); both evaluated on the same episodes, relative performance against the "
              "main study's references.", ""]
     for episode_set in ("random", "demo"):
-        ours = [s for s in group_tables(cfg, main, episode_set)["configs"] if s.name == config]
+        main_tables = group_tables(cfg, main, episode_set)
+        ours = [s for s in main_tables["configs"] if s.name == config]
         theirs = group_tables(cfg, ablation, episode_set, reference_group=main)["configs"]
         for summary, label in ((ours, "ours"), (theirs, "original lr/batch")):
             for s in summary:
                 s.name = f"{config} ({label})"
-        lines += [f"**{_episode_note(cfg, episode_set)}:**", "", summary_table(ours + theirs), ""]
+        caveat = main_tables["reference_caveat"]
+        caveat = f" **Relative performance means nothing here:** {caveat}." if caveat else ""
+        lines += [f"**{_episode_note(cfg, episode_set)}:**{caveat}", "", summary_table(ours + theirs), ""]
     return "\n".join(lines + curves_markdown(cfg, ablation))
 
 
