@@ -256,11 +256,10 @@ def test_study_quick_tiny_end_to_end(tmp_path):
 
 
 def _write_evaluations(out: Path, results: dict) -> None:
-    """Evaluation markers as the study writes them: {(key, seed or None): (success, return)} → done.json."""
-    for (key, seed), (success, ret) in results.items():
+    """Evaluation markers as the study writes them: {(key, seed or None): evaluation row} → done.json."""
+    for (key, seed), row in results.items():
         path = out / key / (f"seed{seed}" if seed is not None else "") / MARKER
         path.parent.mkdir(parents=True, exist_ok=True)
-        row = {"success_rate": success, "mean_return": ret}
         path.write_text(json.dumps({"result": {"random": row, "demo": row}}))
 
 
@@ -270,27 +269,34 @@ def test_best_learned_joins_most_often_then_has_the_higher_return(tmp_path):
 
     cfg = tiny_size().replace(out=str(tmp_path), configs=("vector-ff", "camera-saev-lstm"), humans=(),
                               ablation_config="")
-    _write_evaluations(tmp_path, {("eval/main/vector-ff", 0): (0.5, -1.5), ("eval/main/vector-ff", 1): (0.75, -2.0),
-                                  ("eval/main/camera-saev-lstm", 0): (0.0, -0.8),  # higher returns, no joins
-                                  ("eval/main/camera-saev-lstm", 1): (0.0, -0.7)})
+    results = {("eval/main/vector-ff", 0): (0.5, -1.5), ("eval/main/vector-ff", 1): (0.75, -2.0),
+               ("eval/main/camera-saev-lstm", 0): (0.0, -0.8),  # higher returns, no joins
+               ("eval/main/camera-saev-lstm", 1): (0.0, -0.7)}
+    _write_evaluations(tmp_path, {k: {"success_rate": s, "mean_return": r} for k, (s, r) in results.items()})
     assert best_learned(cfg) == ("vector-ff", 1)  # seed 1 joined more often, despite its lower return
 
 
-def test_report_says_relative_performance_means_nothing_when_the_reference_did_not_learn(tmp_path):
-    """Reference returns [-1.6, -1.7] (2·SE = 0.1) vs random -1.72: caveat in main and ablation, target not measurable."""
+def test_report_caveats_a_reference_that_did_not_learn_and_policies_that_never_joined(tmp_path):
+    """Reference returns [-1.6, -1.7] (2·SE = 0.1) vs random -1.72: caveat in main and ablation, target not measurable;
+    the intrusion target names the configuration that never joined."""
     from gj_warp.study.report import ablation_markdown, group_markdown, targets_markdown
 
     cfg = tiny_size().replace(out=str(tmp_path), seeds=2, configs=("vector-lstm", "camera_speed-saev-ff"),
                               humans=(), ablation_config="camera_speed-saev-ff")
-    runs = {(f"eval/{group}/{config}", seed): (0.0, ret) for group, config, returns in (
-        ("main", "vector-lstm", (-1.6, -1.7)), ("main", "camera_speed-saev-ff", (-1.0, -1.1)),
-        ("ablation", "camera_speed-saev-ff", (-1.2, -1.3))) for seed, ret in enumerate(returns)}
-    _write_evaluations(tmp_path, {**runs, **{(f"eval/baselines/K2/{p}", None): (0.0, r)
-                                             for p, r in (("random", -1.72), ("sfm", -0.2), ("straight", -1.1))}})
+    runs = {(f"eval/{group}/{config}", seed): {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+            for group, config, joined, returns, steps in (
+                ("main", "vector-lstm", 0.5, (-1.6, -1.7), 3.0), ("main", "camera_speed-saev-ff", 0.0, (-1.0, -1.1), 0.0),
+                ("ablation", "camera_speed-saev-ff", 0.0, (-1.2, -1.3), 0.0)) for seed, ret in enumerate(returns)}
+    baselines = {(f"eval/baselines/K2/{p}", None): {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+                 for p, joined, ret, steps in (("random", 0.0, -1.72, 0.0), ("sfm", 0.5, -0.2, 6.0),
+                                               ("straight", 1.0, -1.1, 13.0))}
+    _write_evaluations(tmp_path, {**runs, **baselines})
     caveat = ("**Relative performance means nothing here:** the reference's mean return (-1.65 over 2 seeds, "
               "2 standard errors: 0.1) is not clearly above random's (-1.72).")
     assert "\n".join(group_markdown(cfg, study_groups(cfg)["main"])).count(caveat) == 2  # random and demo
     assert ablation_markdown(cfg).count(caveat) == 2
-    target = targets_markdown(cfg, spent_s=0.0)[0]
+    target, intrusions = targets_markdown(cfg, spent_s=0.0)[:2]
+    assert intrusions == ("- every learned configuration has fewer personal-space intrusion steps than straight (13): "
+                          "**met** (camera_speed-saev-ff never joined, so fewer says little there).")
     assert target.startswith("- camera_speed+SAEV reaches ≥ 90 % relative performance: **not measurable**, the "
                              "reference's mean return (-1.65 over 2 seeds")

@@ -149,7 +149,11 @@ def targets_markdown(cfg: StudyConfig, spent_s: float, wall_s: float = 0.0) -> l
             limit = straight.metrics[key].mean
             worse = [s.name for s in learned if not s.metrics[key].mean < limit]
             verdict = "met" if not worse else "missed by " + ", ".join(worse)
-            lines.append(f"- every learned configuration has fewer {label} than straight ({limit:.3g}): **{verdict}**.")
+            # a policy that stays away from the group intrudes on nobody: say where "fewer" says little
+            never = [s.name for s in learned if s.metrics["success_rate"].mean == 0 and s.name not in worse]
+            note = f" ({', '.join(never)} never joined, so fewer says little there)" if never else ""
+            lines.append(f"- every learned configuration has fewer {label} than straight ({limit:.3g}): "
+                         f"**{verdict}**{note}.")
     if cfg.size == "full":
         # with several workers the steps overlap, so the GPU was held for the invocations' wall time
         held_s = wall_s or spent_s
