@@ -203,6 +203,10 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     lstm = train_config(full, Step("train", "k", group="main", config="vector-lstm", seed=0))
     assert lstm.ppo.num_minibatches == 2 and lstm.ppo.seq_len == 64  # the preset's: 2 of 128 sequences
     assert camera.env.episode_steps == lstm.env.episode_steps == 1200 and camera.net.encoder_bf16 is False  # cpu
+    assert camera.best_every == 20  # the preset's
+    step = Step("train", "k", group="main", config="vector-ff", seed=0)
+    assert train_config(full.replace(best_every=5), step).best_every == 5
+    assert train_config(full.replace(best_every=5, evaluate_checkpoint="final"), step).best_every == 0  # unused
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
     assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"

@@ -122,6 +122,10 @@ class StudyConfig:
     """Which checkpoint of a trained run is evaluated: 'best' (its best.pt, the checkpoint whose deterministic
     policy joined most often in the trainer's evaluations, gj_warp/ppo/best.py; the final one when a run kept
     none) or 'final'."""
+    best_every: int = 0
+    """Iterations between the evaluations that choose each run's best.pt (0 = the preset's: 20, so 4 in a
+    1M-step camera run, each rendering and encoding 128 envs until their episodes end). With
+    evaluate_checkpoint = 'final' no run keeps a best.pt, so none of them evaluates."""
     log_eval_envs: int = 8
     """Envs of the random episodes whose episodes go to MCAP (the 8 demo envs are always logged)."""
     eval_reserve_s: float = 45.0
@@ -165,7 +169,8 @@ class StudyConfig:
         _number("seeds", self.seeds, least, 1000, integer=True,
                 note=" (2 only at the tiny size)" if self.size != "tiny" else "")
         _number("workers", self.workers, 1, 64, integer=True)
-        for name in ("num_envs", "num_steps", "num_minibatches", "lstm_num_minibatches", "lstm_seq_len", "lstm_size"):
+        for name in ("num_envs", "num_steps", "num_minibatches", "lstm_num_minibatches", "lstm_seq_len", "lstm_size",
+                     "best_every"):
             _number(name, getattr(self, name), 0, 1 << 24, integer=True)
         for name in ("vector_steps", "vector_lstm_steps", "camera_steps", "camera_lstm_steps", "sae_steps",
                      "sae_batch_size", "sae_num_envs", "sae_heldout_triplets", "sae_eval_every", "sae_patience",

@@ -188,8 +188,9 @@ def overview_markdown(cfg: StudyConfig) -> str:
         {"budget": "autoencoder steps × batch (max minutes)",
          "value": f"{cfg.sae_steps} × {cfg.sae_batch_size} ({cfg.sae_max_minutes:g})"},
         {"budget": "evaluation episodes per policy (+ 8 demo starts)", "value": cfg.eval_episodes},
-        {"budget": "checkpoint evaluated (best: best.pt when kept, gj_warp/ppo/best.py)",
-         "value": cfg.evaluate_checkpoint},
+        {"budget": "checkpoint evaluated (best: best.pt when kept, gj_warp/ppo/best.py; every N iterations, "
+                   "0 = preset)", "value": cfg.evaluate_checkpoint
+         + (f" (every {cfg.best_every})" if cfg.evaluate_checkpoint == "best" else "")},
         {"budget": "extra group sizes K; their configurations", "value": f"{cfg.humans}; {cfg.humans_configs}"},
         {"budget": "ablation", "value": f"{cfg.ablation_config or 'none'}: lr {cfg.ablation_learning_rate:g}, "
                                         f"minibatch {cfg.ablation_minibatch_size}"},

@@ -73,9 +73,10 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
         gamma=cfg.gamma or base.ppo.gamma,
         seq_len=cfg.lstm_seq_len or base.ppo.seq_len,
         truncation_bootstrap=cfg.camera_truncation_bootstrap if camera else "final_obs")
+    best_every = 0 if cfg.evaluate_checkpoint == "final" else cfg.best_every or base.best_every
     return dataclasses.replace(
         base, env=env, ppo=ppo, net=net, total_steps=cfg.steps_of(step.config), seed=step.seed, device=cfg.device,
-        out=str(Path(cfg.out) / run_key(step.group, step.config, step.seed)), progress=False)
+        out=str(Path(cfg.out) / run_key(step.group, step.config, step.seed)), progress=False, best_every=best_every)
 
 
 def learning_fields(train_cfg: TrainConfig) -> dict:
