@@ -258,6 +258,11 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     lines = (out / "invocations.jsonl").read_text().splitlines()
     assert [json.loads(line)["ran"] for line in lines] == [63, 0]
 
+    moved = tmp_path / "moved"  # a study folder copied elsewhere (another machine) resumes: camera runs'
+    out.rename(moved)           # encoder paths name the old folder
+    script.main([a if a != str(out) else str(moved) for a in args])
+    assert json.loads((moved / "invocations.jsonl").read_text().splitlines()[-1])["ran"] == 0
+
 
 def _write_evaluations(out: Path, results: dict) -> None:
     """Evaluation markers as the study writes them: {(key, seed or None): evaluation row} → done.json."""
@@ -304,3 +309,15 @@ def test_report_caveats_a_reference_that_did_not_learn_and_policies_that_never_j
                           "**met** (camera_speed-saev-ff never joined, so fewer says little there).")
     assert target.startswith("- camera_speed+SAEV reaches ≥ 90 % relative performance: **not measurable**, the "
                              "reference's mean return (-1.65 over 2 seeds")
+
+
+def test_fingerprints_agree_on_the_studys_own_encoder_wherever_the_study_lies():
+    """runs/a/sae/saev/saev.pt matches /x/sae/saev/saev.pt; not ConvAE's, not a shipped checkpoint, not 0.99 vs 0.998."""
+    from gj_warp.study.runner import _agree
+
+    assert _agree({"net": {"encoder": "runs/a/sae/saev/saev.pt"}}, {"net": {"encoder": "/x/sae/saev/saev.pt"}})
+    assert _agree({"encoder": "sae/convae/convae.pt"}, {"encoder": "/y/sae/convae/convae.pt"})
+    assert not _agree({"encoder": "runs/a/sae/saev/saev.pt"}, {"encoder": "runs/a/sae/convae/convae.pt"})
+    assert not _agree({"encoder": "gj_warp/checkpoints/saev-h100.pt"}, {"encoder": "runs/a/sae/saev/saev.pt"})
+    assert not _agree({"encoder": "runs/a/sae/saev/other.pt"}, {"encoder": "runs/b/sae/saev/other.pt"})
+    assert not _agree({"ppo": {"gamma": 0.99}}, {"ppo": {"gamma": 0.998}})
