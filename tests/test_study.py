@@ -311,13 +311,13 @@ def test_report_caveats_a_reference_that_did_not_learn_and_policies_that_never_j
                              "reference's mean return (-1.65 over 2 seeds")
 
 
-def test_fingerprints_agree_on_the_studys_own_encoder_wherever_the_study_lies():
-    """runs/a/sae/saev/saev.pt matches /x/sae/saev/saev.pt; not ConvAE's, not a shipped checkpoint, not 0.99 vs 0.998."""
-    from gj_warp.study.runner import _agree
+def test_fingerprints_name_the_studys_own_encoder_relative_to_its_folder():
+    """A camera run's fingerprint is the same wherever the study lies; other settings and encoders stay as they are."""
+    from gj_warp.study.runner import step_fingerprint
 
-    assert _agree({"net": {"encoder": "runs/a/sae/saev/saev.pt"}}, {"net": {"encoder": "/x/sae/saev/saev.pt"}})
-    assert _agree({"encoder": "sae/convae/convae.pt"}, {"encoder": "/y/sae/convae/convae.pt"})
-    assert not _agree({"encoder": "runs/a/sae/saev/saev.pt"}, {"encoder": "runs/a/sae/convae/convae.pt"})
-    assert not _agree({"encoder": "gj_warp/checkpoints/saev-h100.pt"}, {"encoder": "runs/a/sae/saev/saev.pt"})
-    assert not _agree({"encoder": "runs/a/sae/saev/other.pt"}, {"encoder": "runs/b/sae/saev/other.pt"})
-    assert not _agree({"ppo": {"gamma": 0.99}}, {"ppo": {"gamma": 0.998}})
+    step = Step("train", "k", group="main", config="camera-convae-ff", seed=0)
+    here, there = (step_fingerprint(tiny_size().replace(out=out), step) for out in ("runs/a", "/x/b"))
+    assert here == there and here["train"]["net"]["encoder"] == "sae/convae/convae.pt"
+    vector = step_fingerprint(tiny_size().replace(out="runs/a"), Step("train", "k", config="vector-ff", seed=0))
+    assert vector["train"]["net"]["encoder"] == train_config(tiny_size(), Step("train", "k", config="vector-ff",
+                                                                                 seed=0)).net.encoder

@@ -18,7 +18,6 @@ import datetime
 import functools
 import json
 import math
-import re
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
@@ -88,27 +87,12 @@ def _normalised(value):
     return json.loads(json.dumps(value, default=_json_default))
 
 
-_OWN_ENCODER = re.compile(r"(?:^|/)(sae/(saev|convae)/\2\.pt)$")
-"""The study's own pretrained autoencoder, wherever its ``out`` lies (gj_warp.study.training.sae_checkpoint)."""
-
-
-def _same_setting(saved, wanted) -> bool:
-    """Equal, or both the study's own autoencoder checkpoint: a run's camera encoder is <out>/sae/<model>/<model>.pt,
-    so without this a study folder that was moved or copied (to another machine) could not resume."""
-    if saved == wanted:
-        return True
-    if isinstance(saved, str) and isinstance(wanted, str):
-        mine, theirs = _OWN_ENCODER.search(saved), _OWN_ENCODER.search(wanted)
-        return bool(mine and theirs and mine.group(1) == theirs.group(1))
-    return False
-
-
 def _agree(saved, wanted) -> bool:
     """Whether the settings both fingerprints name are equal. A setting only one of them names is a field
     added to (or removed from) the code since the marker was written, at its default: it changed nothing."""
     if isinstance(saved, dict) and isinstance(wanted, dict):
         return all(_agree(saved[k], wanted[k]) for k in saved.keys() & wanted.keys())
-    return _same_setting(saved, wanted)
+    return saved == wanted
 
 
 def _check_done(out: str | Path, step: Step, wanted: dict) -> bool:
@@ -228,6 +212,9 @@ def step_fingerprint(cfg: StudyConfig, step: Step) -> dict:
                 "reward_preset": cfg.reward_preset, **evaluation}
     fields = learning_fields(train_config(cfg, step))
     fields.pop("device", None)
+    encoder = Path(fields["net"]["encoder"])
+    if encoder.is_relative_to(cfg.out):  # the study's own autoencoder: relative, so a moved study folder resumes
+        fields["net"]["encoder"] = encoder.relative_to(cfg.out).as_posix()
     return {"train": fields, **(evaluation if step.kind == "evaluate" else {})}
 
 
