@@ -132,8 +132,8 @@ def reference_of(group: Group, cfg: StudyConfig) -> str:
 
 
 def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_group: Group | None = None) -> dict:
-    """{'configs': [ConfigSummary...], 'baselines': [...], 'reference': name} of a group on one episode set
-    ('random' or 'demo'). ``reference_group`` supplies the reference runs when the group has none of its own
+    """{'configs': [ConfigSummary...], 'baselines': [...], 'reference': name, 'reference_group': name,
+    'reference_caveat': reference_caveat's text} of a group on one episode set ('random' or 'demo'). ``reference_group`` supplies the reference runs when the group has none of its own
     (the ablation is measured against the main study)."""
     source = reference_group if reference_group is not None else group
     reference = reference_of(source, cfg)
@@ -148,8 +148,7 @@ def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_gro
     baseline_summaries = [summarise(p, rows, 1, random_return, reference_returns, baseline=True)
                           for p, rows in baselines.items()]
     return {"configs": configs, "baselines": baseline_summaries, "reference": reference,
-            "reference_group": source.name, "reference_return": mean_std(reference_returns).mean,
-            "random_return": math.nan if random_return is None else random_return,
+            "reference_group": source.name,
             "reference_caveat": reference_caveat(mean_std(reference_returns), random_return)}
 
 

@@ -67,15 +67,19 @@ def _episode_note(cfg: StudyConfig, episode_set: str) -> str:
     return "the 8 demo starts of SPEC §1 (one episode each)"
 
 
+def _caveat_markdown(tables: dict) -> str:
+    """The warning after a table's heading when its relative performance means nothing ('' otherwise)."""
+    caveat = tables["reference_caveat"]
+    return f" **Relative performance means nothing here:** {caveat}." if caveat else ""
+
+
 def group_markdown(cfg: StudyConfig, group: Group, reference_group: Group | None = None,
                    original: bool = False) -> list[str]:
     parts = []
     for episode_set in ("random", "demo"):
         tables = group_tables(cfg, group, episode_set, reference_group)
         reference = tables["reference"] or "none (no vector configuration)"
-        caveat = ""
-        if tables["reference_caveat"]:
-            caveat = f" **Relative performance means nothing here:** {tables['reference_caveat']}."
+        caveat = _caveat_markdown(tables)
         parts += [f"**{group.name}, K = {group.num_humans}: {_episode_note(cfg, episode_set)}.** Mean ± sample std "
                   f"over training seeds; relative performance against random and the mean return of `{reference}` "
                   f"({tables['reference_group']}) on the same episodes.{caveat}", "",
@@ -330,9 +334,8 @@ def ablation_markdown(cfg: StudyConfig) -> str:
         for summary, label in ((ours, "ours"), (theirs, "original lr/batch")):
             for s in summary:
                 s.name = f"{config} ({label})"
-        caveat = main_tables["reference_caveat"]
-        caveat = f" **Relative performance means nothing here:** {caveat}." if caveat else ""
-        lines += [f"**{_episode_note(cfg, episode_set)}:**{caveat}", "", summary_table(ours + theirs), ""]
+        lines += [f"**{_episode_note(cfg, episode_set)}:**{_caveat_markdown(main_tables)}", "",
+                  summary_table(ours + theirs), ""]
     return "\n".join(lines + curves_markdown(cfg, ablation))
 
 
