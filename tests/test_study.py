@@ -292,11 +292,15 @@ def test_report_caveats_a_reference_that_did_not_learn_and_policies_that_never_j
 
     cfg = tiny_size().replace(out=str(tmp_path), seeds=2, configs=("vector-lstm", "camera_speed-saev-ff"),
                               humans=(), ablation_config="camera_speed-saev-ff")
-    runs = {(f"eval/{group}/{config}", seed): {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+    def row(joined, ret, steps):
+        return {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+
+    runs = {(f"eval/{group}/{config}", seed): row(joined, ret, steps)
             for group, config, joined, returns, steps in (
-                ("main", "vector-lstm", 0.5, (-1.6, -1.7), 3.0), ("main", "camera_speed-saev-ff", 0.0, (-1.0, -1.1), 0.0),
+                ("main", "vector-lstm", 0.5, (-1.6, -1.7), 3.0),
+                ("main", "camera_speed-saev-ff", 0.0, (-1.0, -1.1), 0.0),
                 ("ablation", "camera_speed-saev-ff", 0.0, (-1.2, -1.3), 0.0)) for seed, ret in enumerate(returns)}
-    baselines = {(f"eval/baselines/K2/{p}", None): {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+    baselines = {(f"eval/baselines/K2/{p}", None): row(joined, ret, steps)
                  for p, joined, ret, steps in (("random", 0.0, -1.72, 0.0), ("sfm", 0.5, -0.2, 6.0),
                                                ("straight", 1.0, -1.1, 13.0))}
     _write_evaluations(tmp_path, {**runs, **baselines})

@@ -133,8 +133,9 @@ def reference_of(group: Group, cfg: StudyConfig) -> str:
 
 def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_group: Group | None = None) -> dict:
     """{'configs': [ConfigSummary...], 'baselines': [...], 'reference': name, 'reference_group': name,
-    'reference_caveat': reference_caveat's text} of a group on one episode set ('random' or 'demo'). ``reference_group`` supplies the reference runs when the group has none of its own
-    (the ablation is measured against the main study)."""
+    'reference_caveat': reference_caveat's text} of a group on one episode set ('random' or 'demo').
+    ``reference_group`` supplies the reference runs when the group has none of its own (the ablation is
+    measured against the main study)."""
     source = reference_group if reference_group is not None else group
     reference = reference_of(source, cfg)
     reference_rows = _rows(cfg, [eval_key(source.name, reference, s) for s in range(cfg.seeds)], episode_set) \

@@ -229,9 +229,9 @@ def full_size(device: str = "cuda") -> StudyConfig:
 
     Budgets: vector-ff 3M env steps (the thesis'), vector-lstm 2M, camera feed-forward 1M, camera+LSTM 0.5M;
     each autoencoder at most 2 minutes; 256 evaluation episodes per policy (each may last 1200 steps, and a
-    camera policy's evaluation renders and encodes every one of them: up to 300k frames). Four workers share the GPU: most steps
-    are bound by kernel launches and leave it idle between them. The overview section reports the measured
-    time of every step.
+    camera policy's evaluation renders and encodes every one of them: up to 300k frames). Four workers share
+    the GPU: most steps are bound by kernel launches and leave it idle between them. The overview section
+    reports the measured time of every step.
     """
     from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS
 
