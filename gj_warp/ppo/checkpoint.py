@@ -4,12 +4,18 @@ A checkpoint holds the config, the policy and value networks (and log σ), the o
 normaliser, every random generator (torch, numpy, Python, the trainer's own device generator, and the
 env's state with its RNG and episode counters), the rollout carry (current inputs, LSTM states, episode
 accumulators) and the counters. Loading checks the format and names what is missing.
+
+Loading unpickles with ``weights_only=True``: tensors and plain Python values only, so a planted file cannot
+run code (it is refused with a CheckpointError). Checkpoints store numpy's RNG state as plain lists; older ones
+stored its key as a numpy array, which is why numpy's array reconstruction (and nothing else) is allow-listed.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +30,14 @@ CHECKPOINT_NAME = "checkpoint.pt"
 REQUIRED = ("format", "config", "iteration", "global_step", "agent", "optimizer", "normalizer", "rng", "env", "carry")
 
 
+def _numpy_array_globals() -> list:
+    """What unpickling a numpy array needs (older checkpoints' numpy RNG key), under numpy 2's and 1's names."""
+    core = getattr(np, "_core", None) or np.core
+    reconstruct = core.multiarray._reconstruct
+    return [np.ndarray, np.dtype, type(np.dtype(np.uint32)), reconstruct,
+            (reconstruct, "numpy.core.multiarray._reconstruct"), (reconstruct, "numpy._core.multiarray._reconstruct")]
+
+
 def checkpoint_path(path: str | os.PathLike) -> Path:
     """A run directory's checkpoint file, or the file itself."""
     path = Path(path)
@@ -32,7 +46,9 @@ def checkpoint_path(path: str | os.PathLike) -> Path:
 
 def rng_state(generator: torch.Generator) -> dict:
     """The state of every random generator the trainer draws from."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+    name, key, pos, has_gauss, cached_gaussian = np.random.get_state()
+    numpy_state = (name, key.tolist(), int(pos), int(has_gauss), float(cached_gaussian))  # no arrays: weights_only
+    state = {"torch": torch.get_rng_state(), "numpy": numpy_state, "python": random.getstate(),
              "generator": generator.get_state(), "generator_device": str(generator.device)}
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         state["cuda"] = torch.cuda.get_rng_state_all()
@@ -43,7 +59,8 @@ def restore_rng(state: dict, generator: torch.Generator) -> None:
     """Put every random generator back to a saved rng_state() (states are CPU byte tensors, whatever
     map_location the checkpoint was loaded with)."""
     torch.set_rng_state(state["torch"].cpu())
-    np.random.set_state(state["numpy"])
+    name, key, *rest = state["numpy"]  # key: a list, or a uint32 array in older checkpoints
+    np.random.set_state((name, np.asarray(key, dtype=np.uint32), *rest))
     random.setstate(state["python"])
     if state["generator_device"] != str(generator.device):
         raise CheckpointError(f"the checkpoint's generator lived on {state['generator_device']}, this run is on "
@@ -95,7 +112,15 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if not file.is_file():
         raise CheckpointError(f"no checkpoint at {file}")
     try:
-        data = torch.load(file, map_location=map_location, weights_only=False)
+        with torch.serialization.safe_globals(_numpy_array_globals()):
+            data = torch.load(file, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        refused = re.search(r"GLOBAL (\S+) was not an allowed global", str(err))
+        if refused or "Weights only load failed" in str(err):
+            what = refused.group(1) if refused else "objects other than tensors and plain Python values"
+            raise CheckpointError(f"{file} refers to {what}, which no gj_warp PPO checkpoint holds; not loaded, "
+                                  "since unpickling it could run code") from None
+        raise CheckpointError(f"cannot read checkpoint {file}: {type(err).__name__}: {err}") from err
     except Exception as err:  # torch raises many kinds for a damaged file
         raise CheckpointError(f"cannot read checkpoint {file}: {type(err).__name__}: {err}") from err
     if not isinstance(data, dict) or data.get("format") != FORMAT:
