@@ -189,3 +189,43 @@ def test_config_errors_name_field_value_and_range(tmp_path):
         TrainConfig(tf32=1)
     with pytest.raises(CheckpointError, match=re.escape("no checkpoint at")):
         load_checkpoint(tmp_path / "nothing")
+
+
+def run_files(run):
+    return {p.name: p.read_bytes() for p in sorted(run.iterdir())}
+
+
+def test_fresh_run_into_an_existing_run_is_refused_and_leaves_it_untouched(tmp_path):
+    """Training again into a run's directory without --resume raises ConfigError naming --resume and --overwrite;
+    every file of the run keeps its bytes."""
+    cfg = small_config(tmp_path, iterations=2)
+    train(cfg, env=PointGoalEnv(16))
+    run = tmp_path / "run"
+    before = run_files(run)
+    assert {"checkpoint.pt", "metrics.jsonl", "learning_curve.png", "config.json"} <= set(before)
+    message = (f"{run} already holds a run (checkpoint.pt, metrics.jsonl); continue it with --resume {run}, "
+               "or start it over with --overwrite (TrainConfig.overwrite)")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        train(cfg.replace(seed=1), env=PointGoalEnv(16))
+    (run / "checkpoint.pt").unlink()  # killed before its first checkpoint: nothing to resume, metrics to lose
+    with pytest.raises(ConfigError, match=re.escape(f"{run} already holds a run (metrics.jsonl); it has no "
+                                                    "checkpoint.pt; start it over with --overwrite")):
+        train(cfg, env=PointGoalEnv(16))
+    assert run_files(run) == {k: v for k, v in before.items() if k != "checkpoint.pt"}
+
+
+def test_overwrite_starts_the_run_over(tmp_path):
+    """--overwrite removes the earlier run's files (a stale best.pt and episode log too) and trains as in a new folder;
+    with --resume it is a ConfigError."""
+    cfg = small_config(tmp_path, iterations=2)
+    train(cfg.replace(seed=1), env=PointGoalEnv(16))
+    for stale in ("best.pt", "episodes-from-iteration-1.mcap"):
+        (tmp_path / "run" / stale).write_bytes(b"from the earlier run")
+    train(cfg.replace(overwrite=True), env=PointGoalEnv(16))
+    train(cfg.replace(out=str(tmp_path / "fresh")), env=PointGoalEnv(16))
+    assert sorted(run_files(tmp_path / "run")) == sorted(run_files(tmp_path / "fresh"))
+    read = lambda d: [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
+    assert without_timing(read(tmp_path / "run")) == without_timing(read(tmp_path / "fresh"))
+    with pytest.raises(ConfigError, match=re.escape("TrainConfig.overwrite = True starts over, TrainConfig.resume = "
+                                                    "'x' continues; choose one")):
+        cfg.replace(overwrite=True, resume="x")

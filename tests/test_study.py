@@ -17,7 +17,7 @@ from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, t
 from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, study_groups, summarise
 from gj_warp.study.plan import Step, plan, prerequisites
 from gj_warp.study.runner import MARKER, read_marker, run_steps
-from gj_warp.study.training import sae_checkpoint, train_config
+from gj_warp.study.training import run_training_step, sae_checkpoint, train_config
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -213,6 +213,24 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     assert (vector.ppo.gamma, camera.ppo.gamma) == (0.998, 0.99)  # the presets' unless the study sets one
     discounted = train_config(full.replace(gamma=0.995), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert discounted.ppo.gamma == 0.995
+
+
+def test_training_step_resumes_its_checkpoint_or_starts_over(tmp_path, monkeypatch):
+    """A run folder without checkpoint.pt (killed before its first) is started over (overwrite); one with it resumes."""
+    import gj_warp.ppo.trainer as trainer_module
+
+    seen = []
+    monkeypatch.setattr(trainer_module, "train", lambda cfg: seen.append(cfg) or trainer_module.TrainResult(
+        Path(cfg.out), 0, 0, False, 0.0))
+    cfg = quick_size().replace(out=str(tmp_path))
+    step = Step("train", "k", group="main", config="vector-ff", seed=0)
+    run = Path(train_config(cfg, step).out)
+    run.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text("{}\n")
+    run_training_step(cfg, step, math.inf)
+    (run / "checkpoint.pt").write_bytes(b"")
+    run_training_step(cfg, step, math.inf)
+    assert [(c.resume, c.overwrite) for c in seen] == [("", True), (str(run), False)]
 
 
 def _load_script():

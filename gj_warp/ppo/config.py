@@ -177,6 +177,9 @@ class TrainConfig:
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
     """Continue the run saved in this directory exactly where its last checkpoint stopped."""
+    overwrite: bool = False
+    """Start over in a run directory that already holds a run: remove its checkpoint.pt, best.pt, metrics.jsonl,
+    learning_curve.png and episode logs first (without it, or --resume, training there is refused)."""
     checkpoint_every: int = 10
     """Write the checkpoint every this many iterations (and always at the end)."""
     best_every: int = 20
@@ -222,9 +225,12 @@ class TrainConfig:
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)
-        for name in ("distributed", "tf32"):
+        for name in ("distributed", "tf32", "overwrite"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.overwrite and self.resume:
+            raise ConfigError(f"TrainConfig.overwrite = True starts over, TrainConfig.resume = {self.resume!r} continues; "
+                              "choose one")
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.startswith("cuda")):
             raise ConfigError(f"TrainConfig.device = {self.device!r} is not allowed; expected 'cpu' or 'cuda[:i]'")
         if self.log_episodes > self.env.num_envs:

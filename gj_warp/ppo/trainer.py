@@ -34,7 +34,7 @@ from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.policy import LearnedPolicy
 from gj_warp.ppo.run_log import (
-    CURVE_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
+    CURVE_NAME, METRICS_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
 )
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
@@ -42,8 +42,10 @@ from gj_warp.results import atomic_write_text
 
 LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
 # Fields that may differ between a run and its resumption: they steer this process, not the learning.
-RUN_CONTROL_FIELDS = ("resume", "stop_after_iterations", "time_limit_s", "progress", "record", "checkpoint_every",
-                      "cpu_threads", "out", "distributed_timeout_s")
+RUN_CONTROL_FIELDS = ("resume", "overwrite", "stop_after_iterations", "time_limit_s", "progress", "record",
+                      "checkpoint_every", "cpu_threads", "out", "distributed_timeout_s")
+# A directory holding one of these holds a run: a fresh run there needs TrainConfig.overwrite.
+RUN_FILES = (CHECKPOINT_NAME, BEST_NAME, METRICS_NAME)
 
 
 @dataclass
@@ -98,6 +100,21 @@ def _check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
                           + "; ".join(differ))
 
 
+def _claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
+    """A fresh run into a directory that holds a run: ConfigError, or with overwrite its files removed (main rank)."""
+    found = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if cfg.resume or not found:
+        return
+    if not cfg.overwrite:
+        hint = f"continue it with --resume {run_dir}, or" if CHECKPOINT_NAME in found else "it has no checkpoint.pt;"
+        raise ConfigError(f"{run_dir} already holds a run ({', '.join(found)}); {hint} start it over with --overwrite "
+                          "(TrainConfig.overwrite)")
+    if is_main:
+        logs = [p.name for p in run_dir.glob("episodes*.mcap*")]
+        for name in (*RUN_FILES, CURVE_NAME, *logs):
+            (run_dir / name).unlink(missing_ok=True)
+
+
 def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
     """Zero the LSTM state of envs whose episode just ended."""
     if hidden is None:
@@ -115,6 +132,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                           "gj_warp.ppo.distributed.train_distributed (as scripts/train.py --distributed does)")
     sync = sync or LocalSync()
     run_dir = Path(cfg.resume or cfg.run_dir)
+    _claim_run_dir(cfg, run_dir, sync.is_main)
     device = sync.torch_device(cfg.device)
     ppo = cfg.ppo
     own_envs = []

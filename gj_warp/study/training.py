@@ -94,7 +94,8 @@ def run_training_step(cfg: StudyConfig, step: Step, time_left_s: float) -> dict 
     resume = str(run_dir) if (run_dir / CHECKPOINT_NAME).is_file() else ""
     # time_limit_s = 0 means no limit; a budget that is already used still trains one iteration, then stops
     limit = 0.0 if math.isinf(time_left_s) else max(time_left_s, 1e-3)
-    result = train(train_cfg.replace(resume=resume, time_limit_s=limit))
+    # no checkpoint: an invocation killed before the run's first one left at most metrics to redo
+    result = train(train_cfg.replace(resume=resume, overwrite=not resume, time_limit_s=limit))
     if not result.finished:
         return None
     return {"global_step": result.global_step, "iterations": result.iteration, "train_wall_s": result.wall_s,
