@@ -6,6 +6,7 @@ A reader (or a crash) then sees either the old file or the whole new one, never 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 from pathlib import Path
@@ -28,6 +29,18 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_stale_temporaries(directory: str | os.PathLike, names) -> list[Path]:
+    """Remove the temporaries atomic_path left beside the files ``names`` of ``directory`` when a process was
+    killed mid-write (SIGKILL skips the cleanup above); returns them. Only for a directory whose writer is
+    this process: another process's temporary in flight would be removed too."""
+    removed = []
+    for name in names:
+        for tmp in Path(directory).glob(f".{glob.escape(name)}.*.tmp*"):  # mkstemp's .<name>.<random><suffix>
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
 
 
 def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:

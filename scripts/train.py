@@ -40,11 +40,7 @@ def main() -> None:
     result = train_distributed(cfg) if cfg.distributed else train(cfg)
     if not is_main_process():
         return
-    window = result.episode_window
-    state = "finished" if result.finished else "stopped (resume with --resume)"
-    print(f"{cfg.preset}: {state} after {result.iteration} iterations, {result.global_step:,} env steps in "
-          f"{result.wall_s:.1f} s ({result.global_step / max(result.wall_s, 1e-9):,.0f} env-steps/s); last iterations: "
-          f"success {window['success_rate']:.3f}, return {window['return_mean']:.3f}; files in {result.run_dir}")
+    print(result.summary_line(cfg.preset))
     if cfg.record and result.finished:
         from gj_warp.ppo.report import record_training
 

@@ -229,3 +229,37 @@ def test_overwrite_starts_the_run_over(tmp_path):
     with pytest.raises(ConfigError, match=re.escape("TrainConfig.overwrite = True starts over, TrainConfig.resume = "
                                                     "'x' continues; choose one")):
         cfg.replace(overwrite=True, resume="x")
+
+
+def test_resuming_a_finished_run_says_it_is_complete(tmp_path):
+    """Resuming a finished run trains nothing and its summary says so, without the NaNs of an empty window."""
+    cfg = small_config(tmp_path, iterations=2)
+    train(cfg, env=PointGoalEnv(16))
+    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+    result = train(cfg.replace(resume=str(tmp_path / "run")), env=PointGoalEnv(16))
+    assert result.finished and (result.start_iteration, result.iteration) == (2, 2)
+    assert result.summary_line("quick") == (f"quick: already complete (2 iterations, 512 env steps); nothing to train "
+                                            f"(a larger --total-steps extends it); files in {tmp_path / 'run'}")
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
+
+
+def test_summary_without_finished_episodes_has_no_nan(tmp_path):
+    """A run in which no episode ended says 'no episode ended' instead of 'success nan, return nan'."""
+    cfg = small_config(tmp_path, iterations=1)
+    result = train(cfg, env=PointGoalEnv(16, episode_steps=100, goal_radius=0.0))
+    line = result.summary_line("quick")
+    assert "last iterations: no episode ended; files in" in line and "nan" not in line
+
+
+def test_stale_temporaries_of_a_killed_write_are_removed(tmp_path):
+    """Temporaries a killed process left beside the run's files go at the next start; other files stay."""
+    cfg = small_config(tmp_path, iterations=2)
+    train(cfg.replace(stop_after_iterations=1), env=PointGoalEnv(16))
+    run = tmp_path / "run"
+    stale = [".learning_curve.png.k3j_x9qa.tmp.png", ".checkpoint.pt.a1b2c3d4.tmp", ".metrics.jsonl.zz99aa11.tmp"]
+    kept = ["notes.tmp", ".learning_curve.png.keep", "my.checkpoint.pt.1.tmp"]
+    for name in stale + kept:
+        (run / name).write_bytes(b"x")
+    train(cfg.replace(resume=str(run)), env=PointGoalEnv(16))
+    names = {p.name for p in run.iterdir()}
+    assert not names & set(stale) and set(kept) <= names

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gj_warp.atomic import remove_stale_temporaries
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import (
@@ -72,6 +73,21 @@ class TrainResult:
     wall_s: float
     last_metrics: dict = field(default_factory=dict)
     episode_window: dict = field(default_factory=dict)
+    start_iteration: int = 0
+    """Where this process began: the resumed checkpoint's iteration (0 for a fresh run)."""
+
+    def summary_line(self, preset: str) -> str:
+        """One line on how the run went (what scripts/train.py prints at the end)."""
+        if self.finished and self.iteration == self.start_iteration:
+            return (f"{preset}: already complete ({self.iteration} iterations, {self.global_step:,} env steps); "
+                    f"nothing to train (a larger --total-steps extends it); files in {self.run_dir}")
+        state = "finished" if self.finished else "stopped (resume with --resume)"
+        window = self.episode_window
+        recent = (f"success {window['success_rate']:.3f}, return {window['return_mean']:.3f}"
+                  if window.get("episodes") else "no episode ended")
+        return (f"{preset}: {state} after {self.iteration} iterations, {self.global_step:,} env steps in "
+                f"{self.wall_s:.1f} s ({self.global_step / max(self.wall_s, 1e-9):,.0f} env-steps/s); last iterations: "
+                f"{recent}; files in {self.run_dir}")
 
 
 def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[float, float, float]:
@@ -196,6 +212,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     sync.broadcast_parameters(params)
     if sync.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
+        # temporaries of a process killed mid-write (this rank is the directory's only writer)
+        remove_stale_temporaries(run_dir, (*RUN_FILES, CURVE_NAME, "config.json"))
         atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2) + "\n")
         log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
     recorder = open_episode_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
@@ -428,4 +446,4 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     if recorder is not None:
         row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start
-    return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, window_summary(window))
+    return TrainResult(run_dir, iteration, global_step, finished, wall_s, row, window_summary(window), start_iteration)
