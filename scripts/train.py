@@ -4,6 +4,7 @@
     python scripts/train.py vector-ff --device cuda --seed 1 --out runs/vff-1
     python scripts/train.py quick --total-steps 200000 --num-envs 64 --ppo.learning-rate 3e-4
     python scripts/train.py quick --resume runs/quick-seed0    # continue exactly where it stopped
+    python scripts/train.py quick --resume runs/quick-seed0 --total-steps 2000000   # extend a run
     python scripts/train.py quick --overwrite                  # start runs/quick-seed0 over (else refused)
     python scripts/train.py quick --record                     # also evaluate and write RESULTS.md
     torchrun --nproc-per-node=4 scripts/train.py vector-ff --distributed --num-envs 1024   # 4 GPUs of one host

@@ -231,6 +231,42 @@ def test_overwrite_starts_the_run_over(tmp_path):
         cfg.replace(overwrite=True, resume="x")
 
 
+def test_resume_may_raise_total_steps_and_continues_exactly(tmp_path):
+    """Without annealing, a finished 2-iteration run extended to 4 equals an uninterrupted 4-iteration run exactly."""
+    whole = small_config(tmp_path / "whole", iterations=4, anneal=False)
+    train(whole, env=PointGoalEnv(16, episode_steps=12))
+    short = small_config(tmp_path / "part", iterations=2, anneal=False)
+    assert train(short, env=PointGoalEnv(16, episode_steps=12)).finished
+    longer = short.replace(total_steps=whole.total_steps, resume=str(tmp_path / "part" / "run"))
+    result = train(longer, env=PointGoalEnv(16, episode_steps=12))
+    assert result.finished and (result.start_iteration, result.iteration) == (2, 4)
+    read = lambda d: [json.loads(x) for x in (d / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert without_timing(read(tmp_path / "part")) == without_timing(read(tmp_path / "whole"))
+    a, b = load_checkpoint(tmp_path / "whole/run"), load_checkpoint(tmp_path / "part/run")
+    for name, tensor in a["agent"].items():
+        assert torch.equal(tensor, b["agent"][name]), name
+    assert b["config"].total_steps == whole.total_steps
+
+
+def test_raised_total_steps_decays_the_schedules_over_the_new_total(tmp_path):
+    """Iterations 1-2 of 2 use the short schedule, 3-4 the one over 4 iterations; lowering total_steps is refused."""
+    cfg = small_config(tmp_path, iterations=2)  # lr 3e-3, clip 0.2 → 0.1, entropy 1e-3 → 1e-5
+    train(cfg, env=PointGoalEnv(16))
+    resume = cfg.replace(total_steps=2 * cfg.total_steps, resume=str(tmp_path / "run"))
+    train(resume, env=PointGoalEnv(16))
+    rows = [json.loads(x) for x in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
+    # frac = 1 − (iteration − 1) / iterations: 1, 1/2 over 2 iterations; then 1 − 2/4 = 1/2, 1 − 3/4 = 1/4 over 4
+    fracs = [1.0, 0.5, 0.5, 0.25]
+    assert [r["learning_rate"] for r in rows] == pytest.approx([3e-3 * f for f in fracs])
+    assert [r["clip_coef"] for r in rows] == pytest.approx([0.1 + 0.1 * f for f in fracs])
+    assert [r["ent_coef"] for r in rows] == pytest.approx([1e-5 + (1e-3 - 1e-5) * f for f in fracs])
+    lower = cfg.replace(total_steps=cfg.total_steps // 2, resume=str(tmp_path / "run"))
+    with pytest.raises(ConfigError, match=re.escape(
+            "--resume may raise TrainConfig.total_steps but not lower it: 256 here, 1024 saved (pass --total-steps "
+            "1024 or more; --stop-after-iterations stops a run early)")):
+        train(lower, env=PointGoalEnv(16))
+
+
 def test_resuming_a_finished_run_says_it_is_complete(tmp_path):
     """Resuming a finished run trains nothing and its summary says so, without the NaNs of an empty window."""
     cfg = small_config(tmp_path, iterations=2)

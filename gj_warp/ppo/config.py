@@ -165,7 +165,10 @@ class TrainConfig:
     preset: str = "custom"
     """Name of the preset this config came from (recorded with the results)."""
     total_steps: int = 1_000_000
-    """Environment steps to train for (summed over envs); rounded down to whole iterations."""
+    """Environment steps to train for (summed over envs); rounded down to whole iterations. With --resume it may
+    be raised above the saved run's (never lowered) to extend the run: with anneal, lr, clip and entropy then
+    follow the decay over the new total from the resumed iteration on, so they jump up to where the longer
+    schedule stands there and decay to their final values at the new end (unchanged, resume stays exact)."""
     seed: int = 0
     """Seed of the env resets, the network initialisation, action noise and minibatch order."""
     device: str = "cpu"

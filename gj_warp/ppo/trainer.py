@@ -101,10 +101,15 @@ def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[fl
 
 
 def _check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
+    """ConfigError unless ``cfg`` continues ``saved``: the same learning fields, total_steps the same or raised."""
+    if cfg.total_steps < saved.total_steps:
+        raise ConfigError(f"--resume may raise TrainConfig.total_steps but not lower it: {cfg.total_steps} here, "
+                          f"{saved.total_steps} saved (pass --total-steps {saved.total_steps} or more; "
+                          "--stop-after-iterations stops a run early)")
     mine, theirs = config_to_dict(cfg), config_to_dict(saved)
     differ = []
     for section in theirs:
-        if section in RUN_CONTROL_FIELDS:
+        if section in RUN_CONTROL_FIELDS or section == "total_steps":
             continue
         if isinstance(theirs[section], dict):
             differ += [f"{section}.{k} ({mine[section][k]!r} here, {v!r} saved)"
