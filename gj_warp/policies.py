@@ -1,4 +1,5 @@
-"""Baseline policies of SPEC §9, batched on the env's device: random, sfm (ideal group member), straight.
+"""Baseline policies of SPEC §9, batched on the env's device: random, sfm (ideal group member), straight,
+and ours, straight@V (V m/s straight at C: the reward's pace/success trade-off, one speed at a time).
 
 Each is a callable ``policy(obs) -> actions`` of shape (N, 2); the scripted ones read ``env.state`` (the
 robot's velocity, forward vector and F_robot) rather than the observation, as the original's baseline did.
@@ -27,6 +28,12 @@ def track_velocity(env, desired: torch.Tensor, gain: float) -> torch.Tensor:
     return torch.stack([(error * f).sum(1), (error * right).sum(1)], dim=1).clamp_(-1.0, 1.0)
 
 
+def check_speed(owner: str, speed: float) -> None:
+    """A baseline's tracked speed must be in (0, 5] m/s."""
+    if not 0.0 < speed <= 5.0:
+        raise ConfigError(f"{owner} speed = {speed!r} is out of range; allowed: (0, 5] m/s")
+
+
 class RandomPolicy:
     """a ~ U[−1, 1]², from a generator of its own on the env's device."""
 
@@ -43,8 +50,7 @@ class SocialForcePolicy:
     """The robot as an ideal group member: track speed · unit(F_robot), or straight at C where F_robot = 0."""
 
     def __init__(self, env, speed: float = 1.5, gain: float = 10.0):
-        if not 0.0 < speed <= 5.0:
-            raise ConfigError(f"sfm speed = {speed!r} is out of range; allowed: (0, 5] m/s")
+        check_speed("sfm", speed)
         if not 0.0 < gain <= 20.0:
             raise ConfigError(f"sfm gain = {gain!r} is out of range; allowed: (0, 20]")
         self.env, self.speed, self.gain = env, speed, gain
@@ -68,11 +74,47 @@ class StraightPolicy:
         return torch.stack([torch.ones_like(side), side.clamp(-1.0, 1.0)], dim=1)
 
 
+class StraightAtSpeed:
+    """'straight@V': track V m/s straight at C (the sfm's proportional controller)."""
+
+    def __init__(self, env, speed: float, gain: float = 10.0):
+        check_speed("straight@", speed)
+        self.env, self.speed, self.gain, self.name = env, speed, gain, f"straight@{speed:g}"
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        return track_velocity(self.env, self.speed * self.env.state.robot_forward, self.gain)
+
+
 BASELINES = {"random": RandomPolicy, "sfm": SocialForcePolicy, "straight": StraightPolicy}
+BASELINE_NAMES = (*BASELINES, "straight@V")  # as error messages list them
+
+
+def is_baseline(name: str) -> bool:
+    """Whether ``name`` names a baseline (a well-formed one or not) rather than, say, a checkpoint's path."""
+    return name in BASELINES or name.startswith("straight@")
+
+
+def straight_speed(name: str) -> float:
+    """V of 'straight@V', checked: a number in (0, 5] m/s."""
+    try:
+        speed = float(name.split("@", 1)[1])
+    except ValueError:
+        raise ConfigError(f"policy {name!r}: expected 'straight@<speed in m/s>', e.g. 'straight@2'") from None
+    check_speed("straight@", speed)
+    return speed
+
+
+def check_baseline(name: str) -> None:
+    """Refuse a name that is no baseline, or a malformed 'straight@V', before any env is built."""
+    if name.startswith("straight@"):
+        straight_speed(name)
+    elif name not in BASELINES:
+        raise ConfigError(f"policy {name!r} is not a baseline; choose one of {', '.join(map(repr, BASELINE_NAMES))}")
 
 
 def make_policy(name: str, env, **kwargs):
-    """A baseline policy by name: 'random', 'sfm' or 'straight'."""
-    if name not in BASELINES:
-        raise ConfigError(f"policy {name!r} is not a baseline; choose one of {', '.join(map(repr, BASELINES))}")
+    """A baseline policy by name: 'random', 'sfm', 'straight' or 'straight@V' (V m/s straight at C)."""
+    check_baseline(name)
+    if name.startswith("straight@"):
+        return StraightAtSpeed(env, straight_speed(name), **kwargs)
     return BASELINES[name](env, **kwargs)
