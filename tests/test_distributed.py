@@ -46,7 +46,7 @@ def two_rank_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("two_ranks")
     job = torchrun("train", str(out), timeout=120)
     assert job.returncode == 0, job.stdout + job.stderr
-    return out, [torch.load(out / f"rank{r}.pt", weights_only=False) for r in range(2)]
+    return out, [torch.load(out / f"rank{r}.pt", weights_only=True) for r in range(2)]
 
 
 def test_parameters_stay_identical_across_ranks(two_rank_run):
