@@ -2,7 +2,13 @@
 
 A policy is a callable ``policy(obs) -> actions`` (N, 2) on the env's device: a baseline of
 gj_warp.policies, or a trained checkpoint (gj_warp.ppo.policy.load_policy). Recurrent policies also
-have ``episode_ended(done)``, called after every step.
+have ``episode_ended(done)``, called after every step. evaluate_policy() and the functions after it build
+the env and the policy themselves, from a PolicySource: a baseline by name, or a checkpoint given as
+gj_warp.ppo.policy.CheckpointSource (this module imports nothing of gj_warp.ppo).
+
+Env configs. A checkpoint is evaluated on its own training config (episode length, humans, reward preset,
+observation mode), the baselines on the first checkpoint's (or on a config given), and ``overrides``
+replace fields of either; each result keeps the config it ran on (``env_config``).
 
 Sampling. Counting episodes as they finish would favour short ones (successes end early), so env i runs
 exactly its first q_i episodes, q_i = E // N (+1 for the first E mod N envs): E episodes, from starts
@@ -28,15 +34,20 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
 
 import torch
 
 from gj_warp.config import EnvConfig
 from gj_warp.errors import ConfigError
+from gj_warp.policies import check_baseline, make_policy
 
 PERSONAL_SPACE_RADIUS = 1.2  # δ_p of SPEC §3
 CHECK_EVERY = 16  # steps between host reads of "have all envs finished their episodes?"
+# EnvConfig fields that shape what a policy observes (a checkpoint keeps its own wherever it is evaluated)
+OBSERVATION_FIELDS = ("obs_mode", "camera_width", "camera_height", "camera_fov_deg", "camera_traversal")
 
 
 def personal_space_intrusion(robot_pos: torch.Tensor, human_pos: torch.Tensor,
@@ -90,18 +101,20 @@ class EvaluationResult:
     env_steps: int = 0
     wall_s: float = 0.0
     relative_performance: float = math.nan
+    env_config: EnvConfig | None = field(default=None, repr=False, compare=False)
+    """The env config evaluated on (set by evaluate_policy; not part of row())."""
 
     def row(self) -> dict:
         """A flat dict for tables (reward terms as term/<name>)."""
         data = asdict(self)
+        data.pop("env_config")
         terms = data.pop("term_returns")
         return {**data, **{f"term/{k}": v for k, v in terms.items()}}
 
 
 def evaluate(env, policy, episodes: int, seed: int = 12345, name: str = "") -> EvaluationResult:
     """Reset ``env`` with ``seed`` and run ``episodes`` episodes of ``policy``; means of every metric."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes = {episodes!r} is out of range; allowed: an int >= 1")
+    check_episodes(episodes)
     n, device, dt = env.num_envs, env.device, env.config.dt
     quota = torch.full((n,), episodes // n, device=device) + (torch.arange(n, device=device) < episodes % n)
     completed = torch.zeros(n, dtype=torch.long, device=device)
@@ -170,102 +183,154 @@ def evaluate(env, policy, episodes: int, seed: int = 12345, name: str = "") -> E
     )
 
 
-class StraightAtSpeed:
-    """'straight@V': track V m/s straight at C (the sfm's proportional controller): the pace/success trade-off
-    of the reward, one speed at a time."""
+class PolicySource(Protocol):
+    """What evaluation needs of a policy it builds itself: a name, the env config it was trained on (None for
+    a baseline, which runs on any) and the policy acting on a given env. gj_warp.ppo.policy.CheckpointSource
+    is the one for trained checkpoints; this module knows no checkpoints (the dependency runs from ppo to here)."""
 
-    def __init__(self, env, speed: float, gain: float = 10.0):
-        if not 0.0 < speed <= 5.0:
-            raise ConfigError(f"straight@ speed = {speed!r} is out of range; allowed: (0, 5] m/s")
-        self.env, self.speed, self.gain, self.name = env, speed, gain, f"straight@{speed:g}"
+    name: str
+    env_config: EnvConfig | None
 
-    def __call__(self, obs=None) -> torch.Tensor:
-        from gj_warp.policies import track_velocity
-
-        return track_velocity(self.env, self.speed * self.env.state.robot_forward, self.gain)
+    def make(self, env):
+        ...
 
 
-def is_baseline(spec: str) -> bool:
-    """Whether ``spec`` names a baseline rather than a checkpoint."""
-    from gj_warp.policies import BASELINES
+@dataclass(frozen=True)
+class Baseline:
+    """A baseline of gj_warp.policies by name: 'random', 'sfm', 'straight' or 'straight@V'."""
 
-    return spec in BASELINES or spec.startswith("straight@")
+    name: str
+    env_config: None = None
 
+    def __post_init__(self) -> None:
+        check_baseline(self.name)
 
-def make_eval_policy(spec: str, env):
-    """A baseline by name ('random', 'sfm', 'straight', or 'straight@V' for V m/s straight at C) or a trained
-    checkpoint (a file or run directory)."""
-    from gj_warp.policies import BASELINES, make_policy
-
-    if spec in BASELINES:
-        policy = make_policy(spec, env)
-        policy.name = spec
-        return policy
-    if spec.startswith("straight@"):
-        try:
-            speed = float(spec.split("@", 1)[1])
-        except ValueError:
-            raise ConfigError(f"policy {spec!r}: expected 'straight@<speed in m/s>', e.g. 'straight@2'") from None
-        return StraightAtSpeed(env, speed)
-    from gj_warp.ppo.policy import load_policy
-
-    return load_policy(spec, env)
+    def make(self, env):
+        return make_policy(self.name, env)
 
 
-def evaluate_spec(spec: str, config: EnvConfig, episodes: int, device: str = "cpu", seed: int = 12345,
-                  num_envs: int = 0, demo: bool = False) -> EvaluationResult:
-    """Evaluate a baseline or checkpoint on a fresh env of ``config`` (its obs_mode is taken from a
-    checkpoint): ``episodes`` random episodes on ``num_envs`` envs (default: one episode per env, at most
-    1000 envs), or with ``demo`` each of the 8 demo starts once."""
+def as_source(policy: str | PolicySource) -> PolicySource:
+    """A PolicySource as it is, a string as a Baseline (checkpoints come as gj_warp.ppo.policy.CheckpointSource)."""
+    return Baseline(policy) if isinstance(policy, str) else policy
+
+
+def check_episodes(episodes) -> None:
+    """The number of evaluation episodes must be a positive int."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"episodes = {episodes!r} is out of range; allowed: an int >= 1")
+
+
+def baseline_config(policies: Sequence[str | PolicySource], config: EnvConfig | None = None) -> EnvConfig:
+    """The env config the baselines run on: ``config`` when given, else the first checkpoint's training
+    config, else EnvConfig's defaults; in vector mode, since the baselines observe nothing (they read env.state)."""
+    if config is None:
+        trained = [source.env_config for source in map(as_source, policies) if source.env_config is not None]
+        config = trained[0] if trained else EnvConfig()
+    return config.replace(obs_mode="vector")
+
+
+def policy_config(policy: PolicySource, baselines: EnvConfig, overrides: Mapping[str, Any] | None = None) -> EnvConfig:
+    """The env config ``policy`` is evaluated on: a checkpoint's own training config, a baseline's
+    ``baselines``; ``overrides`` (EnvConfig fields) replace either's."""
+    own = policy.env_config if policy.env_config is not None else baselines
+    return own.replace(**(overrides or {}))
+
+
+def on_task_of(policy: PolicySource, config: EnvConfig) -> EnvConfig:
+    """``config``'s task (episodes, humans, reward) as ``policy`` observes it: with a checkpoint's own
+    observation settings, or in vector mode for a baseline. Where the relative-performance references run."""
+    if policy.env_config is None:
+        return config.replace(obs_mode="vector")
+    return config.replace(**{name: getattr(policy.env_config, name) for name in OBSERVATION_FIELDS})
+
+
+def evaluate_policy(policy: str | PolicySource, config: EnvConfig, episodes: int, device: str = "cpu",
+                    seed: int = 12345, num_envs: int = 0, demo: bool = False) -> EvaluationResult:
+    """Evaluate a policy on a fresh env of ``config``: ``episodes`` random episodes on ``num_envs`` envs (default:
+    one episode per env, at most 1000 envs), or with ``demo`` each of the 8 demo starts once."""
     from gj_warp.env import GroupJoinEnv
 
-    if not is_baseline(spec):
-        from gj_warp.ppo.checkpoint import load_checkpoint
-
-        trained = load_checkpoint(spec)["config"].env
-        config = config.replace(obs_mode=trained.obs_mode, num_humans=trained.num_humans)
+    policy = as_source(policy)
+    check_episodes(episodes)
     if demo:
         config, episodes = config.replace(spawn="demo", num_envs=8), 8
     else:
         config = config.replace(spawn="random", num_envs=num_envs or min(episodes, 1000))
     env = GroupJoinEnv(config, device=device)
     try:
-        return evaluate(env, make_eval_policy(spec, env), episodes, seed=seed, name=spec)
+        result = evaluate(env, policy.make(env), episodes, seed=seed, name=policy.name)
     finally:
         env.close()
+    result.env_config = config
+    return result
 
 
-def evaluate_suite(specs: list[str], config: EnvConfig, episodes: int = 1000, device: str = "cpu",
-                   seed: int = 12345, num_envs: int = 0, vector_reference: str = "") -> dict[str, list[EvaluationResult]]:
-    """Every policy of ``specs`` on ``episodes`` random episodes and on the 8 demo starts, with relative
-    performance against ``random`` and the ``vector_reference`` checkpoint, both measured here on the same
-    config and seeds. Returns {"random episodes": [...], "demo starts": [...]}, one result per spec."""
+def evaluate_policies(policies: Sequence[str | PolicySource], config: EnvConfig | None = None, episodes: int = 1000,
+                      device: str = "cpu", seed: int = 12345, num_envs: int = 0, demo: bool = False,
+                      overrides: Mapping[str, Any] | None = None) -> list[EvaluationResult]:
+    """Each policy on its own env config (policy_config: a checkpoint's training config, the baselines
+    ``config`` or baseline_config's choice, ``overrides`` on top), one result per policy, in order."""
+    check_episodes(episodes)
+    sources = [as_source(policy) for policy in policies]
+    baselines = baseline_config(sources, config)
+    return [evaluate_policy(source, policy_config(source, baselines, overrides), episodes, device, seed, num_envs, demo)
+            for source in sources]
+
+
+def evaluate_suite(policies: Sequence[str | PolicySource], config: EnvConfig | None = None, episodes: int = 1000,
+                   device: str = "cpu", seed: int = 12345, num_envs: int = 0,
+                   vector_reference: PolicySource | None = None,
+                   overrides: Mapping[str, Any] | None = None) -> dict[str, list[EvaluationResult]]:
+    """Every policy on ``episodes`` random episodes and on the 8 demo starts, each on its env config as in
+    evaluate_policies, with relative performance against ``random`` and the ``vector_reference`` checkpoint,
+    both measured on each result's own task and seeds. Returns {"random episodes": [...], "demo starts": [...]}."""
+    sources = [as_source(policy) for policy in policies]
     out = {}
     for label, demo in (("random episodes", False), ("demo starts", True)):
-        results = {spec: evaluate_spec(spec, config, episodes, device, seed, num_envs, demo) for spec in specs}
-        random_result = results.get("random") or evaluate_spec("random", config, episodes, device, seed, num_envs, demo)
-        reference = None
-        if vector_reference:
-            reference = results.get(vector_reference) or evaluate_spec(vector_reference, config, episodes, device,
-                                                                        seed, num_envs, demo)
-        for result in results.values():
-            if reference is not None:
-                result.relative_performance = relative_performance(result.mean_return, random_result.mean_return,
-                                                                   reference.mean_return)
-        out[label] = list(results.values())
+        results = evaluate_policies(sources, config, episodes, device, seed, num_envs, demo, overrides)
+        measured = {(source.name, result.env_config): result for source, result in zip(sources, results)}
+
+        def reference_return(source: PolicySource, result: EvaluationResult) -> float:
+            task = on_task_of(source, result.env_config)
+            if (source.name, task) not in measured:
+                measured[source.name, task] = evaluate_policy(source, task, episodes, device, seed, num_envs, demo)
+            return measured[source.name, task].mean_return
+
+        if vector_reference is not None:
+            for result in results:
+                result.relative_performance = relative_performance(
+                    result.mean_return, reference_return(Baseline("random"), result),
+                    reference_return(vector_reference, result))
+        out[label] = results
     return out
+
+
+def describe_task(config: EnvConfig) -> str:
+    """The fields of an env config that decide what is measured, for a table's header."""
+    return (f"episode_steps={config.episode_steps} ({config.episode_steps * config.dt:.3g} s), "
+            f"num_humans={config.num_humans}, reward_preset={config.reward_preset!r}, obs_mode={config.obs_mode!r}")
+
+
+def describe_configs(results: Sequence[EvaluationResult]) -> str:
+    """Which env config each result ran on: one description when they share it, else per group of policies."""
+    groups: dict[str, list[str]] = {}
+    for result in results:
+        groups.setdefault(describe_task(result.env_config), []).append(result.policy)
+    if len(groups) == 1:
+        return next(iter(groups))
+    return "; ".join(f"{', '.join(names)}: {task}" for task, names in groups.items())
 
 
 SUMMARY_COLUMNS = ("policy", "episodes", "success_rate", "mean_return", "relative_performance", "time_to_join_s",
                    "path_length_m", "intrusion_steps", "human_displacement_m", "gap_balance")
 
 
-def results_table(results: list[EvaluationResult]) -> str:
-    """A markdown table of the summary metrics, one row per policy."""
+def results_table(results: Sequence[EvaluationResult], columns: Sequence[str] = SUMMARY_COLUMNS) -> str:
+    """A markdown table of the summary metrics (or ``columns``), one row per policy."""
     from gj_warp.results import markdown_table
 
     rows = []
     for result in results:
-        row = {k: v for k, v in result.row().items() if k in SUMMARY_COLUMNS}
+        row = {k: v for k, v in result.row().items() if k in columns}
         rows.append({k: ("n/a" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
-    return markdown_table(rows, list(SUMMARY_COLUMNS))
+    return markdown_table(rows, list(columns))

@@ -7,8 +7,13 @@ of SPEC §9, on random episodes and on the 8 demo starts (definitions: gj_warp/e
     python scripts/evaluate.py runs/quick-seed0 sfm straight random --record eval-quick   # into RESULTS.md
     python scripts/evaluate.py straight@1 straight@2 straight@3 straight@5 random   # the reward's pace trade-off
 
-Relative performance needs a vector reference (a checkpoint); random is always measured on the same
-config and seeds. Checkpoints are evaluated in the observation mode they were trained in.
+Each checkpoint is scored on its own training env config (episode length, humans, reward preset, observation
+mode), the baselines on the first checkpoint's (with no checkpoint: on EnvConfig's defaults);
+--episode-steps, --num-humans and --reward-preset override those fields for every policy. The table headers
+say which config each policy ran on. Relative performance needs a vector reference (a checkpoint); it and
+random are measured on the same task and seeds as each policy.
+
+    python scripts/evaluate.py runs/quick-seed0 sfm --episode-steps 300    # a 20 s checkpoint on 5 s episodes
 """
 
 from __future__ import annotations
@@ -20,9 +25,11 @@ from dataclasses import dataclass
 
 import tyro
 
-from gj_warp.config import EnvConfig
-from gj_warp.errors import GjWarpError
-from gj_warp.evaluation import evaluate_suite, results_table
+from gj_warp.config import RewardPreset
+from gj_warp.errors import ConfigError, GjWarpError
+from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
+from gj_warp.policies import BASELINE_NAMES
+from gj_warp.ppo.policy import policy_source
 from gj_warp.results import git_commit, update_section
 
 
@@ -41,31 +48,65 @@ class EvaluateArgs:
     """Device of the envs and networks."""
     vector_reference: str = ""
     """A vector checkpoint whose mean return is 100% relative performance."""
-    num_humans: int = 2
-    """Humans per group (baselines; checkpoints use their own)."""
-    reward_preset: str = "v0.2a"
-    """Reward weights of SPEC §5."""
-    episode_steps: int = 300
-    """Episode limit in steps."""
+    num_humans: int | None = None
+    """Humans per group, for every policy (default: each checkpoint's own; the baselines the first one's)."""
+    reward_preset: RewardPreset | None = None
+    """Reward preset of SPEC §5, for every policy (default: each checkpoint's own; the baselines the first
+    one's, or EnvConfig's default preset when no checkpoint is given)."""
+    episode_steps: int | None = None
+    """Episode limit in steps, for every policy (default: each checkpoint's own; the baselines the first one's)."""
     record: str = ""
     """Write the tables into this section of RESULTS.md (e.g. eval-quick)."""
 
+    def __post_init__(self) -> None:
+        if not self.policies:
+            raise ConfigError(f"EvaluateArgs.policies is empty; give at least one checkpoint (a run directory or a "
+                              f"checkpoint file such as RUN/best.pt) or baseline ({', '.join(BASELINE_NAMES)})")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
+            raise ConfigError(f"EvaluateArgs.episodes = {self.episodes!r} is out of range; allowed: an int >= 1")
+        if self.num_envs < 0:
+            raise ConfigError(f"EvaluateArgs.num_envs = {self.num_envs!r} is out of range; allowed: 0 (one episode "
+                              "per env) or an int >= 1")
 
-def main() -> None:
-    args = tyro.cli(EvaluateArgs)
-    config = EnvConfig(num_humans=args.num_humans, reward_preset=args.reward_preset, episode_steps=args.episode_steps)
-    suite = evaluate_suite(list(args.policies), config, args.episodes, args.device, args.seed, args.num_envs,
-                           args.vector_reference)
+    def overrides(self) -> dict:
+        """The EnvConfig fields the flags set for every policy."""
+        fields = {"num_humans": self.num_humans, "reward_preset": self.reward_preset,
+                  "episode_steps": self.episode_steps}
+        return {name: value for name, value in fields.items() if value is not None}
+
+
+def config_origin(args: EvaluateArgs, policies) -> str:
+    """Where the env configs came from, in words, for the tables' headers."""
+    checkpoints = [policy.name for policy in policies if policy.env_config is not None]
+    if not checkpoints:
+        origin = "EnvConfig's defaults"
+    elif len(checkpoints) < len(policies):
+        origin = f"each checkpoint on its own training config, the baselines on {checkpoints[0]}'s"
+    else:
+        origin = "each checkpoint on its own training config"
+    overridden = ", ".join(f"{name}={value!r}" for name, value in args.overrides().items())
+    return origin + (f", overridden by the flags: {overridden}" if overridden else "")
+
+
+def main(args: EvaluateArgs | None = None) -> str:
+    args = args or tyro.cli(EvaluateArgs)
+    policies = [policy_source(spec) for spec in args.policies]  # every name checked before any evaluation
+    reference = policy_source(args.vector_reference) if args.vector_reference else None
+    suite = evaluate_suite(policies, None, args.episodes, args.device, args.seed, args.num_envs, reference,
+                           args.overrides())
     command = "python scripts/evaluate.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    origin = config_origin(args, policies)
     parts = []
     for label, results in suite.items():
-        parts += [f"**{label}** ({results[0].episodes} per policy, seed {args.seed}, {args.device}):", results_table(results)]
+        parts += [f"**{label}** ({results[0].episodes} per policy, seed {args.seed}, {args.device}; env config: "
+                  f"{origin}; {describe_configs(results)}):", results_table(results)]
     parts.append(f"Command: `{command}`  \nCommit: {git_commit()}, {datetime.date.today().isoformat()}; definitions "
                  "of the metrics in gj_warp/evaluation.py.")
     markdown = "\n\n".join(parts)
     print(markdown)
     if args.record:
         update_section("RESULTS.md", args.record, markdown, title="Results")
+    return markdown
 
 
 if __name__ == "__main__":

@@ -1,19 +1,60 @@
-"""Evaluation metrics (hand-worked cases) and evaluate() against a step-by-step NumPy reference."""
+"""Evaluation metrics (hand-worked cases), evaluate() against a step-by-step NumPy reference, the env config
+each policy is scored on (a checkpoint's own, the baselines the first checkpoint's) and scripts/evaluate.py."""
 
+import ast
+import importlib.util
 import math
 import re
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.config import REWARD_PRESETS
 from gj_warp.errors import ConfigError
 from gj_warp.evaluation import (
-    evaluate, evaluate_spec, gap_balance, human_displacement, personal_space_intrusion, relative_performance,
-    results_table,
+    evaluate, evaluate_policy, evaluate_suite, gap_balance, human_displacement, personal_space_intrusion,
+    relative_performance, results_table,
 )
 from gj_warp.policies import make_policy
+from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
+from gj_warp.ppo.policy import CheckpointSource, policy_source
+from gj_warp.ppo.trainer import train
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def load_script(name):
+    """A script of scripts/ as a module (under a name no installed package has)."""
+    spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def tiny_checkpoint(out, lstm=0, **env_fields):
+    """Train a few PPO iterations on 4 envs of EnvConfig(**env_fields) into ``out``; returns ``out`` as a str."""
+    cfg = TrainConfig(env=EnvConfig(num_envs=4, **env_fields),
+                      ppo=PPOConfig(num_steps=8, seq_len=8, num_minibatches=2, update_epochs=1),
+                      net=NetConfig(hidden=(16,), lstm_size=lstm), total_steps=64, out=str(out), progress=False,
+                      best_every=0)
+    train(cfg)
+    return str(out)
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """Two tiny checkpoints on different tasks: 24-step episodes, 3 humans and a reward preset other than
+    EnvConfig's default; and 36-step episodes with the defaults otherwise."""
+    root = tmp_path_factory.mktemp("checkpoints")
+    other = next(name for name in REWARD_PRESETS if name != EnvConfig().reward_preset)
+    first = tiny_checkpoint(root / "first", episode_steps=24, num_humans=3, reward_preset=other)
+    second = tiny_checkpoint(root / "second", episode_steps=36)
+    return first, second, other
 
 
 def polar(angles_deg, radius=1.0):
@@ -119,7 +160,7 @@ def test_evaluate_matches_stepwise_reference(policy_name):
 
 def test_evaluate_demo_starts_and_table():
     """On the 8 demo starts straight joins every time; the table prints n/a for a missing reference."""
-    result = evaluate_spec("straight", EnvConfig(), episodes=1000, demo=True)
+    result = evaluate_policy("straight", EnvConfig(), episodes=1000, demo=True)
     assert result.episodes == 8 and result.success_rate == 1.0
     assert 0.0 <= result.gap_balance <= 1.0 and result.path_length_m > 3.0
     table = results_table([result])
@@ -136,17 +177,9 @@ def test_evaluate_rejects_bad_episode_count():
 @pytest.mark.parametrize("lstm", [0, 8])
 def test_trained_checkpoint_evaluates_deterministically(tmp_path, lstm):
     """A checkpoint (feed-forward or LSTM) evaluates as a policy; the same seed gives the same numbers."""
-    from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
-    from gj_warp.ppo.trainer import train
-
-    cfg = TrainConfig(env=EnvConfig(num_envs=4, episode_steps=30),
-                      ppo=PPOConfig(num_steps=8, seq_len=8, num_minibatches=2, update_epochs=1),
-                      net=NetConfig(hidden=(16,), lstm_size=lstm), total_steps=64, out=str(tmp_path / "run"),
-                      progress=False)
-    train(cfg)
-    config = EnvConfig(episode_steps=30)
-    first = evaluate_spec(str(tmp_path / "run"), config, episodes=6, num_envs=4)
-    again = evaluate_spec(str(tmp_path / "run"), config, episodes=6, num_envs=4)
+    source = CheckpointSource(tiny_checkpoint(tmp_path / "run", lstm=lstm, episode_steps=30))
+    first = evaluate_policy(source, source.env_config, episodes=6, num_envs=4)
+    again = evaluate_policy(source, source.env_config, episodes=6, num_envs=4)
     same = lambda result: repr({k: v for k, v in result.row().items() if k != "wall_s"})  # repr: NaN equals NaN
     assert first.episodes == 6 and same(first) == same(again)
     with pytest.raises(ConfigError, match=re.escape("was trained with num_humans = 2; this env has num_humans = 3")):
@@ -157,14 +190,94 @@ def test_trained_checkpoint_evaluates_deterministically(tmp_path, lstm):
 
 def test_straight_at_speed_baseline():
     """'straight@V' drives toward C and settles near V m/s; a bad speed is refused with the allowed range."""
-    from gj_warp.evaluation import make_eval_policy
-
     env = GroupJoinEnv(EnvConfig(num_envs=4, center_range=0.0, robot_range=9.0, min_start_distance=8.0))
-    policy = make_eval_policy("straight@2", env)
+    policy = make_policy("straight@2", env)
     obs, _ = env.reset(seed=1)
     for _ in range(180):  # 3 s: the controller (time constant 40 steps) is up to speed, nobody has arrived
         obs, *_ = env.step(policy(obs))
     speed = env.state.robot_vel.norm(dim=1)
     assert torch.allclose(speed, torch.full_like(speed, 2.0), atol=0.1)
     with pytest.raises(ConfigError, match=re.escape("straight@ speed = 7.0 is out of range; allowed: (0, 5] m/s")):
-        make_eval_policy("straight@7", env)
+        make_policy("straight@7", env)
+    with pytest.raises(ConfigError, match=re.escape("policy 'straight@x': expected 'straight@<speed in m/s>'")):
+        policy_source("straight@x")
+
+
+def test_checkpoints_are_scored_on_their_own_config_and_baselines_on_the_first(checkpoints):
+    """Each checkpoint runs its own episode length, humans and reward; the baselines the first checkpoint's."""
+    first, second, other = checkpoints
+    suite = evaluate_suite([CheckpointSource(first), CheckpointSource(second), "sfm"], episodes=4)
+    for label, (a, b, sfm) in suite.items():
+        tasks = [(r.env_config.episode_steps, r.env_config.num_humans, r.env_config.reward_preset) for r in (a, b, sfm)]
+        assert tasks == [(24, 3, other), (36, 2, EnvConfig().reward_preset), (24, 3, other)], label
+        # nobody reaches the group within 0.4 or 0.6 s of a start >= 2.5 m away: every episode runs to the limit
+        assert (a.mean_length, b.mean_length, sfm.mean_length) == (24.0, 36.0, 24.0), label
+
+
+def test_overrides_replace_the_checkpoints_config_for_every_policy(checkpoints):
+    """An override (as --episode-steps gives) sets the episode length of checkpoints and baselines alike."""
+    first, second, _ = checkpoints
+    results = evaluate_suite([CheckpointSource(first), CheckpointSource(second), "sfm"], episodes=4,
+                             overrides={"episode_steps": 40})["random episodes"]
+    assert [r.env_config.episode_steps for r in results] == [40, 40, 40]
+    assert [r.mean_length for r in results] == [40.0, 40.0, 40.0]
+    assert results[1].env_config.num_humans == 2 and results[2].env_config.num_humans == 3
+
+
+def test_relative_performance_references_run_on_each_results_task(checkpoints):
+    """With a vector reference, the reference scores 100 and random 0, also on overridden episodes."""
+    _, second, _ = checkpoints
+    for overrides in (None, {"episode_steps": 40}):
+        suite = evaluate_suite([CheckpointSource(second), "random"], episodes=4,
+                               vector_reference=CheckpointSource(second), overrides=overrides)
+        for label, (reference, random_result) in suite.items():
+            assert reference.relative_performance == pytest.approx(100.0), (overrides, label)
+            assert random_result.relative_performance == pytest.approx(0.0, abs=1e-9), (overrides, label)
+
+
+def test_baselines_alone_run_on_envconfig_defaults():
+    """With no checkpoint the baselines run on EnvConfig's defaults (and the overrides)."""
+    (result,) = evaluate_suite(["straight"], episodes=2, overrides={"num_humans": 4})["random episodes"]
+    assert result.env_config == EnvConfig().replace(num_humans=4, num_envs=2)
+
+
+def test_evaluate_script_uses_the_checkpoints_config_unless_a_flag_overrides_it(checkpoints, capsys):
+    """scripts/evaluate.py scores a 24-step checkpoint on 24-step episodes, on 40 with --episode-steps 40,
+    and its table headers say which config each policy ran on."""
+    first, _, other = checkpoints
+    script = load_script("evaluate")
+    own = script.main(script.EvaluateArgs(policies=(first, "sfm"), episodes=4))
+    header = own.splitlines()[0]
+    assert f"the baselines on {first}'s" in header
+    assert f"episode_steps=24 (0.4 s), num_humans=3, reward_preset={other!r}, obs_mode='vector'):" in header
+    overridden = script.main(script.EvaluateArgs(policies=(first, "sfm"), episodes=4, episode_steps=40))
+    header = overridden.splitlines()[0]
+    assert "overridden by the flags: episode_steps=40" in header and "episode_steps=40 (0.667 s)" in header
+    assert "episode_steps=24" not in overridden
+    assert capsys.readouterr().out.count("**random episodes**") == 2
+
+
+def test_evaluate_script_refuses_bad_input_naming_the_argument():
+    """No policy, an unknown name and --episodes 0 are refused with what was expected, before any evaluation."""
+    script = load_script("evaluate")
+    with pytest.raises(ConfigError, match=re.escape(
+            "EvaluateArgs.policies is empty; give at least one checkpoint (a run directory or a checkpoint file "
+            "such as RUN/best.pt) or baseline (random, sfm, straight, straight@V)")):
+        script.EvaluateArgs(policies=())
+    with pytest.raises(ConfigError, match=re.escape(
+            "policy 'nosuchpolicy' is neither a baseline (random, sfm, straight, straight@V) nor a checkpoint "
+            "(a run directory or a checkpoint file such as RUN/best.pt): no such file or directory")):
+        script.main(script.EvaluateArgs(policies=("sfm", "nosuchpolicy")))
+    with pytest.raises(ConfigError, match=re.escape("EvaluateArgs.episodes = 0 is out of range; allowed: an int >= 1")):
+        script.EvaluateArgs(policies=("sfm",), episodes=0)
+    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int >= 1")):
+        evaluate_suite(["sfm"], episodes=0)
+
+
+def test_evaluation_does_not_import_ppo():
+    """gj_warp.evaluation and gj_warp.policies import nothing of gj_warp.ppo (ppo depends on them, not back)."""
+    for module in ("evaluation", "policies"):
+        tree = ast.parse((REPO / "gj_warp" / f"{module}.py").read_text())
+        imported = [node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
+        imported += [alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names]
+        assert not [name for name in imported if name and name.startswith("gj_warp.ppo")], module

@@ -2,7 +2,8 @@
 
 The policy acts with the mean of its Gaussian (deterministic), normalises its input with the frozen
 training statistics and, when recurrent, keeps an LSTM state per env that ``episode_ended(done)`` zeroes
-for the envs whose episode just ended (gj_warp.evaluation calls it after every step).
+for the envs whose episode just ended (gj_warp.evaluation calls it after every step). CheckpointSource and
+policy_source() hand checkpoints to gj_warp.evaluation, which knows no checkpoints itself.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import os
 import torch
 
 from gj_warp.errors import CheckpointError, ConfigError
+from gj_warp.evaluation import Baseline
+from gj_warp.policies import BASELINE_NAMES, is_baseline
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
@@ -61,3 +64,26 @@ def load_policy(path: str | os.PathLike, env) -> LearnedPolicy:
         transform.input_dim, env.device, clip=cfg.ppo.obs_clip)
     normalizer.load_state_dict(saved["normalizer"])
     return LearnedPolicy(agent, normalizer, transform, env.num_envs, env.device, name=str(path))
+
+
+class CheckpointSource:
+    """A checkpoint as gj_warp.evaluation builds it (a PolicySource): its name, the env config it was
+    trained on, and its policy on a given env. Reads the checkpoint at once, so a bad path fails early."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path, self.name = path, str(path)
+        self.env_config = load_checkpoint(path)["config"].env
+
+    def make(self, env) -> LearnedPolicy:
+        return load_policy(self.path, env)
+
+
+def policy_source(spec: str):
+    """A baseline by name (gj_warp.policies) or a checkpoint (a run directory or a checkpoint file), for
+    gj_warp.evaluation; a name that is neither is refused with both kinds listed."""
+    if is_baseline(spec):
+        return Baseline(spec)
+    if not os.path.exists(spec):
+        raise ConfigError(f"policy {spec!r} is neither a baseline ({', '.join(BASELINE_NAMES)}) nor a checkpoint "
+                          "(a run directory or a checkpoint file such as RUN/best.pt): no such file or directory")
+    return CheckpointSource(spec)

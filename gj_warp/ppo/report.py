@@ -10,10 +10,11 @@ from pathlib import Path
 
 import torch
 
-from gj_warp.evaluation import evaluate_suite, results_table
+from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
 from gj_warp.ppo.best import BEST_NAME
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import TrainConfig
+from gj_warp.ppo.policy import CheckpointSource, policy_source
 from gj_warp.results import git_commit, markdown_table, update_section
 
 BASELINES = ("sfm", "straight", "random")
@@ -44,10 +45,12 @@ def record_training(cfg: TrainConfig, result, command: str, results_path: str = 
     (1000 random episodes and the 8 demo starts) and write section ``train-<preset>`` of RESULTS.md; returns
     the markdown."""
     best = Path(result.run_dir) / BEST_NAME
-    specs = [str(result.run_dir), *([str(best)] if best.is_file() else []), *BASELINES]
-    suite = evaluate_suite(specs, cfg.env, episodes=episodes, device=cfg.device,
-                           vector_reference=vector_reference or (str(result.run_dir) if cfg.env.obs_mode == "vector"
-                                                                 else ""))
+    final = CheckpointSource(str(result.run_dir))
+    policies = [final, *([CheckpointSource(str(best))] if best.is_file() else []), *BASELINES]
+    reference = final if cfg.env.obs_mode == "vector" else None
+    if vector_reference:
+        reference = policy_source(vector_reference)
+    suite = evaluate_suite(policies, cfg.env, episodes=episodes, device=cfg.device, vector_reference=reference)
     parts = [f"### Training run `{cfg.preset}`", training_summary(cfg, result, command)]
     if best.is_file():
         kept = load_checkpoint(best)["best"]
@@ -56,7 +59,8 @@ def record_training(cfg: TrainConfig, result, command: str, results_path: str = 
                      f"{cfg.best_episodes} episodes (seed {cfg.best_seed}) with mean return {kept['return_mean']:.3f}.")
     for label, results in suite.items():
         parts += [f"**Evaluation, {label}** (deterministic policy; relative performance against random and "
-                  f"{'this run' if not vector_reference else vector_reference} on the same config):",
+                  f"{'this run' if not vector_reference else vector_reference} on the same config; "
+                  f"{describe_configs(results)}):",
                   results_table(results)]
     markdown = "\n\n".join(parts)
     update_section(results_path, f"train-{cfg.preset}", markdown, title="Results")

@@ -14,8 +14,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from gj_warp.config import EnvConfig
-from gj_warp.evaluation import evaluate, make_eval_policy
+from gj_warp.evaluation import evaluate
 from gj_warp.ppo.best import BEST_NAME
+from gj_warp.ppo.policy import policy_source
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Step
 from gj_warp.study.training import train_config
@@ -60,7 +61,7 @@ def evaluate_logged(config: EnvConfig, spec: str, episodes: int, device: str, se
 
     env = GroupJoinEnv(config, device=device)
     try:
-        policy = make_eval_policy(spec, env)
+        policy = policy_source(spec).make(env)
         if not log_envs:
             return evaluate(env, policy, episodes, seed=seed, name=name)
         with EpisodeRecorder(log_path, env, env_ids=list(range(log_envs)), metadata=metadata) as recorder:
