@@ -7,6 +7,7 @@
     python scripts/train.py quick --resume runs/quick-seed0 --total-steps 2000000   # extend a run
     python scripts/train.py quick --overwrite                  # start runs/quick-seed0 over (else refused)
     python scripts/train.py quick --record                     # also evaluate and write RESULTS.md
+    python scripts/train.py quick --final-eval-episodes 0      # skip the closing evaluation (default 200 episodes)
     torchrun --nproc-per-node=4 scripts/train.py vector-ff --distributed --num-envs 1024   # 4 GPUs of one host
 
 Data-parallel training (gj_warp.ppo.distributed) runs one process per GPU under torchrun; on several
@@ -21,22 +22,39 @@ gj_warp/ppo/best.py), metrics.jsonl, learning_curve.png and config.json.
 
 from __future__ import annotations
 
+import argparse
 import shlex
 import sys
 
 import tyro
 from torch.distributed.elastic.multiprocessing.errors import record
 
-from gj_warp.errors import GjWarpError
+from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
 from gj_warp.ppo.trainer import train
 
 
+FINAL_EVAL_EPISODES = 200
+
+
+def final_eval_episodes(argv: list[str]) -> tuple[int, list[str]]:
+    """--final-eval-episodes N (0: off), kept out of TrainConfig since it changes what is printed, not the run,
+    and the rest of ``argv``."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--final-eval-episodes", type=int, default=FINAL_EVAL_EPISODES)
+    known, rest = parser.parse_known_args(argv)
+    if known.final_eval_episodes < 0:
+        raise ConfigError(f"--final-eval-episodes = {known.final_eval_episodes} is out of range; allowed: 0 (off) "
+                          "or an int >= 1")
+    return known.final_eval_episodes, rest
+
+
 @record  # under torchrun, a failing worker's error appears in torchrun's summary
 def main() -> None:
     configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
-    cfg = tyro.extras.overridable_config_cli(configs, use_underscores=False)
+    episodes, argv = final_eval_episodes(sys.argv[1:])
+    cfg = tyro.extras.overridable_config_cli(configs, use_underscores=False, args=argv)
     check_launch(cfg)
     result = train_distributed(cfg) if cfg.distributed else train(cfg)
     if not is_main_process():
@@ -47,6 +65,10 @@ def main() -> None:
 
         command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         print(record_training(cfg, result, command))
+    elif episodes and result.finished:  # the outcome without a second command (--record prints a fuller one)
+        from gj_warp.ppo.report import final_evaluation
+
+        print(final_evaluation(cfg, result.run_dir, episodes))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""The RESULTS.md section of a training run: how it was made (device, steps, wall time, seed, command,
-commit) and what it achieved (evaluation of the final policy next to the baselines on the same config)."""
+"""What a training run achieved: the short evaluation scripts/train.py prints at the end (final policy next to
+straight and sfm), and the RESULTS.md section of a run: how it was made (device, steps, wall time, seed,
+command, commit) and its evaluation next to the baselines on the same config."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
+from gj_warp.evaluation import describe_configs, evaluate_policies, evaluate_suite, results_table
 from gj_warp.ppo.best import BEST_NAME
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import TrainConfig
@@ -18,6 +19,8 @@ from gj_warp.ppo.policy import CheckpointSource, policy_source
 from gj_warp.results import git_commit, markdown_table, update_section
 
 BASELINES = ("sfm", "straight", "random")
+FINAL_COLUMNS = ("policy", "episodes", "success_rate", "mean_return", "intrusion_steps", "time_to_join_s",
+                 "human_displacement_m")
 
 
 def device_name(device: str) -> str:
@@ -65,3 +68,12 @@ def record_training(cfg: TrainConfig, result, command: str, results_path: str = 
     markdown = "\n\n".join(parts)
     update_section(results_path, f"train-{cfg.preset}", markdown, title="Results")
     return markdown
+
+
+def final_evaluation(cfg: TrainConfig, run_dir, episodes: int = 200, seed: int = 12345) -> str:
+    """The run's final checkpoint, acting deterministically, next to straight and sfm on ``episodes`` random
+    episodes of the run's own env config: a short markdown table for the end of scripts/train.py."""
+    results = evaluate_policies([CheckpointSource(str(run_dir)), "straight", "sfm"], episodes=episodes,
+                                device=cfg.device, seed=seed)
+    return (f"Final policy (deterministic) next to the baselines, {episodes} random episodes (seed {seed}) of the "
+            f"run's own config, {describe_configs(results)}:\n\n{results_table(results, FINAL_COLUMNS)}")
