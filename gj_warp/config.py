@@ -10,14 +10,16 @@ from typing import Literal
 from gj_warp.errors import ConfigError
 
 ObsMode = Literal["vector", "camera", "camera_speed"]
-RewardPreset = Literal["v0.2a", "v0.1a", "v0.2b"]
+RewardPreset = Literal["polite", "v0.2a", "v0.1a", "v0.2b"]
 Spawn = Literal["random", "demo"]
 Traversal = Literal["analytic", "sphere"]
+ObsFrame = Literal["world", "robot"]
 
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of SPEC §5: r = w_e·E + (1 − w_e)·A, E = k_p·p + bonus − k_v·|v|² − c."""
+    """Weights of SPEC §5: r = w_e·E + (1 − w_e)·A + progress − intrusion steps (+1 on success),
+    E = k_p·p + bonus − k_v·|v|² − c. The last two terms are ours (the ``polite`` preset); 0 in the thesis'."""
 
     egoism_weight: float
     potential_gain: float
@@ -27,9 +29,20 @@ class RewardWeights:
     """Bonus proportional to p when p > 0 (v0.2b: −0.75·p)."""
     speed_cost: float
     step_cost: float
+    progress_gain: float = 0.0
+    """Potential-based shaping (Ng, Harada & Russell 1999) with Φ = −progress_gain·|robot − C|: each step pays
+    progress_gain × (metres the robot got closer to C). It telescopes, so no loop or lingering earns it."""
+    intrusion_step_cost: float = 0.0
+    """Paid on every step that ends with the robot within δ_p = 1.2 m of any human (SPEC §9's intrusion steps)."""
 
 
 REWARD_PRESETS: dict[str, RewardWeights] = {
+    # Ours, the default task's (EnvConfig's docstring): v0.2a without its ego bonus, which paid more per step
+    # than the step cost and so paid lingering. Every step now costs at least w_e·c = 0.008, so only joining
+    # stops the bill; the progress potential (0.5 per metre) points the way and cannot be farmed; a step in
+    # a personal space costs 0.1 more (12 steps' worth), so rounding a human beats pushing through.
+    # The measurements behind each number: RESULTS.md reward-polite and learning-ablation.
+    "polite": RewardWeights(0.004, 0.012, 0.0, 0.0, 0.16, 2.0, progress_gain=0.5, intrusion_step_cost=0.1),
     "v0.2a": RewardWeights(0.004, 0.012, 2.4, 0.0, 0.16, 2.0),
     "v0.1a": RewardWeights(0.0035, 0.012, 3.6, 0.0, 0.16, 2.0),
     "v0.2b": RewardWeights(0.09, 1.0, 0.0, -0.75, 0.16, 0.01),
@@ -44,6 +57,7 @@ DEMO_STARTS: tuple[tuple[float, float], ...] = (
 REWARD_TERMS: tuple[str, ...] = (
     "ego_potential", "ego_bonus", "speed_cost", "step_cost",
     "human_displacement", "personal_space_intrusion", "success",
+    "progress", "intrusion_step",
 )
 
 
@@ -66,9 +80,20 @@ def _check_choice(name: str, value, choices) -> None:
         raise ConfigError(f"EnvConfig.{name} = {value!r} is not allowed; choose one of {', '.join(map(repr, choices))}")
 
 
+THESIS_TASK: dict = {"reward_preset": "v0.2a", "obs_frame": "world", "episode_steps": 300}
+"""The thesis' task (SPEC §1, §5, §6): v0.2a reward, world-frame vector observations, 5 s episodes."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
-    """Everything that defines a batch of group-joining environments."""
+    """Everything that defines a batch of group-joining environments.
+
+    The defaults are the *default task*, our extension of the thesis' (SPEC §5's decision of 2026-12-16):
+    the 'polite' reward, vector observations in the robot's frame and 20 s episodes. Under it a prompt
+    polite join earns the highest return and PPO learns one on every seed measured; under the thesis'
+    task (``EnvConfig.thesis()``, THESIS_TASK) a slow approach that does not join pays best. The evidence:
+    RESULTS.md reward-polite, learning-ablation and the seed tables.
+    """
 
     num_envs: int = 64
     """Number of environments stepped together (the batch size N)."""
@@ -76,10 +101,13 @@ class EnvConfig:
     """Humans per group, K (SPEC §1: 2 by default, 2..8)."""
     obs_mode: ObsMode = "vector"
     """Observation mode of SPEC §6."""
-    reward_preset: RewardPreset = "v0.2a"
-    """Reward weights of SPEC §5."""
-    episode_steps: int = 300
-    """Steps before an episode is truncated (300 = 5 s at 60 Hz)."""
+    reward_preset: RewardPreset = "polite"
+    """Reward weights: 'polite' (ours, the default task) or SPEC §5's thesis presets 'v0.2a', 'v0.1a', 'v0.2b'."""
+    obs_frame: ObsFrame = "robot"
+    """Vector mode: the frame of the robot's velocity and the humans' offsets and velocities, 'robot' (forward,
+    right: the axes the action thrusts along; ours, the default task) or 'world' (SPEC §6, the thesis')."""
+    episode_steps: int = 1200
+    """Steps before an episode is truncated (1200 = 20 s at 60 Hz, the default task; SPEC §1's thesis: 300)."""
     dt: float = 1.0 / 60.0
     """Simulation time step in seconds; one action per step."""
     room_half_size: float = 24.5
@@ -111,6 +139,7 @@ class EnvConfig:
         _check_choice("obs_mode", self.obs_mode, ("vector", "camera", "camera_speed"))
         _check_choice("reward_preset", self.reward_preset, tuple(REWARD_PRESETS))
         _check_choice("spawn", self.spawn, ("random", "demo"))
+        _check_choice("obs_frame", self.obs_frame, ("world", "robot"))
         _check_choice("camera_traversal", self.camera_traversal, ("analytic", "sphere"))
         _check_range("episode_steps", self.episode_steps, 1, 1 << 30, integer=True)
         _check_range("dt", self.dt, 0.0, 0.1, low_open=True)
@@ -141,3 +170,8 @@ class EnvConfig:
     def replace(self, **changes) -> "EnvConfig":
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def thesis(cls, **changes) -> "EnvConfig":
+        """The thesis' task (THESIS_TASK), with any other fields set by ``changes``."""
+        return cls(**{**THESIS_TASK, **changes})

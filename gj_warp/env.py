@@ -68,9 +68,12 @@ def make_params(config: EnvConfig) -> SimParams:
     p.bonus_per_potential = w.bonus_per_potential
     p.speed_cost = w.speed_cost
     p.step_cost = w.step_cost
+    p.progress_gain = w.progress_gain
+    p.intrusion_step_cost = w.intrusion_step_cost
     p.intrusion_scale = 3.8
     p.success_reward = 1.0
     p.obs_scale = 0.1
+    p.obs_robot_frame = int(config.obs_frame == "robot")
     return p
 
 

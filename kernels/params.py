@@ -35,6 +35,9 @@ class SimParams:
     bonus_per_potential: wp.float32
     speed_cost: wp.float32
     step_cost: wp.float32
+    progress_gain: wp.float32
+    intrusion_step_cost: wp.float32
     intrusion_scale: wp.float32
     success_reward: wp.float32
     obs_scale: wp.float32
+    obs_robot_frame: wp.int32

@@ -61,6 +61,7 @@ def step_kernel(
     env = wp.tid()
     if out.action_error[0] != 0:
         return
+    prev_distance = wp.length(s.robot_pos[env] - s.center[env])
     move_robot(s, env, actions[env], p)
     move_humans(s, env, p)
     resolve_contacts(s, env, p)
@@ -68,7 +69,7 @@ def step_kernel(
     update_derived(s, env, p)
 
     success = wp.length(s.robot_pos[env] - s.center[env]) < p.ospace_radius
-    r = write_reward(s, out, env, success, p)
+    r = write_reward(s, out, env, success, prev_distance, p)
     out.reward[env] = r
     s.episode_return[env] = s.episode_return[env] + r
     truncated = (s.step[env] >= p.episode_steps) and (not success)

@@ -101,8 +101,8 @@ def contacts(pos, vel, L):
     return pos, vel
 
 
-def reward(st, success, w):
-    """The seven weighted terms of SPEC §5 at the state after the step."""
+def reward(st, success, w, prev_distance):
+    """The weighted terms of SPEC §5 (and the polite preset's two) at the state after the step."""
     v = st["robot_vel"]
     p = v @ st["robot_force"]
     w_e = w.egoism_weight
@@ -117,20 +117,27 @@ def reward(st, success, w):
         "human_displacement": (1 - w_e) * disp,
         "personal_space_intrusion": (1 - w_e) * intr,
         "success": 1.0 if success else 0.0,
+        "progress": w.progress_gain * (prev_distance - np.linalg.norm(st["robot_pos"] - st["center"])),
+        "intrusion_step": -w.intrusion_step_cost * float(
+            any(np.linalg.norm(h - st["robot_pos"]) < 1.2 for h in st["human_pos"])),
     }
 
 
-def vector_obs(st, L):
-    x, v = st["robot_pos"], st["robot_vel"]
+def vector_obs(st, L, frame="world"):
+    """SPEC §6's vector observation; with frame 'robot' the velocities and human offsets as (u·f, u·s)."""
+    f = st["robot_forward"]
+    rotate = (lambda u: np.array([u @ f, u[0] * f[1] - u[1] * f[0]])) if frame == "robot" else (lambda u: u)
+    x, v = st["robot_pos"], rotate(st["robot_vel"])
     parts = [st["center"] - x, [x[0] + L, x[0] - L, x[1] + L, x[1] - L], v]
     for i in range(len(st["human_pos"])):
-        parts += [st["human_pos"][i] - x, st["human_vel"][i]]
+        parts += [rotate(st["human_pos"][i] - x), rotate(st["human_vel"][i])]
     return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts]) / 10.0
 
 
 def step(st, action, cfg):
     """One step of SPEC §5 for one env; returns (new state, reward terms, terminated, truncated, obs)."""
     st = {k: np.array(v, dtype=np.float64) for k, v in st.items()}
+    prev_distance = np.linalg.norm(st["robot_pos"] - st["center"])
     a = np.clip(action, -1, 1)
     f = st["robot_forward"]
     s = np.array([f[1], -f[0]])
@@ -149,6 +156,6 @@ def step(st, action, cfg):
     st["step"] = st["step"] + 1
     derived(st, cfg.ospace_radius)
     success = np.linalg.norm(st["robot_pos"] - st["center"]) < cfg.ospace_radius
-    terms = reward(st, success, cfg.reward)
+    terms = reward(st, success, cfg.reward, prev_distance)
     truncated = (st["step"] >= cfg.episode_steps) and not success
-    return st, terms, bool(success), bool(truncated), vector_obs(st, cfg.room_half_size)
+    return st, terms, bool(success), bool(truncated), vector_obs(st, cfg.room_half_size, cfg.obs_frame)

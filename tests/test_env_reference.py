@@ -24,9 +24,15 @@ def num_humans(request):
     return request.param
 
 
-def test_derived_forces_match_reference(device, num_humans):
+@pytest.fixture(params=[("world", "v0.2a"), ("robot", "polite")], ids=["thesis", "default"])
+def task(request):
+    """(obs_frame, reward_preset): the thesis' observation and reward, and the default task's."""
+    return dict(obs_frame=request.param[0], reward_preset=request.param[1])
+
+
+def test_derived_forces_match_reference(device, num_humans, task):
     """set_state recomputes F_robot, F_i, |F_rep,i|, headings, forward and obs exactly as the reference."""
-    env = GroupJoinEnv(EnvConfig(num_envs=N_SCENES, num_humans=num_humans), device=device)
+    env = GroupJoinEnv(EnvConfig(num_envs=N_SCENES, num_humans=num_humans, **task), device=device)
     scenes = random_scenes(N_SCENES, num_humans, seed=1)
     obs = env.set_state(**scenes).cpu().numpy()
     for i in range(N_SCENES):
@@ -37,12 +43,12 @@ def test_derived_forces_match_reference(device, num_humans):
         ref.derived(st, 1.0)
         for name in ("robot_forward", "robot_force", "human_force", "human_repulsion", "human_heading"):
             np.testing.assert_allclose(got[name], st[name], rtol=1e-4, atol=1e-4, err_msg=f"{name} env {i}")
-        np.testing.assert_allclose(obs[i], ref.vector_obs(st, 24.5), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(obs[i], ref.vector_obs(st, 24.5, task["obs_frame"]), rtol=1e-5, atol=1e-5)
 
 
-def test_one_step_matches_reference(device, num_humans):
+def test_one_step_matches_reference(device, num_humans, task):
     """A full step (robot, humans, contacts, derived state, reward terms, flags, obs) matches the reference."""
-    cfg = EnvConfig(num_envs=N_SCENES, num_humans=num_humans, episode_steps=3)
+    cfg = EnvConfig(num_envs=N_SCENES, num_humans=num_humans, episode_steps=3, **task)
     env = GroupJoinEnv(cfg, device=device)
     scenes = random_scenes(N_SCENES, num_humans, seed=2)
     env.set_state(**scenes)

@@ -143,7 +143,7 @@ def test_metadata_records_config_seed_versions_commit(frames_log):
     data, _, _ = frames_log
     meta = read_metadata(data)
     config = json.loads(meta[CONFIG_METADATA]["config"])
-    assert (config["num_envs"], config["episode_steps"], config["reward_preset"]) == (3, 40, "v0.2a")
+    assert (config["num_envs"], config["episode_steps"], config["reward_preset"]) == (3, 40, "polite")
     assert meta["gj_warp.start"]["seed"] == "5"
     assert meta["gj_warp.start"]["env_seeds"] == "[5, 5]"
     assert meta[VERSIONS_METADATA]["mcap"] != "not installed" and meta[VERSIONS_METADATA]["git_commit"]
