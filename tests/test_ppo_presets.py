@@ -60,7 +60,7 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
     if name != "quick":  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
         assert full.env.num_envs == 256 and full.env.episode_steps == 1200
         assert full.ppo.num_minibatches == (2 if full.net.lstm_size else 8)
-    assert full.ppo.gamma == (0.998 if name == "vector-ff" else 0.99) and full.ppo.gae_lambda == 0.95 and full.ppo.update_epochs in (3, 4)
+    assert full.ppo.gamma == 0.99 and full.ppo.gae_lambda == 0.95 and full.ppo.update_epochs in (3, 4)
 
     cfg = tiny(full, tmp_path / "run", tiny_encoders)
     result = train(cfg)

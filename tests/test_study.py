@@ -210,7 +210,7 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
     assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"
-    assert (vector.ppo.gamma, camera.ppo.gamma) == (0.998, 0.99)  # the presets' unless the study sets one
+    assert (vector.ppo.gamma, camera.ppo.gamma) == (0.99, 0.99)  # the presets' unless the study sets one
     discounted = train_config(full.replace(gamma=0.995), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert discounted.ppo.gamma == 0.995
 

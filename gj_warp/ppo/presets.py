@@ -1,42 +1,42 @@
 """Named training configurations: the thesis' (SPEC §8) and ``quick``, a small vector run for this CPU.
 
 The thesis presets keep its architectures (vector 3×512 tanh; camera 3×2048 tanh without bias on frozen
-encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, sequences of 64), its
-γ (except vector-ff's), λ, 3 epochs, time horizon 64, value weight 0.5 and the linear decay of lr, ε (0.2 → 0.1) and β
-(1e-3 → 1e-5) over the run. Ours, and said where they differ from SPEC:
+encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, sequences of 64), its γ 0.99,
+λ 0.95, 3 epochs, time horizon 64, value weight 0.5 and the linear decay of lr, ε (0.2 → 0.1) and β
+(1e-3 → 1e-5) over the run. Every preset trains on the *default task* (gj_warp.config.EnvConfig), our
+extension of the thesis'. What differs from SPEC, and the measurement behind each change:
 
-- Episodes of 20 s (1200 steps) instead of SPEC §1's 5 s. Under the v0.2a reward the ego bonus of a
-  member-like approach (+0.0096 a step) exceeds the step cost (0.008), so the return-maximising pace is
-  slow and from most starts does not reach the group within 300 steps: RESULTS.md's eval-pace section
-  measures it (straight@1.5 m/s, 43.5 % success, has about the best return; the quick preset trained on 5 s
-  episodes joins in 2.5 % of them). With 1200 steps the same learner joins in 96.5 %. Evaluation runs on the
-  checkpoint's own config, so baselines are compared on the same 20 s episodes. Known problem: over 1200
-  steps lingering on the approach can outearn a join (up to 1200 × 0.0016 ≈ 1.9 against +1), and some
-  vector-ff seeds drift into it late in training (at γ 0.99, H100 seed 0: 39.7 % success; RESULTS.md eval-gpu and
-  eval-cpu-vector-ff-*); vector-lstm and camera_speed-saev-ff did not.
-- Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy is run
-  deterministically on 128 fixed episodes every 20 iterations (9 times in 3M steps) and the checkpoint that
-  joined most often is kept, because of the lingering drift above. On the CPU it turned two drifted
-  vector-ff runs (final 89.3 % and, at γ 0.998, 33.2 %) into 97.5 % and 96.4 % on 1000 evaluation episodes
-  (RESULTS.md eval-cpu-vector-ff-best). It cannot rescue a run that never joined reliably: seed 2 peaked at
-  80 % in its evaluations and its best.pt joins in 80.6 % (seed 0: 99.0 %; eval-cpu-vector-ff-best-seeds02).
-- vector-ff discounts with γ 0.998 instead of 0.99: at 60 steps a second, 0.99 looks about 100 steps
-  (1.7 s) ahead, less than most approaches take, and 0.998 (500 steps, 8 s) fits the 20 s episodes.
-  Measured on the CPU, 3 seeds each, best.pt on 1000 evaluation episodes: γ 0.99 joins in 99.0 / 97.5 /
-  80.6 %, γ 0.998 in 99.8 / 96.4 / 99.4 %, and sooner (3.4-5.0 s against 6.9-9.2 s to join; RESULTS.md
-  eval-cpu-vector-ff-best*, eval-cpu-vector-ff-gamma0.998-best). vector-lstm keeps 0.99: it joined in 100 %
-  with it on the H100 and on the CPU, and 0.998 has not been measured for it.
+- The task. Under the thesis' v0.2a reward the ego bonus of a member-like step (+0.0096) exceeds the step
+  cost (0.008), so a slow approach that never joins pays best (RESULTS.md eval-pace), learners drifted into
+  lingering on some seeds and were ruder than the baselines (25 intrusion steps against straight's 10.9).
+  The default task's 'polite' reward drops that bonus, points the way with a progress potential (0.5 per
+  metre, potential-based, so no loop earns it) and charges 0.1 for every step inside a personal space; a
+  constructed polite join beats the direct path through a personal space, a slow join and lingering
+  (tests/test_reward_design.py; RESULTS.md reward-polite for the baselines on 1000 episodes).
+- Vector observations in the robot's frame (EnvConfig.obs_frame = 'robot'): the robot's velocity and the
+  humans' offsets and velocities are given along the forward and right axes its action thrusts along.
+  In the world frame (SPEC §6) PPO under the polite reward learnt a straight approach through the personal
+  spaces (quick, H100: 11.8 intrusion steps); in the robot frame it rounds the humans on every seed
+  (quick: 1.3-3.0 over 7 runs). The camera modes were egocentric all along.
+- Episodes of 20 s (1200 steps) instead of SPEC §1's 5 s: from the far starts even a straight run at full
+  speed needs more than 5 s.
+- vector-ff and vector-lstm train for 6M steps instead of 3M: in 3M they settle on the straight approach on
+  3 of 5 seeds (vector-ff) and 4 of 4 (vector-lstm), 9-10 intrusion steps; in 6M every seed learns to round
+  the humans (1.1-1.7 and 1.7-6.1 intrusion steps; RESULTS.md learning-ablation and seeds-gpu-*).
+  The camera presets keep 3M: their 6M runs have not been measured yet.
+- Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
+  deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.
+  It rescued runs that drifted under v0.2a; every result quoted above is of the final checkpoint.
 - The batch shape is batched-GPU instead of one Unity instance: 256 envs × 64 steps per iteration in
-  minibatches of 2048 samples (the original's vector batch size), 8 per epoch, so 3M steps are 183 PPO
-  iterations of 24 gradient steps (the original's buffer of 10,240 with 3 epochs made ~4,400 gradient
-  steps in 3M, as these do). Recurrent runs use 2 minibatches of 128 sequences (8,192 samples): each
-  minibatch replays its sequences through the LSTM one step at a time, so fewer, larger ones train faster.
-- Learning rates are ours. Vector 3e-4 instead of the thesis' 1e-4: vector-ff trained for 3M steps in this
-  shape on the CPU (seed 0) joins in 98.3 % of 1000 evaluation episodes with 3e-4 and 94.6 % with 1e-4
-  (mean return +0.58 vs −1.51; RESULTS.md eval-vector-lr-cpu). Camera 1e-4 (the original's
-  1e-7 barely learns; issue 7's ablation runs it): the hidden-to-hidden layers of the 3×2048 networks have 4x
-  the fan-in of the vector ones, so under Adam the same step moves their pre-activations about 4x more,
-  and 1e-4 there is about vector 3e-4 by that measure. On CUDA the camera runs' frozen encoder runs in bf16.
+  minibatches of 2048 samples (the original's vector batch size), 8 per epoch. Recurrent runs use 2
+  minibatches of 128 sequences (8,192 samples): each minibatch replays its sequences through the LSTM one
+  step at a time, so fewer, larger ones train faster.
+- Learning rates are ours. Vector 3e-4 instead of the thesis' 1e-4: vector-ff on v0.2a in this shape on the
+  CPU (seed 0) joined in 98.3 % with 3e-4 and 94.6 % with 1e-4 (RESULTS.md eval-vector-lr-cpu). Camera 1e-4
+  (the original's 1e-7 barely learns; issue 7's ablation runs it): the hidden-to-hidden layers of the 3×2048
+  networks have 4x the fan-in of the vector ones, so under Adam the same step moves their pre-activations
+  about 4x more, and 1e-4 there is about vector 3e-4 by that measure. On CUDA the camera runs' frozen
+  encoder runs in bf16.
 """
 
 from __future__ import annotations
@@ -58,12 +58,12 @@ def _accelerator() -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
-LEARNING_EPISODE_STEPS = 1200
-"""Episode limit of the learning presets: 20 s (SPEC §1 says 5 s; the module docstring says why not)."""
+LEARNING_EPISODE_STEPS = EnvConfig.episode_steps
+"""Episode limit of the learning presets: the default task's 20 s (SPEC §1 says 5 s; the module docstring says why not)."""
 
 
-VECTOR_FF_GAMMA = 0.998
-"""γ of vector-ff (the thesis' 0.99 elsewhere; the module docstring says why)."""
+VECTOR_TOTAL_STEPS = 6_000_000
+"""Budget of the vector presets: 6M steps instead of the thesis' 3M (the module docstring says why)."""
 
 
 def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, total_steps: int,
@@ -80,15 +80,15 @@ def _thesis(name: str, obs_mode: str, net: NetConfig, learning_rate: float, tota
 
 
 def vector_ff() -> TrainConfig:
-    """Vector observations, 3×512 tanh, lr 3e-4, γ 0.998, 3M steps (the thesis' vector configuration, feed-forward)."""
-    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), VECTOR_LEARNING_RATE, 3_000_000,
-                   gamma=VECTOR_FF_GAMMA)
+    """Vector observations, 3×512 tanh, lr 3e-4, 6M steps (the thesis' vector configuration, feed-forward)."""
+    return _thesis("vector-ff", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN), VECTOR_LEARNING_RATE,
+                   VECTOR_TOTAL_STEPS)
 
 
 def vector_lstm() -> TrainConfig:
     """Vector+LSTM, the thesis' upper baseline: 3×512 tanh then an LSTM of 64 per stream."""
     return _thesis("vector-lstm", "vector", NetConfig(hidden=THESIS_VECTOR_HIDDEN, lstm_size=THESIS_LSTM),
-                   VECTOR_LEARNING_RATE, 3_000_000)
+                   VECTOR_LEARNING_RATE, VECTOR_TOTAL_STEPS)
 
 
 def _camera(name: str, obs_mode: str, encoder: str, lstm: bool) -> TrainConfig:
@@ -128,15 +128,11 @@ def camera_speed_saev_lstm() -> TrainConfig:
 
 
 def quick() -> TrainConfig:
-    """A small vector run for a 2-core CPU (6M steps, minutes), with 20 s episodes instead of SPEC's 5 s.
-
-    Why 20 s: under the v0.2a reward the pace that maximises return is slow (a member-like approach along
-    F_robot earns the ego bonus), and from most starts it does not reach the group within 300 steps;
-    RESULTS.md's eval-pace section measures the trade-off with straight@V baselines. With 5 s episodes this
-    preset learns to approach slowly and rarely joins in time; with 1200 steps it learns to join.
-    """
+    """A small vector run for a 2-core CPU on the default task (6M steps, about 2.5 minutes): 64×64 networks,
+    lr 1e-3, 128 envs × 32 steps. On this CPU it joins politely on every seed measured (RESULTS.md
+    seeds-cpu-quick)."""
     return TrainConfig(
-        env=EnvConfig(num_envs=128, obs_mode="vector", episode_steps=1200),
+        env=EnvConfig(num_envs=128, obs_mode="vector", episode_steps=LEARNING_EPISODE_STEPS),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3),
         net=NetConfig(hidden=(64, 64)),
         preset="quick", total_steps=6_000_000, device="cpu",

@@ -15,6 +15,7 @@ from typing import Annotated, Literal
 
 import tyro
 
+from gj_warp.config import REWARD_PRESETS, EnvConfig, RewardPreset
 from gj_warp.errors import ConfigError
 
 THESIS_CONFIGS = ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm", "camera-convae-ff",
@@ -85,17 +86,16 @@ class StudyConfig:
     camera_learning_rate: float = 0.0
     """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
     gamma: float = 0.0
-    """Discount factor of every run (0 = the preset's: 0.998 for vector-ff, SPEC §8's 0.99 for the others;
-    gj_warp/ppo/presets.py says why)."""
+    """Discount factor of every run (0 = the preset's: SPEC §8's 0.99)."""
     camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "current_value"
     """How camera runs bootstrap truncated episodes: 'current_value' saves the second encoding of every step
     that 'final_obs' costs (see PPOConfig.truncation_bootstrap); vector runs always use 'final_obs'."""
     image_size: int = 96
     """Side of the camera images and of the autoencoders' input (SPEC §6: 96; smaller only on the CPU)."""
-    episode_steps: int = 300
-    """Episode limit in steps (SPEC §1: 300)."""
-    reward_preset: Literal["v0.2a", "v0.1a", "v0.2b"] = "v0.2a"
-    """Reward weights of SPEC §5."""
+    episode_steps: int = EnvConfig.episode_steps
+    """Episode limit in steps (the default task's 1200; SPEC §1's thesis: 300)."""
+    reward_preset: RewardPreset = EnvConfig.reward_preset
+    """Reward weights: the default task's 'polite' or one of SPEC §5's thesis presets."""
 
     sae_steps: int = 1500
     """Most optimiser steps of each autoencoder (SAEV, ConvAE); held-out patience may stop it earlier."""
@@ -193,7 +193,7 @@ class StudyConfig:
         for k in self.humans:
             _number("humans", k, 2, 8, integer=True)
         _choice("camera_truncation_bootstrap", self.camera_truncation_bootstrap, ("final_obs", "current_value"))
-        _choice("reward_preset", self.reward_preset, ("v0.2a", "v0.1a", "v0.2b"))
+        _choice("reward_preset", self.reward_preset, tuple(REWARD_PRESETS))
         _choice("evaluate_checkpoint", self.evaluate_checkpoint, ("best", "final"))
 
     def replace(self, **changes) -> "StudyConfig":

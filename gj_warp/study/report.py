@@ -188,7 +188,7 @@ def overview_markdown(cfg: StudyConfig) -> str:
          "value": f"{cfg.vector_hidden} / {cfg.camera_hidden} / {cfg.speed_hidden} / {cfg.lstm_size}"},
         {"budget": "camera image", "value": f"{cfg.image_size}×{cfg.image_size}"},
         {"budget": "episode limit", "value": f"{cfg.episode_steps} steps ({cfg.episode_steps / 60:g} s)"},
-        {"budget": "discount γ (0 = preset: vector-ff 0.998, others 0.99)", "value": cfg.gamma},
+        {"budget": "discount γ (0 = the presets' 0.99)", "value": cfg.gamma},
         {"budget": "autoencoder steps × batch (max minutes)",
          "value": f"{cfg.sae_steps} × {cfg.sae_batch_size} ({cfg.sae_max_minutes:g})"},
         {"budget": "evaluation episodes per policy (+ 8 demo starts)", "value": cfg.eval_episodes},
