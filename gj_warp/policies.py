@@ -85,36 +85,67 @@ class StraightAtSpeed:
         return track_velocity(self.env, self.speed * self.env.state.robot_forward, self.gain)
 
 
+class Linger:
+    """'linger@D': approach at up to 2 m/s and hold D m from C, never joining (the return of staying away)."""
+
+    def __init__(self, env, distance: float, speed: float = 2.0, gain: float = 10.0):
+        if not 1.0 < distance <= 20.0:
+            raise ConfigError(f"linger@ distance = {distance!r} is out of range; allowed: (1, 20] m")
+        self.env, self.distance, self.speed, self.gain, self.name = env, distance, speed, gain, f"linger@{distance:g}"
+
+    def __call__(self, obs=None) -> torch.Tensor:
+        state = self.env.state
+        away = state.robot_pos - state.center
+        target = state.center + away / away.norm(dim=1, keepdim=True).clamp_min(1e-6) * self.distance
+        desired = 2.0 * (target - state.robot_pos)  # arrive without overshooting: slow down within 1 m
+        norm = desired.norm(dim=1, keepdim=True)
+        desired = torch.where(norm > self.speed, desired / norm.clamp_min(1e-6) * self.speed, desired)
+        return track_velocity(self.env, desired, self.gain)
+
+
 BASELINES = {"random": RandomPolicy, "sfm": SocialForcePolicy, "straight": StraightPolicy}
-BASELINE_NAMES = (*BASELINES, "straight@V")  # as error messages list them
+PARAMETRIC = {"straight": (StraightAtSpeed, "speed in m/s", "straight@2"), "linger": (Linger, "distance in m", "linger@2.5")}
+BASELINE_NAMES = (*BASELINES, "straight@V", "linger@D")  # as error messages list them
 
 
 def is_baseline(name: str) -> bool:
     """Whether ``name`` names a baseline (a well-formed one or not) rather than, say, a checkpoint's path."""
-    return name in BASELINES or name.startswith("straight@")
+    return name in BASELINES or name.split("@", 1)[0] in PARAMETRIC and "@" in name
+
+
+def parameter(name: str) -> float:
+    """The number of 'straight@V' or 'linger@D'."""
+    kind = name.split("@", 1)[0]
+    _, what, example = PARAMETRIC[kind]
+    try:
+        return float(name.split("@", 1)[1])
+    except ValueError:
+        raise ConfigError(f"policy {name!r}: expected '{kind}@<{what}>', e.g. '{example}'") from None
 
 
 def straight_speed(name: str) -> float:
     """V of 'straight@V', checked: a number in (0, 5] m/s."""
-    try:
-        speed = float(name.split("@", 1)[1])
-    except ValueError:
-        raise ConfigError(f"policy {name!r}: expected 'straight@<speed in m/s>', e.g. 'straight@2'") from None
+    speed = parameter(name)
     check_speed("straight@", speed)
     return speed
 
 
 def check_baseline(name: str) -> None:
-    """Refuse a name that is no baseline, or a malformed 'straight@V', before any env is built."""
+    """Refuse a name that is no baseline, or a malformed 'straight@V' / 'linger@D', before any env is built."""
     if name.startswith("straight@"):
         straight_speed(name)
+    elif name.startswith("linger@"):
+        Linger(None, parameter(name))
     elif name not in BASELINES:
         raise ConfigError(f"policy {name!r} is not a baseline; choose one of {', '.join(map(repr, BASELINE_NAMES))}")
 
 
 def make_policy(name: str, env, **kwargs):
-    """A baseline policy by name: 'random', 'sfm', 'straight' or 'straight@V' (V m/s straight at C)."""
+    """A baseline policy by name: 'random', 'sfm', 'straight', 'straight@V' (V m/s straight at C) or 'linger@D'
+    (hold D m from C)."""
     check_baseline(name)
     if name.startswith("straight@"):
         return StraightAtSpeed(env, straight_speed(name), **kwargs)
+    if name.startswith("linger@"):
+        return Linger(env, parameter(name), **kwargs)
     return BASELINES[name](env, **kwargs)
