@@ -203,6 +203,22 @@ def test_straight_at_speed_baseline():
         policy_source("straight@x")
 
 
+def test_linger_baseline_holds_its_distance_and_never_joins():
+    """'linger@D' parks D m from C (outside the ring, so it never joins); a bad distance is refused."""
+    env = GroupJoinEnv(EnvConfig(num_envs=4, center_range=0.0, episode_steps=2000))
+    policy = make_policy("linger@2.5", env)
+    obs, _ = env.reset(seed=1)
+    for _ in range(900):  # 15 s: from at most 12.7 m away at up to 2 m/s
+        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        assert not (terminated | truncated).any()
+    distance = (env.state.robot_pos - env.state.center).norm(dim=1)
+    assert torch.allclose(distance, torch.full_like(distance, 2.5), atol=0.05), distance
+    with pytest.raises(ConfigError, match=re.escape("linger@ distance = 0.5 is out of range; allowed: (1, 20] m")):
+        make_policy("linger@0.5", env)
+    with pytest.raises(ConfigError, match=re.escape("policy 'linger@x': expected 'linger@<distance in m>'")):
+        policy_source("linger@x")
+
+
 def test_checkpoints_are_scored_on_their_own_config_and_baselines_on_the_first(checkpoints):
     """Each checkpoint runs its own episode length, humans and reward; the baselines the first checkpoint's."""
     first, second, other = checkpoints
