@@ -308,7 +308,8 @@ def evaluate_suite(policies: Sequence[str | PolicySource], config: EnvConfig | N
 def describe_task(config: EnvConfig) -> str:
     """The fields of an env config that decide what is measured, for a table's header."""
     return (f"episode_steps={config.episode_steps} ({config.episode_steps * config.dt:.3g} s), "
-            f"num_humans={config.num_humans}, reward_preset={config.reward_preset!r}, obs_mode={config.obs_mode!r}")
+            f"num_humans={config.num_humans}, reward_preset={config.reward_preset!r}, obs_mode={config.obs_mode!r}"
+            + (f", obs_frame={config.obs_frame!r}" if config.obs_mode == "vector" else ""))
 
 
 def describe_configs(results: Sequence[EvaluationResult]) -> str:

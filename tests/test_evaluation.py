@@ -265,7 +265,7 @@ def test_evaluate_script_uses_the_checkpoints_config_unless_a_flag_overrides_it(
     own = script.main(script.EvaluateArgs(policies=(first, "sfm"), episodes=4))
     header = own.splitlines()[0]
     assert f"the baselines on {first}'s" in header
-    assert f"episode_steps=24 (0.4 s), num_humans=3, reward_preset={other!r}, obs_mode='vector'):" in header
+    assert f"episode_steps=24 (0.4 s), num_humans=3, reward_preset={other!r}, obs_mode='vector', obs_frame='robot'):" in header
     overridden = script.main(script.EvaluateArgs(policies=(first, "sfm"), episodes=4, episode_steps=40))
     header = overridden.splitlines()[0]
     assert "overridden by the flags: episode_steps=40" in header and "episode_steps=40 (0.667 s)" in header
@@ -278,10 +278,10 @@ def test_evaluate_script_refuses_bad_input_naming_the_argument():
     script = load_script("evaluate")
     with pytest.raises(ConfigError, match=re.escape(
             "EvaluateArgs.policies is empty; give at least one checkpoint (a run directory or a checkpoint file "
-            "such as RUN/best.pt) or baseline (random, sfm, straight, straight@V)")):
+            "such as RUN/best.pt) or baseline (random, sfm, straight, straight@V, linger@D)")):
         script.EvaluateArgs(policies=())
     with pytest.raises(ConfigError, match=re.escape(
-            "policy 'nosuchpolicy' is neither a baseline (random, sfm, straight, straight@V) nor a checkpoint "
+            "policy 'nosuchpolicy' is neither a baseline (random, sfm, straight, straight@V, linger@D) nor a checkpoint "
             "(a run directory or a checkpoint file such as RUN/best.pt): no such file or directory")):
         script.main(script.EvaluateArgs(policies=("sfm", "nosuchpolicy")))
     with pytest.raises(ConfigError, match=re.escape("EvaluateArgs.episodes = 0 is out of range; allowed: an int >= 1")):
