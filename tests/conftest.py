@@ -1,5 +1,9 @@
 """Shared fixtures: the devices to test on (CPU always, CUDA when present) and random scenes."""
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -35,3 +39,13 @@ def random_scenes(n: int, k: int, seed: int = 0, room: float = 24.5) -> dict:
     robot_vel[kind == 3] *= 2.5  # above the soft speed cap
     human_vel = rng.uniform(-1, 1, (n, k, 2))
     return dict(robot_pos=robot, robot_vel=robot_vel, human_pos=human, human_vel=human_vel, center=center)
+
+
+def load_script(name):
+    """A script of scripts/ as a module (under a name no installed package has)."""
+    path = Path(__file__).resolve().parent.parent / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module

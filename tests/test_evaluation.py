@@ -2,10 +2,8 @@
 each policy is scored on (a checkpoint's own, the baselines the first checkpoint's) and scripts/evaluate.py."""
 
 import ast
-import importlib.util
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,16 +22,9 @@ from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.policy import CheckpointSource, policy_source
 from gj_warp.ppo.trainer import train
 
+from conftest import load_script
+
 REPO = Path(__file__).resolve().parent.parent
-
-
-def load_script(name):
-    """A script of scripts/ as a module (under a name no installed package has)."""
-    spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 def tiny_checkpoint(out, lstm=0, **env_fields):

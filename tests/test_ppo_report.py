@@ -1,9 +1,7 @@
 """The evaluation a training run ends with (gj_warp.ppo.report.final_evaluation) and scripts/train.py's flag for it."""
 
-import importlib.util
 import re
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -13,16 +11,8 @@ from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.report import final_evaluation
 from gj_warp.ppo.trainer import train
 
-REPO = Path(__file__).resolve().parent.parent
+from conftest import load_script
 
-
-def load_script(name):
-    """A script of scripts/ as a module (under a name no installed package has)."""
-    spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 def table_rows(markdown):
