@@ -21,6 +21,29 @@ def ospace_overlap_count(s: SimState, env: int, p: SimParams) -> int:
 
 
 @wp.func
+def equality_force(s: SimState, env: int, a: int, r: wp.vec2, sum_soc: wp.vec2, n_soc: int, p: SimParams) -> wp.vec2:
+    """F_eq = (1 − m/|c − r|)(c − r) on agent a at r, from the sum of its social neighbours' offsets r_j − r.
+
+    Computed from offsets to r, never from absolute positions: near a wall (|x| ≈ 24 m) float32 rounds an
+    absolute centroid by up to ~1e-6 m (half an ulp), as much as EPS, which turned the exact zero of a lone
+    neighbour (c the midpoint, m = |c − r|) into a unit vector of arbitrary sign. From offsets, c − r = δ/2
+    and m = |δ − δ/2| are the same float, so F_eq is exactly 0 as SPEC §3 has it.
+    """
+    to_c = sum_soc / float(n_soc + 1)
+    dist_c = wp.length(to_c)
+    if dist_c <= EPS:
+        return wp.vec2(0.0, 0.0)  # SPEC §3: 0 when |c − r| ~ 0
+    spread = float(0.0)
+    for b in range(p.num_humans + 1):
+        if b != a:
+            delta = agent_pos(s.robot_pos, s.human_pos, env, b) - r
+            if wp.length(delta) < p.social_radius:
+                spread += wp.length(delta - to_c)
+    spread = spread / float(n_soc)
+    return (1.0 - spread / dist_c) * to_c
+
+
+@wp.func
 def territorial_force(s: SimState, env: int, a: int, n_overlap: int, p: SimParams):
     """Force on agent a (0 = robot, k + 1 = human k) from every other agent.
 
@@ -33,22 +56,19 @@ def territorial_force(s: SimState, env: int, a: int, n_overlap: int, p: SimParam
     n_soc = int(0)
     n_pers = int(0)
     sum_pub = wp.vec2(0.0, 0.0)
-    sum_soc_pos = wp.vec2(0.0, 0.0)
-    sum_soc_dir = wp.vec2(0.0, 0.0)
+    sum_soc = wp.vec2(0.0, 0.0)
     sum_pers = wp.vec2(0.0, 0.0)
     d_min = float(1.0e30)
     for b in range(p.num_humans + 1):
         if b != a:
-            rb = agent_pos(s.robot_pos, s.human_pos, env, b)
-            delta = rb - r
+            delta = agent_pos(s.robot_pos, s.human_pos, env, b) - r
             d = wp.length(delta)
             if d < p.public_radius:
                 n_pub += 1
                 sum_pub += delta
             if d < p.social_radius:
                 n_soc += 1
-                sum_soc_pos += rb
-                sum_soc_dir += delta
+                sum_soc += delta
             if d < p.personal_radius:
                 n_pers += 1
                 sum_pers += delta
@@ -65,22 +85,11 @@ def territorial_force(s: SimState, env: int, a: int, n_overlap: int, p: SimParam
     settled = wp.abs(dist_center - p.ospace_radius) < p.settled_band
     if not settled:
         if n_soc > 0:
-            c = (r + sum_soc_pos) / float(n_soc + 1)
-            spread = float(0.0)
-            for b in range(p.num_humans + 1):
-                if b != a:
-                    rb = agent_pos(s.robot_pos, s.human_pos, env, b)
-                    if wp.length(rb - r) < p.social_radius:
-                        spread += wp.length(rb - c)
-            spread = spread / float(n_soc)
-            to_c = c - r
-            dist_c = wp.length(to_c)
-            if dist_c > EPS:
-                force += unit((1.0 - spread / dist_c) * to_c)
+            force += unit(equality_force(s, env, a, r, sum_soc, n_soc, p))
         alpha = float(n_pub) / float(n_overlap + 1)
         if dist_center > EPS:
             force += 2.0 * unit(alpha * (1.0 - p.ospace_radius / dist_center) * to_center)
-    return force, wp.length(f_rep), sum_soc_dir + sum_pub
+    return force, wp.length(f_rep), sum_soc + sum_pub
 
 
 @wp.func

@@ -86,3 +86,47 @@ def test_one_step_matches_reference(device, num_humans, task):
         reached["truncated"] += trunc
         reached["speed_cap"] += np.linalg.norm(before[i]["robot_vel"]) > 5
     assert all(v > 0 for v in reached.values()), reached
+
+
+def wall_pair_scenes(n: int, k: int, seed: int) -> dict:
+    """Two-member groups centred 23.5 m out on a random wall, far from the origin, each member the other's
+    only social neighbour (the rest of the humans 6+ m inward); the robot far inward, or beyond one member
+    so that this member is its only social neighbour."""
+    rng = np.random.default_rng(seed)
+    along = rng.uniform(-23.5, 23.5, n)
+    wall = rng.choice([-23.5, 23.5], n)
+    on_x = rng.random(n) < 0.5
+    mid = np.where(on_x[:, None], np.stack([wall, along], -1), np.stack([along, wall], -1))
+    inward = np.where(on_x[:, None], np.stack([-np.sign(wall), 0 * wall], -1), np.stack([0 * wall, -np.sign(wall)], -1))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    axis = np.stack([np.cos(ang), np.sin(ang)], -1)
+    sep = rng.uniform(0.8, 4.8, n)
+    human = mid[:, None] + inward[:, None] * (6.0 + 1.5 * np.arange(k))[None, :, None]
+    human[:, 0] = mid - 0.5 * sep[:, None] * axis
+    human[:, 1] = mid + 0.5 * sep[:, None] * axis
+    beyond = rng.uniform(np.maximum(0.6, 5.2 - sep), 4.8)
+    robot = np.where((np.arange(n) % 2 == 0)[:, None], mid + 12.0 * inward, human[:, 0] - beyond[:, None] * axis)
+    limit = 24.5 - 0.281  # inside the walls
+    return dict(robot_pos=np.clip(robot, -limit, limit), robot_vel=rng.uniform(-1, 1, (n, 2)),
+                human_pos=np.clip(human, -limit, limit), human_vel=rng.uniform(-1, 1, (n, k, 2)),
+                center=mid + rng.uniform(-0.5, 0.5, (n, 2)))
+
+
+def test_forces_near_walls_match_reference(device, num_humans):
+    """Far from the origin, a lone social neighbour's equality force is exactly 0 on humans and robot alike."""
+    env = GroupJoinEnv(EnvConfig(num_envs=N_SCENES, num_humans=num_humans), device=device)
+    env.set_state(**wall_pair_scenes(N_SCENES, num_humans, seed=4))
+    lone = {"human": 0, "robot": 0}
+    for i in range(N_SCENES):
+        got = env_state_np(env, i)
+        st = got | {"robot_forward": got["robot_forward"].copy(), "human_heading": got["human_heading"].copy()}
+        ref.derived(st, 1.0)  # in float64 from the very float32 positions the kernels saw
+        for name in ("robot_force", "human_force"):
+            np.testing.assert_allclose(got[name], st[name], rtol=1e-4, atol=1e-4, err_msg=f"{name} env {i}")
+        pos = ref.agents(got["robot_pos"], got["human_pos"])
+        dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        lone_neighbour = ((dist < ref.SOCIAL).sum(1) == 2) & (np.abs(pos).max(1) > 23.0)
+        unsettled = np.abs(np.linalg.norm(pos - got["center"], axis=1) - 1.0) >= ref.SETTLED_BAND
+        lone["robot"] += lone_neighbour[0] and unsettled[0]
+        lone["human"] += int((lone_neighbour & unsettled)[1:].sum())
+    assert lone["robot"] >= 15 and lone["human"] >= 100, lone
