@@ -3,11 +3,16 @@
     python scripts/replay.py runs/demo/episodes.mcap                     # list, render episode 0
     python scripts/replay.py runs/demo/episodes.mcap --episode 3 --resimulate
     python scripts/replay.py runs/demo/episodes.mcap --no-render --resimulate-all
+
+A damaged log gives its intact episodes after one `warning:` line; bad input (a file that is not a gj_warp
+episode log, a bad flag) ends with one line, `error: <ErrorType>: <what was expected>`, and exit status 1.
 """
 
 from __future__ import annotations
 
 import json
+import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -18,6 +23,7 @@ from gj_warp.episodes import read_episodes, read_metadata
 from gj_warp.episodes.metrics import episode_metrics
 from gj_warp.episodes.replay import write_strip, write_video
 from gj_warp.episodes.schema import LOG_METADATA
+from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import markdown_table
 
 
@@ -41,10 +47,36 @@ class ReplayArgs:
     """Device of the re-simulation ('cpu' or 'cuda[:N]')."""
 
 
-def main(args: ReplayArgs) -> None:
+def check_args(args: ReplayArgs) -> None:
+    """Refuse bad flags before anything is read or written."""
+    if isinstance(args.columns, bool) or args.columns < 1:
+        raise ConfigError(f"--columns = {args.columns!r} is out of range; allowed: an int >= 1 (states in the strip)")
+    if args.episode < 0:
+        raise ConfigError(f"--episode = {args.episode!r} is out of range; allowed: an index >= 0 into the listing")
+    if args.render and args.out is not None:
+        out = Path(args.out)
+        blocker = next((p for p in (out, *out.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise ConfigError(f"--out {args.out!r} must be a directory (or a new path); {str(blocker)!r} is a file")
+
+
+def read_log(file: str) -> list:
+    """The log's episodes; damage is reported in one 'warning:' line (EpisodeLogError if it is no gj_warp log)."""
+    read_metadata(file)  # not a gj_warp log at all (missing, a directory, text, empty): one error, no warning
+    with warnings.catch_warnings(record=True) as warned:
+        warnings.simplefilter("always")
+        episodes = read_episodes(file, on_error="warn")
+    for warning in warned:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    return episodes
+
+
+def main(args: ReplayArgs | None = None) -> None:
     from gj_warp.episodes.resimulate import config_from_log
 
-    episodes = read_episodes(args.file, on_error="warn")
+    args = args or tyro.cli(ReplayArgs)
+    check_args(args)
+    episodes = read_log(args.file)
     dt = float(read_metadata(args.file)[LOG_METADATA]["dt"])
     config = config_from_log(args.file)
     style = dict(ospace_radius=config.ospace_radius, fov_deg=config.camera_fov_deg,
@@ -56,7 +88,7 @@ def main(args: ReplayArgs) -> None:
     if not episodes:
         return
     if not 0 <= args.episode < len(episodes):
-        raise SystemExit(f"--episode must be in [0, {len(episodes)}); got {args.episode}")
+        raise ConfigError(f"--episode = {args.episode} is out of range; allowed: [0, {len(episodes)}) (the listing)")
     episode = episodes[args.episode]
     print(f"\nepisode #{args.episode} (env {episode.env_id}, episode {episode.episode}):")
     print(json.dumps(episode_metrics(episode, dt), indent=2))
@@ -78,4 +110,7 @@ def main(args: ReplayArgs) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(ReplayArgs))
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

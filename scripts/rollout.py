@@ -2,19 +2,23 @@
 
     python scripts/rollout.py sfm --num-envs 64 --episodes 256
     python scripts/rollout.py straight --demo
+
+Baselines only: a PPO checkpoint is scored with scripts/evaluate.py (RUN or RUN/best.pt beside the baselines).
+Bad input ends with one line, `error: <ErrorType>: <what was expected>`, and exit status 1.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Optional
 
 import tyro
 
-from pathlib import Path
-
 from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
+from gj_warp.errors import GjWarpError
 from gj_warp.policies import make_policy
 from gj_warp.rollout import run_episodes
 
@@ -22,7 +26,8 @@ from gj_warp.rollout import run_episodes
 @dataclass(frozen=True)
 class RolloutArgs:
     policy: tyro.conf.Positional[str] = "sfm"
-    """'random', 'sfm', 'straight' (or a checkpoint path, once PPO exists)."""
+    """A baseline of gj_warp.policies: 'random', 'sfm', 'straight', 'straight@V', 'linger@D' (checkpoints:
+    scripts/evaluate.py)."""
     num_envs: int = 64
     """Environments stepped together."""
     episodes: int = 256
@@ -43,6 +48,27 @@ class RolloutArgs:
     """Also log each logged env's first-person frame (JPEG) every step."""
 
 
+def check_args(args: RolloutArgs) -> None:
+    """Refuse bad flags before anything is built (tyro would wrap an error raised while parsing in a box)."""
+    if Path(args.policy).exists():
+        raise ConfigError(f"policy {args.policy!r} is a file or directory; rollout.py runs the baselines "
+                          "('random', 'sfm', 'straight', 'straight@V', 'linger@D'): score a checkpoint with "
+                          "scripts/evaluate.py")
+    if isinstance(args.episodes, bool) or args.episodes < 1:
+        raise ConfigError(f"--episodes = {args.episodes!r} is out of range; allowed: an int >= 1")
+    if args.log_episodes < 0:
+        raise ConfigError(f"--log-episodes = {args.log_episodes!r} is out of range; allowed: 0 (no log) or an "
+                          "int >= 1")
+    if args.log_episodes > 0 and args.out is None:
+        raise ConfigError("--log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)")
+    if args.out is not None:
+        out = Path(args.out)
+        blocker = next((p for p in (out, *out.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise ConfigError(f"--out {args.out!r} must be a directory (or a new path); {str(blocker)!r} is a "
+                              "file")
+
+
 def open_recorder(args: RolloutArgs, env):
     """An episode recorder for the first --log-episodes envs, started on the current state (or None)."""
     if args.log_episodes <= 0:
@@ -53,14 +79,20 @@ def open_recorder(args: RolloutArgs, env):
         raise ConfigError(f"--log-episodes = {args.log_episodes} is out of range; allowed: [0, {env.num_envs}] (the env count)")
     from gj_warp.episodes import EpisodeRecorder
 
-    Path(args.out).mkdir(parents=True, exist_ok=True)
+    try:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out!r} must be a directory gj_warp can create or write to: "
+                          f"{exc.strerror or exc}") from exc
     recorder = EpisodeRecorder(Path(args.out) / "episodes.mcap", env, env_ids=list(range(args.log_episodes)),
                                frames=args.log_frames, metadata={"policy": args.policy, "source": "scripts/rollout.py"})
     recorder.start()
     return recorder
 
 
-def main(args: RolloutArgs) -> None:
+def main(args: RolloutArgs | None = None) -> None:
+    args = args or tyro.cli(RolloutArgs)
+    check_args(args)
     num_envs = 8 if args.demo else args.num_envs
     config = EnvConfig(num_envs=num_envs, num_humans=args.num_humans, spawn="demo" if args.demo else "random")
     env = GroupJoinEnv(config, device=args.device)
@@ -82,4 +114,7 @@ def main(args: RolloutArgs) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(RolloutArgs))
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

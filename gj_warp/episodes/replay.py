@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from gj_warp.episodes.episode import Episode
-from gj_warp.errors import EpisodeLogError
+from gj_warp.errors import ConfigError, EpisodeLogError
 from gj_warp.topdown import auto_frame, draw_topdown
 
 
@@ -87,6 +87,8 @@ def write_video(episode: Episode, path: str | Path, dt: float, size: int = 384, 
 def write_strip(episode: Episode, path: str | Path, dt: float, columns: int = 6, size: int = 192,
                 **style) -> Path:
     """``columns`` evenly spaced states in one PNG: top-down with trails above, first-person below."""
+    if isinstance(columns, bool) or not isinstance(columns, int) or columns < 1:
+        raise ConfigError(f"columns = {columns!r} is out of range; allowed: an int >= 1 (states in the strip)")
     if episode.length == 0:
         raise EpisodeLogError("the episode has no steps to render")
     path = Path(path)

@@ -1,0 +1,134 @@
+"""scripts/replay.py and scripts/rollout.py on bad input: one `error: <ErrorType>: <message>` line, exit 1."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from gj_warp import EnvConfig, GroupJoinEnv
+from gj_warp.episodes import EpisodeRecorder
+
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
+
+
+def run_script(name, *args, cwd=None):
+    """(exit status, stdout, stderr) of ``python scripts/<name> args``."""
+    done = subprocess.run([sys.executable, str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300, check=False)
+    return done.returncode, done.stdout, done.stderr
+
+
+def error_line(stderr):
+    """The one error line (Warp's note about a missing CUDA driver aside); fails on a traceback."""
+    assert "Traceback" not in stderr, stderr
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith("Warp CUDA")]
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    """A finished log of one env with two 20-step episodes."""
+    path = tmp_path_factory.mktemp("log") / "episodes.mcap"
+    env = GroupJoinEnv(EnvConfig(num_envs=1, episode_steps=20), device="cpu")
+    actions = torch.tensor([[0.6, -0.2]])
+    with EpisodeRecorder(path, env) as rec:
+        env.reset(seed=3)
+        rec.start()
+        for _ in range(40):
+            rec.record_step(actions, *env.step(actions)[1:])
+    return path
+
+
+def test_replay_refuses_files_that_are_not_episode_logs(tmp_path):
+    """Text, empty, random, missing and directory inputs: one EpisodeLogError line naming the file, exit 1."""
+    (tmp_path / "notes.txt").write_text("hello\n")
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    (tmp_path / "random.mcap").write_bytes(bytes(range(256)) * 8)
+    (tmp_path / "dir.mcap").mkdir()
+    not_mcap = "is damaged: it does not start with the MCAP magic bytes (not an MCAP file)"
+    cases = {"notes.txt": not_mcap, "empty.mcap": not_mcap, "random.mcap": not_mcap,
+             "missing.mcap": ": No such file or directory", "dir.mcap": ": Is a directory"}
+    for name, expected in cases.items():
+        status, _, stderr = run_script("replay.py", tmp_path / name)
+        line = error_line(stderr)
+        assert status == 1
+        assert line.startswith("error: EpisodeLogError: ") and str(tmp_path / name) in line and line.endswith(expected), line
+
+
+def test_replay_checks_columns_before_writing_anything(small_log, tmp_path):
+    """--columns 0 is refused with a ConfigError line, and no MP4 or PNG is left behind."""
+    status, _, stderr = run_script("replay.py", small_log, "--columns", "0", "--out", tmp_path / "out")
+    assert status == 1
+    assert error_line(stderr) == "error: ConfigError: --columns = 0 is out of range; allowed: an int >= 1 (states in the strip)"
+    assert not (tmp_path / "out").exists()
+
+
+def test_replay_refuses_an_episode_outside_the_listing(small_log):
+    """--episode 5 of a two-episode log names the allowed range in one line."""
+    status, stdout, stderr = run_script("replay.py", small_log, "--episode", "5", "--no-render")
+    assert status == 1 and "| 1 |" in stdout  # the listing came first
+    assert error_line(stderr) == "error: ConfigError: --episode = 5 is out of range; allowed: [0, 2) (the listing)"
+
+
+def test_replay_reports_a_damaged_log_in_one_warning_line(small_log, tmp_path):
+    """A cut log lists its intact episode after one `warning:` line (no Python warning text), exit 0."""
+    cut = tmp_path / "cut.mcap"
+    data = small_log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2 + 200])
+    status, stdout, stderr = run_script("replay.py", cut, "--no-render")
+    assert status == 0, stderr
+    assert "Traceback" not in stderr
+    warned = [line for line in stderr.splitlines() if line.startswith("warning: ")]
+    assert len(warned) == 1 and "is damaged" in warned[0] and "UserWarning" not in stderr
+    assert "| 0 |" in stdout
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["nosuch"], ("ConfigError: policy 'nosuch' is not a baseline; choose one of 'random', 'sfm', 'straight', "
+                  "'straight@V', 'linger@D'")),
+    (["sfm", "--num-envs", "0"], "ConfigError: EnvConfig.num_envs = 0 is out of range; allowed: [1, 16777216]"),
+    (["sfm", "--log-episodes", "1"],
+     "ConfigError: --log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)"),
+    (["sfm", "--log-episodes", "-1"],
+     "ConfigError: --log-episodes = -1 is out of range; allowed: 0 (no log) or an int >= 1"),
+    (["sfm", "--episodes", "0"], "ConfigError: --episodes = 0 is out of range; allowed: an int >= 1"),
+    (["sfm", "--episodes", "-1"], "ConfigError: --episodes = -1 is out of range; allowed: an int >= 1"),
+])
+def test_rollout_refuses_bad_flags_in_one_line(args, expected):
+    """Unknown policy, no envs, a log without --out, no episodes: one pinned error line, exit 1."""
+    status, stdout, stderr = run_script("rollout.py", *args)
+    assert status == 1
+    assert error_line(stderr) == f"error: {expected}"
+    assert "success rate" not in stdout
+
+
+def test_rollout_refuses_an_out_that_is_a_file(tmp_path):
+    """--out naming a file (or a path under one) is refused before any env is stepped."""
+    (tmp_path / "file").write_text("x")
+    for out in (tmp_path / "file", tmp_path / "file" / "sub"):
+        status, _, stderr = run_script("rollout.py", "sfm", "--log-episodes", "1", "--out", out)
+        assert status == 1
+        assert error_line(stderr) == (f"error: ConfigError: --out {str(out)!r} must be a directory (or a new path); "
+                                      f"{str(tmp_path / 'file')!r} is a file")
+
+
+def test_rollout_points_checkpoints_to_evaluate(tmp_path):
+    """A checkpoint path is refused with a pointer to scripts/evaluate.py (the docstring says so too)."""
+    status, _, stderr = run_script("rollout.py", tmp_path)
+    assert status == 1
+    assert error_line(stderr) == (f"error: ConfigError: policy {str(tmp_path)!r} is a file or directory; rollout.py "
+                                  "runs the baselines ('random', 'sfm', 'straight', 'straight@V', 'linger@D'): score a "
+                                  "checkpoint with scripts/evaluate.py")
+    assert "scripts/evaluate.py" in (SCRIPTS / "rollout.py").read_text().split('"""')[1]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message for a machine without CUDA")
+def test_rollout_without_a_gpu_names_the_device():
+    """--device cuda on a machine without CUDA: one ConfigError line that suggests the CPU."""
+    status, _, stderr = run_script("rollout.py", "sfm", "--device", "cuda")
+    assert status == 1
+    assert error_line(stderr) == ("error: ConfigError: device 'cuda' asked for CUDA, but no CUDA device is available "
+                                  "(use device='cpu')")
