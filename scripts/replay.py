@@ -60,15 +60,16 @@ def check_args(args: ReplayArgs) -> None:
             raise ConfigError(f"--out {args.out!r} must be a directory (or a new path); {str(blocker)!r} is a file")
 
 
-def read_log(file: str) -> list:
-    """The log's episodes; damage is reported in one 'warning:' line (EpisodeLogError if it is no gj_warp log)."""
-    read_metadata(file)  # not a gj_warp log at all (missing, a directory, text, empty): one error, no warning
+def read_log(file: str) -> tuple[list, dict]:
+    """The log's episodes and metadata; damage is reported in one 'warning:' line (EpisodeLogError if the file
+    is no gj_warp log: missing, a directory, text, empty)."""
+    metadata = read_metadata(file, require_log=False)  # a damaged gj_warp.log record is rebuilt by the reader
     with warnings.catch_warnings(record=True) as warned:
         warnings.simplefilter("always")
         episodes = read_episodes(file, on_error="warn")
     for warning in warned:
         print(f"warning: {warning.message}", file=sys.stderr)
-    return episodes
+    return episodes, metadata
 
 
 def main(args: ReplayArgs | None = None) -> None:
@@ -76,9 +77,10 @@ def main(args: ReplayArgs | None = None) -> None:
 
     args = args or tyro.cli(ReplayArgs)
     check_args(args)
-    episodes = read_log(args.file)
-    dt = float(read_metadata(args.file)[LOG_METADATA]["dt"])
+    episodes, metadata = read_log(args.file)
     config = config_from_log(args.file)
+    log = metadata.get(LOG_METADATA)
+    dt = float(log["dt"]) if log else config.dt
     style = dict(ospace_radius=config.ospace_radius, fov_deg=config.camera_fov_deg,
                  room_half_size=config.room_half_size)
     rows = [{"#": i, "env": e.env_id, "episode": e.episode, "seed": e.seed, "length": e.length,
@@ -98,9 +100,9 @@ def main(args: ReplayArgs | None = None) -> None:
         print(f"wrote {write_video(episode, out / f'{stem}.mp4', dt, **style)}")
         print(f"wrote {write_strip(episode, out / f'{stem}.png', dt, columns=args.columns, **style)}")
     if args.resimulate or args.resimulate_all:
-        from gj_warp.episodes.resimulate import jpeg_quality_from_log, resimulate
+        from gj_warp.episodes.resimulate import resimulate
 
-        quality = jpeg_quality_from_log(args.file)
+        quality = int(log["jpeg_quality"]) if log else None  # None: frames are not compared
         chosen = range(len(episodes)) if args.resimulate_all else [args.episode]
         for i in chosen:
             deviation = resimulate(episodes[i], config, device=args.device, jpeg_quality=quality)

@@ -132,3 +132,23 @@ def test_rollout_without_a_gpu_names_the_device():
     assert status == 1
     assert error_line(stderr) == ("error: ConfigError: device 'cuda' asked for CUDA, but no CUDA device is available "
                                   "(use device='cpu')")
+
+
+def test_replay_gets_past_a_damaged_log_record(small_log, tmp_path):
+    """A flipped bit in the gj_warp.log record: replay.py lists, renders and re-simulates both episodes, exit 0."""
+    from gj_warp.episodes.reader import _records
+
+    data = bytearray(small_log.read_bytes())
+    pos = 8
+    for opcode, body, end in _records(bytes(data), 8):
+        if opcode == 0x0C and b"gj_warp.log" in body[:20]:
+            data[(pos + end) // 2] ^= 0x10
+            break
+        pos = end
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    status, stdout, stderr = run_script("replay.py", damaged, "--episode", "1", "--resimulate-all", "--out", tmp_path)
+    assert status == 0, stderr
+    assert "Traceback" not in stderr and "('gj_warp.log') fails its CRC check" in stderr
+    assert "| 1 |" in stdout and stdout.count(": exact;") == 2
+    assert len(list(tmp_path.glob("damaged_1_env0_ep1.*"))) == 2

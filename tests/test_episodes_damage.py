@@ -1,5 +1,6 @@
 """Damaged episode logs: cut files give their intact prefix, byte flips give only documented errors, crashes."""
 
+import dataclasses
 import io
 import re
 import threading
@@ -10,12 +11,18 @@ import pytest
 import torch
 
 from gj_warp import EnvConfig, GroupJoinEnv
-from gj_warp.episodes import EpisodeRecorder, iter_episodes, read_episodes, read_metadata
+from gj_warp.episodes import (
+    EpisodeRecorder,
+    iter_episodes,
+    read_episodes,
+    read_metadata,
+)
 from gj_warp.episodes.reader import _records
 from gj_warp.errors import EpisodeLogError
 
 CHUNK = 0x06
 FOOTER = 0x02
+METADATA = 0x0C
 
 
 def record(output, steps=50, env_ids=(0, 1)):
@@ -169,3 +176,128 @@ def test_a_crash_leaves_the_finished_episodes_readable(log, tmp_path):
     rec.close()
     assert path.exists() and not (tmp_path / "run" / "episodes.mcap.partial").exists()
     assert read_episodes(path) == []  # an episode without steps is not logged
+
+
+# ---- recovery through the summary: a damaged record costs only itself ---------------------------------
+
+def identical(a, b):
+    """Every field of two episodes equal, arrays bit for bit (dict key order aside)."""
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, dict):
+            if x.keys() != y.keys() or not all(np.array_equal(x[k], y[k]) for k in x):
+                return False
+        elif isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if x is None or y is None or not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def metadata_bounds(data):
+    """{name: (start, end)} of the metadata records in the data section."""
+    bounds, pos = {}, 8
+    for opcode, body, end in _records(data, 8):
+        if opcode == FOOTER:
+            break
+        if opcode == METADATA:
+            bounds[body[4:4 + int.from_bytes(body[:4], "little")].decode()] = (pos, end)
+        pos = end
+    return bounds
+
+
+def flipped(data, position, bit=0x10):
+    damaged = bytearray(data)
+    damaged[position] ^= bit
+    return bytes(damaged)
+
+
+def recovered_from(damaged):
+    """The episodes read_episodes hands back with its EpisodeLogError (after its warning), and the message."""
+    with pytest.warns(UserWarning), pytest.raises(EpisodeLogError) as raised:
+        read_episodes(damaged)
+    return raised.value.episodes, str(raised.value)
+
+
+@pytest.mark.parametrize("name", ["gj_warp.log", "gj_warp.config"])
+def test_a_damaged_metadata_record_costs_no_episode(log, name):
+    """A flipped bit in the gj_warp.log or gj_warp.config record (its value or its length): all 6 episodes."""
+    data, episodes = log
+    start, end = metadata_bounds(data)[name]
+    for position in (start + 1, (start + end) // 2, end - 3):  # the record's length, a value, its crc32
+        recovered, message = recovered_from(flipped(data, position))
+        assert len(recovered) == len(episodes) == 6, message
+        assert all(identical(a, b) for a, b in zip(recovered, episodes))
+
+
+def test_a_rebuilt_log_record_is_reported_in_the_message(log):
+    """The error names the damaged gj_warp.log record, the rebuild and the recovery through the index."""
+    data, episodes = log
+    start, end = metadata_bounds(data)["gj_warp.log"]
+    expected = (f"episode log <bytes> is damaged: a metadata record ('gj_warp.log') fails its CRC check (and 1 more "
+                f"problems); recovered 6 complete episodes ({sum(e.length for e in episodes)} steps) from the first "
+                f"{start} of {len(data)} bytes, then from the records the summary indexes after it")
+    with pytest.warns(UserWarning, match=re.escape(expected)), pytest.raises(EpisodeLogError, match=re.escape(expected)):
+        read_episodes(flipped(data, (start + end) // 2))
+    with pytest.warns(UserWarning):
+        assert len(read_episodes(flipped(data, (start + end) // 2), on_error="warn")) == 6
+
+
+def test_a_damaged_chunk_length_or_opcode_costs_no_episode(log):
+    """A chunk's record length or opcode flipped (its body intact): all 6 episodes, found through the index."""
+    data, episodes = log
+    bounds, _ = chunk_bounds(data)
+    for k in (0, 2, 5):
+        start, _ = bounds[k]
+        for position, bit in ((start + 1, 0x04), (start + 2, 0x01), (start, 0x01), (start, 0x20)):
+            recovered, message = recovered_from(flipped(data, position, bit))
+            assert len(recovered) == 6, message
+            assert all(identical(a, b) for a, b in zip(recovered, episodes))
+    start, end = bounds[2]  # the body of chunk 2 damaged as well: every other episode
+    damaged = flipped(flipped(data, start + 1, 0x04), (start + end) // 2)
+    recovered, message = recovered_from(damaged)
+    assert len(recovered) == 5 and f"does not match its record at byte {start}" in message
+    assert all(identical(a, b) for a, b in zip(recovered, episodes[:2] + episodes[3:]))
+
+
+def test_a_cut_log_reads_past_a_damaged_metadata_value(log):
+    """No summary (the file is cut): a metadata record damaged inside its framing is skipped, not fatal."""
+    data, episodes = log
+    bounds, _ = chunk_bounds(data)
+    start, end = metadata_bounds(data)["gj_warp.config"]
+    recovered, message = recovered_from(flipped(data, (start + end) // 2)[: bounds[3][1]])
+    assert len(recovered) == 4, message
+    assert all(identical(a, b) for a, b in zip(recovered, episodes))
+
+
+def test_a_rebuilt_log_record_reads_frames_and_humans_off_the_episodes():
+    """With frames logged and 3 humans, a damaged gj_warp.log record still gives the episodes, frames included."""
+    buf = io.BytesIO()
+    env = GroupJoinEnv(EnvConfig(num_envs=1, episode_steps=6, num_humans=3), device="cpu")
+    actions = torch.tensor([[0.5, 0.1]])
+    with EpisodeRecorder(buf, env, frames=True) as rec:
+        env.reset(seed=5)
+        rec.start()
+        for _ in range(12):
+            rec.record_step(actions, *env.step(actions)[1:])
+    data = buf.getvalue()
+    episodes = read_episodes(data)
+    assert len(episodes) == 2 and episodes[0].frames is not None and episodes[0].states["human_pos"].shape[1] == 3
+    start, end = metadata_bounds(data)["gj_warp.log"]
+    recovered, message = recovered_from(flipped(data, (start + end) // 2))
+    assert "('gj_warp.log') fails its CRC check (and 1 more problems)" in message
+    assert len(recovered) == 2 and all(identical(a, b) for a, b in zip(recovered, episodes))
+
+
+def test_read_metadata_goes_past_a_damaged_record(log):
+    """A damaged config record's length: read_metadata still gives every other record, through the index."""
+    data, _ = log
+    start, _ = metadata_bounds(data)["gj_warp.config"]
+    records = read_metadata(flipped(data, start + 1, 0x04))
+    assert {"gj_warp.log", "gj_warp.config", "gj_warp.end"} <= records.keys()
+    log_start, log_end = metadata_bounds(data)["gj_warp.log"]
+    damaged_log = flipped(data, (log_start + log_end) // 2)
+    with pytest.raises(EpisodeLogError, match=re.escape("is damaged: a metadata record ('gj_warp.log') fails its CRC check")):
+        read_metadata(damaged_log)
+    assert "gj_warp.config" in read_metadata(damaged_log, require_log=False)

@@ -3,6 +3,8 @@
 The recorder writes each episode's messages as one unit: EpisodeStart, then per step the Step message
 (and the camera frame), then EpisodeSummary. The assembler keeps one open episode per env and emits it
 when its summary arrives and everything adds up (step numbers 1..T, T = summary length, frames).
+A log metadata record rebuilt from the summary (recovery.py) has no "num_humans" or "frame_shape": they are
+then read off the first episode start and the first frame.
 """
 
 from __future__ import annotations
@@ -37,8 +39,10 @@ class EpisodeAssembler:
     def __init__(self, log_metadata: dict[str, str]):
         self.term_names = tuple(json.loads(log_metadata["reward_terms"]))
         self.messages = episode_messages(self.term_names)
-        self.shapes = state_shapes(int(log_metadata["num_humans"]))
-        frame_shape = json.loads(log_metadata["frame_shape"])
+        humans = log_metadata.get("num_humans")
+        self.shapes = None if humans is None else state_shapes(int(humans))
+        self.infer_frame_shape = "frame_shape" not in log_metadata
+        frame_shape = json.loads(log_metadata.get("frame_shape", "null"))
         self.frame_shape = None if frame_shape is None else tuple(frame_shape)
         self.topics: dict[int, tuple[int, str]] = {}
         for topic, channel_id in json.loads(log_metadata["channels"]).items():
@@ -60,6 +64,8 @@ class EpisodeAssembler:
         m = self.messages
         if name == "episode_start":
             start = m.EpisodeStart.FromString(data)
+            if self.shapes is None:
+                self.shapes = state_shapes(len(start.initial_state.human_heading))
             if env_id in self.open:
                 self._problems.append(f"env {env_id} episode {self.open[env_id].start.episode} has no summary")
             self.open[env_id] = _Open(start, log_time)
@@ -117,6 +123,12 @@ class EpisodeAssembler:
         """Decoded (T, H, W, 3) RGB frames, None when not logged, False (with a problem) when inconsistent."""
         if self.frame_shape is None and not jpegs:
             return None
+        if self.frame_shape is None and self.infer_frame_shape:
+            first = cv2.imdecode(np.frombuffer(jpegs[0], dtype=np.uint8), cv2.IMREAD_COLOR)
+            self.frame_shape = None if first is None else first.shape
+        if self.frame_shape is None:
+            self._problems.append(f"env {env_id} episode {episode} has frames, but the log logs none")
+            return False
         if len(jpegs) != expected or expected != length:
             self._problems.append(f"env {env_id} episode {episode} has {len(jpegs)} of {expected} frames")
             return False

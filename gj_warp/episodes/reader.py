@@ -2,9 +2,13 @@
 
 The reader walks the file's records itself (with mcap's record parsers, each on exactly its record's
 bytes), so that damage is contained: every chunk is checked against its CRC-32 before a message in it is
-trusted, every metadata record against the CRC-32 the recorder added, and a record that cannot be parsed
-ends the walk. Each step consumes at least one record header, so the walk ends (no hang), and nothing is
-read or decompressed beyond what the file holds. A damaged file yields every episode whose chunks are
+trusted, and every metadata record against the CRC-32 the recorder added. At the first record that is
+damaged, the walk goes on through the summary (recovery.py) when the file has an intact one: its chunk and
+metadata indexes give every later record's offset and length, so a damaged record costs only itself (and a
+damaged gj_warp.log record is rebuilt from the summary's schemas and channels). Without a summary (a cut
+file), a damaged chunk or metadata record is skipped and a record that cannot be framed ends the walk.
+Each step consumes at least one record header, so the walk ends (no hang), and nothing is read or
+decompressed beyond what the file holds. A damaged file yields every episode whose chunks are
 intact, warns, then raises EpisodeLogError saying what was wrong and how much was recovered (the
 recovered episodes ride on the exception as ``.episodes``).
 """
@@ -24,7 +28,13 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, Message, Metadata
 
 from gj_warp.episodes.episode_builder import EpisodeAssembler
-from gj_warp.episodes.schema import END_METADATA, FORMAT_VERSION, LOG_METADATA, metadata_crc
+from gj_warp.episodes.recovery import read_summary, rebuilt_log_metadata
+from gj_warp.episodes.schema import (
+    END_METADATA,
+    FORMAT_VERSION,
+    LOG_METADATA,
+    metadata_crc,
+)
 from gj_warp.errors import EpisodeLogError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -38,6 +48,10 @@ DECOMPRESS_PIECE = 1 << 20
 
 class LogDamage(Exception):
     """Internal: one problem found in the file (collected, then reported by EpisodeLogError)."""
+
+
+class ContainedDamage(LogDamage):
+    """Internal: a record is damaged inside intact framing (a bad CRC, say): the walk can read on."""
 
 
 def _load_bytes(source) -> tuple[bytes, str]:
@@ -110,15 +124,16 @@ def _check_chunk_framing(chunk: Chunk, body: bytes) -> None:
         raise LogDamage("a chunk's data length does not match its record")
 
 
-def _records(data: bytes, start: int):
-    """(opcode, body, end offset) of each record from ``start``; LogDamage where a header overruns the data."""
-    pos = start
-    while pos < len(data):
-        if pos + RECORD_HEADER.size > len(data):
+def _records(data: bytes, start: int, stop: int | None = None):
+    """(opcode, body, end offset) of each record from ``start`` to ``stop`` (default: the end of the data);
+    LogDamage where a header overruns it."""
+    pos, stop = start, len(data) if stop is None else stop
+    while pos < stop:
+        if pos + RECORD_HEADER.size > stop:
             raise LogDamage(f"the file ends inside a record header at byte {pos} (truncated)")
         opcode, length = RECORD_HEADER.unpack_from(data, pos)
         end = pos + RECORD_HEADER.size + length
-        if end > len(data):
+        if end > stop:
             raise LogDamage(f"a record at byte {pos} runs past the end of the file (truncated)")
         yield opcode, data[pos + RECORD_HEADER.size:end], end
         pos = end
@@ -136,6 +151,9 @@ class _LogWalk:
         self.recovered: list = []
         self.footer_seen = False
         self.data_end_seen = False
+        self.summary = read_summary(data)
+        self.indexed = False
+        """True once the walk went on through the summary's indexes."""
 
     def episodes(self) -> Iterator:
         try:
@@ -156,29 +174,67 @@ class _LogWalk:
         if data[: len(MAGIC)] != MAGIC:
             raise LogDamage("it does not start with the MCAP magic bytes (not an MCAP file)")
         self.good_bytes = len(MAGIC)
-        for opcode, body, end in _records(data, len(MAGIC)):
+        records = _records(data, len(MAGIC))
+        while True:
             start = self.good_bytes
-            if opcode == Opcode.FOOTER:
-                self._check_footer(body, start)
-                if len(data) - end < len(MAGIC):
-                    raise LogDamage("the file ends inside its closing magic bytes (truncated)")
-                if data[end:] != MAGIC:
-                    raise LogDamage("the footer is not followed by the closing magic bytes")
-                self.footer_seen = True
-                self.good_bytes = len(data)
-                return
-            if opcode == Opcode.HEADER:
-                pass
-            elif opcode == Opcode.DATA_END:
-                self._check_data_section(body, start)
-            elif opcode == Opcode.METADATA:
-                self._metadata(_parse_metadata(body))
-            elif opcode == Opcode.CHUNK:
-                yield from self._chunk(_parse(Chunk, body), body)
-            elif opcode not in KNOWN_UNUSED:
-                raise LogDamage(f"an unexpected record (opcode {opcode:#04x}) sits at byte {self.good_bytes}")
+            try:
+                record = next(records, None)
+                if record is None:
+                    raise LogDamage(f"the file ends after {len(data)} bytes without a footer (truncated)")
+                opcode, body, end = record
+                if opcode == Opcode.FOOTER:
+                    self._footer(body, start, end)
+                    return
+                yield from self._record(opcode, body, start)
+            except LogDamage as exc:
+                if self.summary is None or start >= self.summary.start:
+                    if not isinstance(exc, ContainedDamage):
+                        raise
+                    self.problems.append(str(exc))
+                else:  # the summary knows where every later chunk and metadata record is
+                    self.problems.append(str(exc))
+                    yield from self._walk_index(start)
+                    return
             self.good_bytes = end
-        raise LogDamage(f"the file ends after {len(data)} bytes without a footer (truncated)")
+
+    def _record(self, opcode: int, body: bytes, start: int) -> Iterator:
+        expected = self.summary.opcode_at(start) if self.summary is not None else None
+        if expected is not None and opcode != expected:  # say, a chunk's opcode turned into an index's
+            raise LogDamage(f"the record at byte {start} has opcode {opcode:#04x}, but the summary indexes a "
+                            f"{Opcode(expected).name.lower()} record there")
+        if opcode == Opcode.HEADER:
+            pass
+        elif opcode == Opcode.DATA_END:
+            self._check_data_section(body, start)
+        elif opcode == Opcode.METADATA:
+            self._metadata(_parse_metadata(body))
+        elif opcode == Opcode.CHUNK:
+            yield from self._chunk(_parse(Chunk, body), body, start)
+        elif opcode not in KNOWN_UNUSED:
+            raise LogDamage(f"an unexpected record (opcode {opcode:#04x}) sits at byte {start}")
+
+    def _walk_index(self, offset: int) -> Iterator:
+        """From ``offset`` on, every indexed chunk and metadata record, framed by the index, not the file."""
+        self.indexed = True
+        for position, length, opcode in self.summary.entries_from(offset):
+            body = self.data[position + RECORD_HEADER.size:position + length]
+            try:
+                if opcode == Opcode.METADATA:
+                    self._metadata(_parse_metadata(body))
+                else:
+                    yield from self._chunk(_parse(Chunk, body), body, position)
+            except LogDamage as exc:
+                if position != offset:  # the record the walk broke at is reported already
+                    self.problems.append(f"{exc} (at byte {position}, found through the summary's index)")
+
+    def _footer(self, body: bytes, start: int, end: int) -> None:
+        self._check_footer(body, start)
+        if len(self.data) - end < len(MAGIC):
+            raise LogDamage("the file ends inside its closing magic bytes (truncated)")
+        if self.data[end:] != MAGIC:
+            raise LogDamage("the footer is not followed by the closing magic bytes")
+        self.footer_seen = True
+        self.good_bytes = len(self.data)
 
     def _check_data_section(self, body: bytes, start: int) -> None:
         """The data section (magic to DataEnd) against its CRC-32: catches damage no other check sees."""
@@ -205,7 +261,7 @@ class _LogWalk:
     def _metadata(self, record: Metadata) -> None:
         values = dict(record.metadata)
         if values.get("crc32") != metadata_crc(record.name, values):
-            raise LogDamage(f"a metadata record ({record.name[:40]!r}) fails its CRC check")
+            raise ContainedDamage(f"a metadata record ({record.name[:40]!r}) fails its CRC check")
         self.metadata.setdefault(record.name, []).append(values)
         if record.name == LOG_METADATA:
             if self.assembler is not None:
@@ -219,15 +275,14 @@ class _LogWalk:
             except (KeyError, ValueError, TypeError) as exc:
                 raise LogDamage(f"the {LOG_METADATA} record is incomplete ({type(exc).__name__})") from exc
 
-    def _chunk(self, chunk: Chunk, body: bytes) -> Iterator:
+    def _chunk(self, chunk: Chunk, body: bytes, start: int) -> Iterator:
         if self.assembler is None:
-            raise LogDamage(f"a chunk comes before the {LOG_METADATA} record (not a gj_warp episode log)")
+            self._rebuild_assembler()
         try:
             _check_chunk_framing(chunk, body)
             records = _chunk_records(chunk)
-        except LogDamage as exc:  # the framing around it is intact: note it and read on
-            self.problems.append(f"{exc} at byte {self.good_bytes}")
-            return
+        except LogDamage as exc:  # the framing around it is intact: the walk can read on
+            raise ContainedDamage(f"{exc} at byte {start}") from exc
         for opcode, body, _ in _records(records, 0):
             if opcode == Opcode.MESSAGE:
                 message = _parse(Message, body, len(body))
@@ -239,6 +294,14 @@ class _LogWalk:
                     self.recovered.append(episode)
                     yield episode
         self.problems.extend(self.assembler.take_problems())
+
+    def _rebuild_assembler(self) -> None:
+        """A damaged gj_warp.log record is rebuilt from the summary (recovery.py), if the file has one."""
+        rebuilt = None if not self.problems or self.summary is None else rebuilt_log_metadata(self.summary)
+        if rebuilt is None:
+            raise LogDamage(f"a chunk comes before the {LOG_METADATA} record (not a gj_warp episode log)")
+        self.assembler = EpisodeAssembler(rebuilt)
+        self.problems.append(f"the {LOG_METADATA} record was rebuilt from the summary's schemas and channels")
 
     def _check_end(self) -> None:
         if self.assembler is None:
@@ -255,8 +318,10 @@ class _LogWalk:
     def error_message(self) -> str:
         steps = sum(e.length for e in self.recovered)
         more = f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
+        indexed = ", then from the records the summary indexes after it" if self.indexed else ""
         return (f"episode log {self.name} is damaged: {self.problems[0]}{more}; recovered {len(self.recovered)} "
-                f"complete episodes ({steps} steps) from the first {self.good_bytes} of {len(self.data)} bytes")
+                f"complete episodes ({steps} steps) from the first {self.good_bytes} of {len(self.data)} bytes"
+                f"{indexed}")
 
 
 def iter_episodes(source) -> Iterator:
@@ -286,25 +351,47 @@ def read_episodes(source, on_error: str = "raise") -> list:
     return episodes
 
 
-def read_metadata(source) -> dict[str, dict[str, str]]:
+def read_metadata(source, require_log: bool = True) -> dict[str, dict[str, str]]:
     """The log's intact metadata records by name (the last of each name), without decoding episodes.
 
-    A damaged or unfinished log gives the records before the damage (the format and config records come
-    first); EpisodeLogError if not even the gj_warp.log record is readable.
+    A damaged record is skipped; where the walk breaks, an intact summary's metadata index gives the later
+    records, and without one (an unfinished log) the records before the damage are given (the format and
+    config records come first). EpisodeLogError if the gj_warp.log record is not readable (with
+    ``require_log=False``: only if no metadata record is).
     """
     data, name = _load_bytes(source)
     walk = _LogWalk(data, name)
-    try:
-        if data[: len(MAGIC)] != MAGIC:
-            raise LogDamage("it does not start with the MCAP magic bytes (not an MCAP file)")
-        for opcode, body, _ in _records(data, len(MAGIC)):
-            if opcode == Opcode.METADATA:
-                walk._metadata(_parse_metadata(body))
-            elif opcode == Opcode.FOOTER:
-                break
-    except LogDamage as exc:
-        if LOG_METADATA not in walk.metadata:
-            raise EpisodeLogError(f"episode log {name} is damaged: {exc}") from None
-    if LOG_METADATA not in walk.metadata:
+    damage = []
+
+    def read(body: bytes, framed_by_index: bool = False) -> None:
+        try:
+            walk._metadata(_parse_metadata(body))
+        except LogDamage as exc:  # in the walk, only damage inside intact framing lets it read on
+            if not (framed_by_index or isinstance(exc, ContainedDamage)):
+                raise
+            damage.append(str(exc))
+
+    if data[: len(MAGIC)] != MAGIC:
+        damage.append("it does not start with the MCAP magic bytes (not an MCAP file)")
+    else:
+        start, records = len(MAGIC), _records(data, len(MAGIC))
+        try:
+            for opcode, body, end in records:
+                if walk.summary is not None and walk.summary.opcode_at(start) not in (None, opcode):
+                    raise LogDamage(f"the record at byte {start} has opcode {opcode:#04x}")
+                if opcode == Opcode.METADATA:
+                    read(body)
+                elif opcode == Opcode.FOOTER:
+                    break
+                start = end
+        except LogDamage as exc:
+            damage.append(str(exc))
+            if walk.summary is not None:
+                for position, length, opcode in walk.summary.entries_from(start):
+                    if opcode == Opcode.METADATA:
+                        read(data[position + RECORD_HEADER.size:position + length], framed_by_index=True)
+    if LOG_METADATA not in walk.metadata and (require_log or not walk.metadata):
+        if damage:
+            raise EpisodeLogError(f"episode log {name} is damaged: {damage[0]}")
         raise EpisodeLogError(f"episode log {name} has no {LOG_METADATA} record (not a gj_warp episode log)")
     return {key: values[-1] for key, values in walk.metadata.items()}

@@ -46,7 +46,7 @@ def config_from_log(source):
     """The EnvConfig a log was recorded with (from its gj_warp.config metadata record)."""
     from gj_warp.config import EnvConfig
 
-    record = read_metadata(source).get(CONFIG_METADATA)
+    record = read_metadata(source, require_log=False).get(CONFIG_METADATA)
     if record is None:
         raise EpisodeLogError(f"the log has no {CONFIG_METADATA} record, so its config is unknown")
     try:
