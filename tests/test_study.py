@@ -213,6 +213,10 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     assert (vector.ppo.gamma, camera.ppo.gamma) == (0.99, 0.99)  # the presets' unless the study sets one
     discounted = train_config(full.replace(gamma=0.995), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert discounted.ppo.gamma == 0.995
+    assert vector.env.obs_frame == "robot" and vector.env.reward_preset == "polite"  # the default task
+    thesis = train_config(full.replace(reward_preset="v0.2a", obs_frame="world", episode_steps=300),
+                          Step("train", "k", group="main", config="vector-lstm", seed=0))
+    assert (thesis.env.reward_preset, thesis.env.obs_frame, thesis.env.episode_steps) == ("v0.2a", "world", 300)
 
 
 def test_training_step_resumes_its_checkpoint_or_starts_over(tmp_path, monkeypatch):

@@ -15,7 +15,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from gj_warp.config import REWARD_PRESETS, EnvConfig, RewardPreset
+from gj_warp.config import REWARD_PRESETS, EnvConfig, ObsFrame, RewardPreset
 from gj_warp.errors import ConfigError
 
 THESIS_CONFIGS = ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm", "camera-convae-ff",
@@ -96,6 +96,9 @@ class StudyConfig:
     """Episode limit in steps (the default task's 1200; SPEC §1's thesis: 300)."""
     reward_preset: RewardPreset = EnvConfig.reward_preset
     """Reward weights: the default task's 'polite' or one of SPEC §5's thesis presets."""
+    obs_frame: ObsFrame = EnvConfig.obs_frame
+    """Frame of the vector observations: the default task's 'robot' or the thesis' 'world' (EnvConfig.obs_frame);
+    the thesis' task is --reward-preset v0.2a --obs-frame world --episode-steps 300."""
 
     sae_steps: int = 1500
     """Most optimiser steps of each autoencoder (SAEV, ConvAE); held-out patience may stop it earlier."""
@@ -194,6 +197,7 @@ class StudyConfig:
             _number("humans", k, 2, 8, integer=True)
         _choice("camera_truncation_bootstrap", self.camera_truncation_bootstrap, ("final_obs", "current_value"))
         _choice("reward_preset", self.reward_preset, tuple(REWARD_PRESETS))
+        _choice("obs_frame", self.obs_frame, ("world", "robot"))
         _choice("evaluate_checkpoint", self.evaluate_checkpoint, ("best", "final"))
 
     def replace(self, **changes) -> "StudyConfig":

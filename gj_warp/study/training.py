@@ -46,7 +46,8 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
     camera = base.env.obs_mode != "vector"
     env = base.env.replace(
         num_envs=cfg.num_envs or base.env.num_envs, num_humans=step.num_humans, episode_steps=cfg.episode_steps,
-        reward_preset=cfg.reward_preset, camera_width=cfg.image_size, camera_height=cfg.image_size)
+        reward_preset=cfg.reward_preset, obs_frame=cfg.obs_frame, camera_width=cfg.image_size,
+        camera_height=cfg.image_size)
     net = base.net
     hidden = cfg.camera_hidden if camera else cfg.vector_hidden
     net = dataclasses.replace(
