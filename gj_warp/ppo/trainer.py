@@ -10,6 +10,7 @@ and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_co
 from __future__ import annotations
 
 import json
+import os
 import random
 import time
 from collections import deque
@@ -121,8 +122,28 @@ def _check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
                           + "; ".join(differ))
 
 
+def _check_writable_dir(cfg: TrainConfig, run_dir: Path) -> None:
+    """ConfigError unless ``run_dir`` is, or can be made, a directory this process can write into (checked before
+    any training, so a bad --out costs nothing)."""
+    field_name = "TrainConfig.resume" if cfg.resume else "TrainConfig.out"
+    where = f"{field_name} = {str(run_dir)!r}"
+    expected = "expected a directory this process can write into (or a new path under one)"
+    existing = next(p for p in (run_dir, *run_dir.parents) if p.exists() or p == Path(p.anchor or "."))
+    if existing.exists() and not existing.is_dir():
+        what = "is a file" if existing == run_dir else f"is under {str(existing)!r}, a file"
+        raise ConfigError(f"{where} {what}; {expected}")
+    if existing == run_dir and not os.access(run_dir, os.W_OK | os.X_OK):
+        raise ConfigError(f"{where} is a directory this process cannot write into; {expected}")
+    try:
+        if not cfg.resume:  # a missing resume directory is load_checkpoint's error, with no directory left behind
+            run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"{where} cannot be created ({err.strerror or err}); {expected}") from None
+
+
 def _claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
     """A fresh run into a directory that holds a run: ConfigError, or with overwrite its files removed (main rank)."""
+    _check_writable_dir(cfg, run_dir)
     found = [name for name in RUN_FILES if (run_dir / name).exists()]
     if cfg.resume or not found:
         return
