@@ -205,8 +205,9 @@ class GroupJoinEnv:
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= int(seed) < 2**31):
                 raise ConfigError(f"seed must be an int in [0, 2**31); got {seed!r}")
-            self.seed = int(seed)
-            self.state.seed[env_mask] = self.seed
+            if bool(env_mask.any()):  # a reset of no env leaves the env's seed as it was
+                self.seed = int(seed)
+            self.state.seed[env_mask] = int(seed)
             self.state.episode[env_mask] = 0
         elif self.seed is None:
             self.seed = int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
@@ -307,7 +308,9 @@ class GroupJoinEnv:
                   "human_vel": (m, k, 2), "human_heading": (m, k)}
         given = {"robot_pos": robot_pos, "robot_vel": robot_vel, "human_pos": human_pos, "human_vel": human_vel,
                  "center": center, "human_heading": human_heading}
-        values = to_state_values(given, shapes, self.device)
+        half = self.config.room_half_size
+        limits = {"robot_pos": half - ROBOT_RADIUS, "human_pos": half - HUMAN_RADIUS, "center": half}
+        values = to_state_values(given, shapes, self.device, position_limits=limits)
         for name, value in values.items():
             self.state[name][ids] = value
         if reset_episode:
@@ -324,8 +327,8 @@ class GroupJoinEnv:
     def render_camera(self, env_ids=None) -> torch.Tensor:
         """The current first-person frames, uint8 (M, H, W, 3), in any observation mode.
 
-        With ``env_ids`` only those envs are rendered. A tensor of ids already on the env's device is
-        trusted as it is (no validation that would cost a host sync on CUDA); other forms are checked.
+        With ``env_ids`` only those envs are rendered; they are checked like set_state's (distinct ints in
+        [0, N)), a tensor on the device too: rendering is not in the step, so the host sync is affordable.
         """
         if self._renderer is None:
             if self._camera is not None and getattr(self._camera, "renderer", None) is not None:
@@ -338,10 +341,7 @@ class GroupJoinEnv:
         if env_ids is None:
             self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading)
             return self._renderer.frames.clone()
-        if isinstance(env_ids, torch.Tensor) and env_ids.device == self.device and not env_ids.is_floating_point():
-            ids = env_ids.long()
-        else:
-            ids = to_env_ids(env_ids, self.num_envs, self.device)
+        ids = to_env_ids(env_ids, self.num_envs, self.device)
         self._mask.zero_()
         self._mask[ids] = True
         self._renderer.render(w.robot_pos, w.robot_forward, w.human_pos, w.human_heading, mask=self._mask)

@@ -24,11 +24,26 @@ def check_actions(actions, num_envs: int, device: torch.device) -> None:
         raise ActionError(f"actions must be on device {device}; got {actions.device}")
 
 
+MAX_SPEED = 100.0
+"""set_state refuses speeds above this (m/s): far beyond any agent's, yet small enough that one step stays in float32 range."""
+
+
+def _as_tensor(value, name: str, expected: str, device: torch.device) -> torch.Tensor:
+    """``value`` as a tensor on ``device``, or a StateError naming ``expected`` (strings and meta tensors hold no data)."""
+    if isinstance(value, (str, bytes)) or (isinstance(value, torch.Tensor) and value.device.type == "meta"):
+        got = "a meta-device tensor" if isinstance(value, torch.Tensor) else f"{type(value).__name__} {value!r}"
+        raise StateError(f"{name} must be {expected}; got {got}")
+    try:
+        return torch.as_tensor(value, device=device)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise StateError(f"{name} must be {expected}; got {type(value).__name__}") from exc
+
+
 def to_mask(mask, num_envs: int, device: torch.device) -> torch.Tensor:
     """A bool (N,) mask on the device; None means every env."""
     if mask is None:
         return torch.ones(num_envs, dtype=torch.bool, device=device)
-    m = torch.as_tensor(mask, device=device)
+    m = _as_tensor(mask, "mask", f"a bool array of shape ({num_envs},)", device)
     if m.dtype != torch.bool or tuple(m.shape) != (num_envs,):
         raise StateError(f"mask must be a bool array of shape ({num_envs},); got dtype {m.dtype}, shape {tuple(m.shape)}")
     return m
@@ -38,7 +53,7 @@ def to_env_ids(env_ids, num_envs: int, device: torch.device) -> torch.Tensor:
     """Distinct env indices in [0, N) as an int64 tensor on the device; None means every env."""
     if env_ids is None:
         return torch.arange(num_envs, device=device)
-    ids = torch.as_tensor(env_ids, device=device)
+    ids = _as_tensor(env_ids, "env_ids", f"a 1-D sequence of ints in [0, {num_envs})", device)
     if ids.dim() == 0:
         ids = ids.reshape(1)
     if ids.dim() != 1 or ids.dtype in (torch.bool,) or ids.is_floating_point() or ids.is_complex():
@@ -53,19 +68,50 @@ def to_env_ids(env_ids, num_envs: int, device: torch.device) -> torch.Tensor:
     return ids
 
 
-def to_state_values(given: dict, shapes: dict, device: torch.device) -> dict:
-    """The non-None entries of ``given`` as finite float32 tensors of the expected shapes."""
+def _real_array(value, name: str, shape: tuple) -> np.ndarray:
+    """``value`` as a real (int or float) NumPy array; complex, bool, string and meta inputs are refused."""
+    expected = f"a real float array of shape {shape}"
+    if isinstance(value, torch.Tensor):
+        if value.device.type == "meta":
+            raise StateError(f"{name} must be {expected}; got a meta-device tensor")
+        value = value.detach().cpu()
+    if isinstance(value, (str, bytes)):
+        raise StateError(f"{name} must be {expected}; got {type(value).__name__} {value!r}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise StateError(f"{name} must be {expected}; got {type(value).__name__}") from exc
+    if arr.dtype.kind not in "iuf":
+        raise StateError(f"{name} must be {expected}; got dtype {arr.dtype}")
+    return arr
+
+
+def to_state_values(given: dict, shapes: dict, device: torch.device, position_limits: dict | None = None) -> dict:
+    """The non-None entries of ``given`` as finite float32 tensors of the expected shapes.
+
+    ``position_limits`` maps a name to the largest |x|, |y| it may take (inside the walls); names ending in
+    ``_vel`` are speeds, at most MAX_SPEED.
+    """
+    position_limits = position_limits or {}
     values = {}
     for name, value in given.items():
         if value is None:
             continue
-        try:
-            t = torch.as_tensor(np.asarray(value.detach().cpu() if isinstance(value, torch.Tensor) else value, dtype=np.float32))
-        except (TypeError, ValueError) as exc:
-            raise StateError(f"{name} must be a float array of shape {shapes[name]}; got {type(value).__name__}") from exc
-        if tuple(t.shape) != shapes[name]:
-            raise StateError(f"{name} must have shape {shapes[name]}; got {tuple(t.shape)}")
+        arr = _real_array(value, name, shapes[name])
+        if tuple(arr.shape) != shapes[name]:
+            raise StateError(f"{name} must have shape {shapes[name]}; got {tuple(arr.shape)}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
         if not bool(torch.isfinite(t).all()):
             raise StateError(f"{name} must be finite; got NaN or inf")
+        if name in position_limits:
+            limit = position_limits[name]
+            worst = float(t.abs().max()) if t.numel() else 0.0
+            if worst > limit + 1e-4:  # the slack lets float32 wall positions the physics produced back in
+                raise StateError(f"{name} must lie inside the walls, |x|, |y| <= {limit:g} m; got a coordinate of {worst:g}")
+        if name.endswith("_vel") and t.numel():
+            speed = float(t.double().norm(dim=-1).max())
+            if speed > MAX_SPEED:
+                raise StateError(f"{name} must be a speed of at most {MAX_SPEED:g} m/s; got {speed:g} m/s")
         values[name] = t.to(device)
     return values

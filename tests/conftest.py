@@ -38,6 +38,9 @@ def random_scenes(n: int, k: int, seed: int = 0, room: float = 24.5) -> dict:
     robot_vel = rng.uniform(-3, 3, (n, 2))
     robot_vel[kind == 3] *= 2.5  # above the soft speed cap
     human_vel = rng.uniform(-1, 1, (n, k, 2))
+    # set_state refuses agents beyond the walls: those past one stand on it (|x|, |y| = L - radius) instead.
+    robot = np.clip(robot, -(room - 0.25), room - 0.25)
+    human = np.clip(human, -(room - 0.28), room - 0.28)
     return dict(robot_pos=robot, robot_vel=robot_vel, human_pos=human, human_vel=human_vel, center=center)
 
 
