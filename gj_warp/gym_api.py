@@ -16,6 +16,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
+from gj_warp.errors import ActionError
 
 
 
@@ -76,13 +77,27 @@ class GroupJoinSingleEnv(gym.Env):
         return self._single(obs), {}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float32).reshape(2)
+        a = self._action_array(action)
         self._actions[0] = torch.from_numpy(a)
         obs, reward, terminated, truncated, info = self.env.step(self._actions)
         done = bool(terminated[0]) or bool(truncated[0])
         last = info["final_obs"] if done else obs  # the core env has already started the next episode
         step_info = {name: float(v[0]) for name, v in info["reward_terms"].items()}
         return self._single(last), float(reward[0]), bool(terminated[0]), bool(truncated[0]), step_info
+
+    @staticmethod
+    def _action_array(action) -> np.ndarray:
+        """``action`` as a float32 (2,) array, or an ActionError naming what the action space expects."""
+        expected = "an array of shape (2,) of real numbers (the action space's shape)"
+        try:
+            arr = np.asarray(action)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(f"action must be {expected}; got {type(action).__name__}") from exc
+        if arr.dtype.kind not in "iuf":
+            raise ActionError(f"action must be {expected}; got dtype {arr.dtype}")
+        if arr.shape != (2,):
+            raise ActionError(f"action must be {expected}; got shape {arr.shape}")
+        return arr.astype(np.float32)
 
     def _single(self, obs):
         arr = _to_numpy(obs)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from gj_warp import EnvConfig, GroupJoinEnv, StateError
+from gj_warp import ActionError, EnvConfig, GroupJoinEnv, StateError
+from gj_warp.gym_api import GroupJoinSingleEnv
 
 
 @pytest.fixture
@@ -94,3 +95,21 @@ def test_render_camera_checks_device_tensor_ids(env, env_ids, message):
     """A tensor of ids on the env's device is checked too: -1 does not render env N-1, N is no IndexError."""
     with pytest.raises(StateError, match=re.escape(message)):
         env.render_camera(env_ids)
+
+
+@pytest.mark.parametrize("action, message", [
+    (np.zeros(3, np.float32), "got shape (3,)"),
+    (np.zeros((1, 2), np.float32), "got shape (1, 2)"),
+    (np.float32(0.0), "got shape ()"),
+    (np.array(["a", "b"]), "got dtype <U1"),
+    (np.array([1j, 0]), "got dtype complex128"),
+])
+def test_gym_single_env_refuses_bad_action_shapes(action, message):
+    """The gymnasium single env raises ActionError naming the (2,) shape, and steps nothing."""
+    env = GroupJoinSingleEnv()
+    env.reset(seed=0)
+    step = env.env.state.step.clone()
+    expected = "action must be an array of shape (2,) of real numbers (the action space's shape); " + message
+    with pytest.raises(ActionError, match=re.escape(expected)):
+        env.step(action)
+    assert torch.equal(env.env.state.step, step)
