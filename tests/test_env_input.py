@@ -1,12 +1,15 @@
 """Bad input to the env's host API (set_state, reset, render_camera), the gymnasium single env and the recorder."""
 
+import io
 import re
 
 import numpy as np
 import pytest
 import torch
 
-from gj_warp import ActionError, EnvConfig, GroupJoinEnv, StateError
+from gj_warp import ActionError, ConfigError, EnvConfig, GroupJoinEnv, StateError
+from gj_warp.episodes.recorder import EpisodeRecorder
+from gj_warp.errors import EpisodeLogError
 from gj_warp.gym_api import GroupJoinSingleEnv
 
 
@@ -113,3 +116,16 @@ def test_gym_single_env_refuses_bad_action_shapes(action, message):
     with pytest.raises(ActionError, match=re.escape(expected)):
         env.step(action)
     assert torch.equal(env.env.state.step, step)
+
+
+def test_recorder_refuses_a_directory_at_once(env, tmp_path):
+    """EpisodeRecorder on a directory raises EpisodeLogError in the constructor and leaves no .partial file."""
+    with pytest.raises(EpisodeLogError, match=re.escape(f"EpisodeRecorder output must be a file path; {tmp_path} is a directory")):
+        EpisodeRecorder(tmp_path, env)
+    assert not tmp_path.with_name(tmp_path.name + ".partial").exists()
+
+
+def test_recorder_refuses_string_env_ids(env):
+    """env_ids="01" is refused, not read as [0, 1]."""
+    with pytest.raises(ConfigError, match=re.escape("EpisodeRecorder env_ids must be a sequence of ints in [0, 3); got '01'")):
+        EpisodeRecorder(io.BytesIO(), env, env_ids="01")

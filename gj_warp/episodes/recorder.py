@@ -68,6 +68,9 @@ def config_json(config) -> str:
 
 
 def _check_env_ids(env_ids, num_envs: int) -> list[int]:
+    if isinstance(env_ids, (str, bytes)):  # a string iterates over its characters: "01" is not [0, 1]
+        raise ConfigError(
+            f"EpisodeRecorder env_ids must be a sequence of ints in [0, {num_envs}); got {env_ids!r}")
     try:
         ids = [int(i) for i in env_ids]
     except (TypeError, ValueError):
@@ -85,6 +88,8 @@ class EpisodeRecorder:
     def __init__(self, output, env, env_ids=(0,), frames: bool = False, lossless: bool = True,
                  queue_size: int = 64, metadata: dict | None = None, jpeg_quality: int = 90):
         self.env_ids = _check_env_ids(env_ids, env.num_envs)
+        if not hasattr(output, "write") and Path(output).is_dir():  # close() could never rename .partial onto it
+            raise EpisodeLogError(f"EpisodeRecorder output must be a file path; {output} is a directory")
         if isinstance(queue_size, bool) or not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"EpisodeRecorder queue_size must be an int >= 1; got {queue_size!r}")
         if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, int) or not 1 <= jpeg_quality <= 100:
