@@ -18,6 +18,10 @@ Presets: vector-ff, vector-lstm, camera-saev-ff, camera-saev-lstm, camera-convae
 camera_speed-saev-ff, camera_speed-saev-lstm, quick. Writes <out>/checkpoint.pt, best.pt (the checkpoint
 whose deterministic policy joined most often in the evaluations every --best-every iterations; why:
 gj_warp/ppo/best.py), metrics.jsonl, learning_curve.png and config.json.
+
+Ctrl-C drops the iteration in progress, writes the checkpoint of the last completed one and exits 130 with one
+line saying how to continue (--resume DIR; the result equals an uninterrupted run). Under torchrun nothing is
+written at the interrupt: a distributed run resumes from its last periodic checkpoint (--checkpoint-every).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from torch.distributed.elastic.multiprocessing.errors import record
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
-from gj_warp.ppo.trainer import train
+from gj_warp.ppo.trainer import TrainingInterrupted, train
 
 
 FINAL_EVAL_EPISODES = 200
@@ -76,3 +80,9 @@ if __name__ == "__main__":
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+    except TrainingInterrupted as err:  # Ctrl-C: the last completed iteration is checkpointed; 130 = 128 + SIGINT
+        print(err, file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:  # Ctrl-C before training began: nothing was trained
+        print("interrupted (Ctrl-C) before training began", file=sys.stderr)
+        sys.exit(130)

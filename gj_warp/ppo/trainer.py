@@ -9,6 +9,7 @@ and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_co
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import random
@@ -91,6 +92,18 @@ class TrainResult:
                 f"{recent}; files in {self.run_dir}")
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped train(): the partial iteration is dropped and (one process) the checkpoint of the last completed
+    iteration written; the message says where it stopped and how to resume (scripts/train.py exits 130 with it)."""
+
+    def __init__(self, message: str, run_dir: Path, iteration: int | None):
+        super().__init__(message)
+        self.run_dir, self.iteration = run_dir, iteration
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
 def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[float, float, float]:
     """(learning rate, clip ε, entropy β) of an iteration: linear decay over the run when annealing."""
     ppo = cfg.ppo
@@ -155,6 +168,18 @@ def _claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
         logs = [p.name for p in run_dir.glob("episodes*.mcap*")]
         for name in (*RUN_FILES, CURVE_NAME, *logs):
             (run_dir / name).unlink(missing_ok=True)
+
+
+def _interrupted(run_dir: Path, saved_iteration: int | None, single_process: bool) -> TrainingInterrupted:
+    """The one line for a Ctrl-C: where the run stopped and how to resume it."""
+    if saved_iteration is None:
+        where = "before its first periodic checkpoint; nothing to resume (start over with --overwrite)"
+    elif single_process:
+        where = f"after iteration {saved_iteration}, checkpoint written to {run_dir / CHECKPOINT_NAME}"
+    else:
+        where = f"(distributed: nothing written at the interrupt) at the last periodic checkpoint, iteration {saved_iteration}"
+    resume = f"; continue with --resume {run_dir}" if saved_iteration is not None else ""
+    return TrainingInterrupted(f"interrupted (Ctrl-C): stopped {where}{resume}", run_dir, saved_iteration)
 
 
 def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
@@ -265,13 +290,24 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         return {"rng": rng_state(generator), "env": env_state_dict(env),
                 "carry": {k: getattr(carry, k) for k in RolloutCarry.__dataclass_fields__}}
 
-    def save(iteration: int, wall_s: float, rank_states: dict, name: str = CHECKPOINT_NAME) -> None:
-        save_checkpoint(run_dir / name, {
+    def payload(iteration: int, wall_s: float, rank_states: dict) -> dict:
+        return {
             "config": config_payload(cfg), "iteration": iteration, "global_step": global_step, "wall_s": wall_s,
             "agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "normalizer": normalizer.state_dict(),
             **rank_state(), "transform": transform.description, **rank_states,
             **({"best": best.state_dict()} if best is not None else {}),
-        })
+        }
+
+    def save(iteration: int, wall_s: float, rank_states: dict, name: str = CHECKPOINT_NAME) -> None:
+        save_checkpoint(run_dir / name, payload(iteration, wall_s, rank_states))
+
+    # Ctrl-C drops the partial iteration and writes the last completed one: one process keeps a copy of the
+    # checkpoint it would write after each iteration that wrote none (a copy, since the next rollout changes
+    # the tensors in place). Data-parallel ranks cannot gather at an interrupt: they resume from the last
+    # periodic checkpoint.
+    single_process = sync.world_size == 1
+    saved_iteration = start_iteration if cfg.resume else None
+    unsaved = copy.deepcopy(payload(0, 0.0, {})) if single_process and not cfg.resume else None
 
     process_start = time.monotonic()
     iteration, finished, row = start_iteration, start_iteration >= num_iterations, {}
@@ -451,7 +487,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     save(iteration, wall_s, {}, BEST_NAME)  # for evaluation: the main rank's own state only
                 if checkpoint_now:
                     save(iteration, wall_s, rank_states)
+                    saved_iteration, unsaved = iteration, None
                     plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
+                elif single_process:
+                    unsaved = copy.deepcopy(payload(iteration, wall_s, {}))
                 if progress is not None:
                     recent = window_summary(window)
                     progress.update(batch_size)
@@ -459,7 +498,11 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                                          ret=f"{recent['return_mean']:.3f}", refresh=False)
             if stop:
                 break
-
+    except KeyboardInterrupt:
+        if unsaved is not None:
+            save_checkpoint(run_dir / CHECKPOINT_NAME, unsaved)
+            saved_iteration = unsaved["iteration"]
+        raise _interrupted(run_dir, saved_iteration, single_process) from None
     finally:
         if progress is not None:
             progress.close()
