@@ -17,6 +17,7 @@ import torch
 import tyro
 
 import gj_warp.benchmarks as benchmarks
+from gj_warp.errors import GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
 
 
@@ -60,4 +61,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import tyro
 
+from gj_warp.errors import GjWarpError
 from gj_warp.results import git_commit, update_section
 from gj_warp.seed_table import ablation_table, read_rows, seed_table
 
@@ -65,4 +66,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (GjWarpError, ValueError) as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

@@ -4,8 +4,11 @@
     python scripts/snapshot.py --seed 3 --num-envs 4 --steps 120 --policy sfm --out /tmp/snap.png
 """
 
+import sys
+
 import tyro
 
+from gj_warp.errors import GjWarpError
 from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 
 
@@ -15,4 +18,7 @@ def main(cfg: SnapshotConfig) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(SnapshotConfig))
+    try:
+        main(tyro.cli(SnapshotConfig))
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

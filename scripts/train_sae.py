@@ -18,6 +18,7 @@ import sys
 
 import tyro
 
+from gj_warp.errors import GjWarpError
 from gj_warp.sae.run import run_training
 from gj_warp.sae.train import SAETrainConfig
 
@@ -30,4 +31,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

@@ -1,4 +1,4 @@
-"""scripts/replay.py and scripts/rollout.py on bad input: one `error: <ErrorType>: <message>` line, exit 1."""
+"""scripts/replay.py, rollout.py and snapshot.py on bad input: one `error: <ErrorType>: <message>` line, exit 1."""
 
 import subprocess
 import sys
@@ -152,3 +152,10 @@ def test_replay_gets_past_a_damaged_log_record(small_log, tmp_path):
     assert "Traceback" not in stderr and "('gj_warp.log') fails its CRC check" in stderr
     assert "| 1 |" in stdout and stdout.count(": exact;") == 2
     assert len(list(tmp_path.glob("damaged_1_env0_ep1.*"))) == 2
+
+
+def test_snapshot_refuses_bad_input_in_one_line(tmp_path):
+    """scripts/snapshot.py --num-envs 0 names EnvConfig.num_envs and its range in one line, exit 1, no PNG."""
+    status, _, stderr = run_script("snapshot.py", "--num-envs", "0", "--out", tmp_path / "s.png")
+    assert status == 1 and not (tmp_path / "s.png").exists()
+    assert error_line(stderr) == "error: ConfigError: EnvConfig.num_envs = 0 is out of range; allowed: [1, 16777216]"
