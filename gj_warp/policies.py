@@ -34,6 +34,12 @@ def check_speed(owner: str, speed: float) -> None:
         raise ConfigError(f"{owner} speed = {speed!r} is out of range; allowed: (0, 5] m/s")
 
 
+def check_distance(owner: str, distance: float) -> None:
+    """A lingering baseline's hold distance must be in (1, 20] m: outside the ring, so it never joins."""
+    if not 1.0 < distance <= 20.0:
+        raise ConfigError(f"{owner} distance = {distance!r} is out of range; allowed: (1, 20] m")
+
+
 class RandomPolicy:
     """a ~ U[−1, 1]², from a generator of its own on the env's device."""
 
@@ -89,8 +95,7 @@ class Linger:
     """'linger@D': approach at up to 2 m/s and hold D m from C, never joining (the return of staying away)."""
 
     def __init__(self, env, distance: float, speed: float = 2.0, gain: float = 10.0):
-        if not 1.0 < distance <= 20.0:
-            raise ConfigError(f"linger@ distance = {distance!r} is out of range; allowed: (1, 20] m")
+        check_distance("linger@", distance)
         self.env, self.distance, self.speed, self.gain, self.name = env, distance, speed, gain, f"linger@{distance:g}"
 
     def __call__(self, obs=None) -> torch.Tensor:
@@ -135,7 +140,7 @@ def check_baseline(name: str) -> None:
     if name.startswith("straight@"):
         straight_speed(name)
     elif name.startswith("linger@"):
-        Linger(None, parameter(name))
+        check_distance("linger@", parameter(name))
     elif name not in BASELINES:
         raise ConfigError(f"policy {name!r} is not a baseline; choose one of {', '.join(map(repr, BASELINE_NAMES))}")
 

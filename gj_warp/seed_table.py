@@ -86,24 +86,28 @@ def seed_table(rows: list[dict], config: str) -> str:
     return markdown_table(table, ["seed", *columns, "train s", "beats straight and sfm"]) + "\n\n" + verdict
 
 
-def ablation_table(rows: list[dict], drop: tuple[str, ...] = ("--out", "--final-eval-episodes", "--best-every"),
-                   drop_flags: tuple[str, ...] = ("--no-progress", "--overwrite")) -> str:
-    """Markdown: every run in order, its training flags (less the bookkeeping ones: ``drop`` with their values,
-    ``drop_flags`` alone) and its metrics beside straight's and sfm's intrusion steps."""
-    table = []
-    for row in rows:
-        flags, skip = [], False
-        words = row["cmd"].split()
-        for word in words[words.index("scripts/train.py") + 1:]:
-            if skip:
-                skip = False
-            elif word in drop:
-                skip = True
-            elif word not in drop_flags:
-                flags.append(word)
-        table.append({"run": row["name"], "preset and flags": " ".join(flags),
-                      **{label: row["learned"][key] for key, label in METRICS},
-                      "straight intrusion": row["straight"]["intr"], "sfm intrusion": row["sfm"]["intr"],
-                      "beats straight and sfm": ", ".join(polite_check(row)) or "yes"})
+def strip_flags(command: str, drop: tuple[str, ...] = ("--out", "--final-eval-episodes", "--best-every"),
+                drop_flags: tuple[str, ...] = ("--no-progress", "--overwrite")) -> str:
+    """A training command from its preset on, less the bookkeeping flags: ``drop`` with their values,
+    ``drop_flags`` alone."""
+    words = command.split()
+    kept, skip = [], False
+    for word in words[words.index("scripts/train.py") + 1:] if "scripts/train.py" in words else words:
+        if skip:
+            skip = False
+        elif word in drop:
+            skip = True
+        elif word not in drop_flags:
+            kept.append(word)
+    return " ".join(kept)
+
+
+def ablation_table(rows: list[dict]) -> str:
+    """Markdown: every run in order, its preset and flags (strip_flags) and its metrics beside straight's and
+    sfm's intrusion steps."""
+    table = [{"run": row["name"], "preset and flags": strip_flags(row["cmd"]),
+              **{label: row["learned"][key] for key, label in METRICS},
+              "straight intrusion": row["straight"]["intr"], "sfm intrusion": row["sfm"]["intr"],
+              "beats straight and sfm": ", ".join(polite_check(row)) or "yes"} for row in rows]
     return markdown_table(table, ["run", "preset and flags", *(label for _, label in METRICS), "straight intrusion",
                                   "sfm intrusion", "beats straight and sfm"])

@@ -14,21 +14,12 @@ import tyro
 
 from gj_warp.errors import GjWarpError
 from gj_warp.results import git_commit, update_section
-from gj_warp.seed_table import ablation_table, read_rows, seed_table
+from gj_warp.seed_table import ablation_table, read_rows, seed_table, strip_flags
 
 
 def command_without_seed(command: str) -> str:
     """The training command of a run less its --out and --seed (the same for every seed of a configuration)."""
-    words, kept = command.split(), []
-    skip = False
-    for word in words:
-        if skip:
-            skip = False
-        elif word in ("--out", "--seed"):
-            skip = True
-        else:
-            kept.append(word)
-    return " ".join(kept)
+    return "python scripts/train.py " + strip_flags(command, drop=("--out", "--seed"), drop_flags=())
 
 
 @dataclass(frozen=True)
