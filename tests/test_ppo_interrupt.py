@@ -131,3 +131,17 @@ def test_interrupted_train_drops_the_partial_iteration_and_resumes_exactly(tmp_p
     for name, tensor in b["agent"].items():
         assert torch.equal(a["agent"][name], tensor), name
     assert without_timing(read_metrics(cfg.run_dir)) == without_timing(read_metrics(full_cfg.run_dir))
+
+
+def test_a_ctrl_c_inside_the_record_section_waits_for_its_end():
+    """SIGINT inside DeferredInterrupt.section(): the section's remaining work runs, then KeyboardInterrupt is raised."""
+    from gj_warp.ppo.interrupts import DeferredInterrupt
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with DeferredInterrupt().section():
+            os.kill(os.getpid(), signal.SIGINT)
+            done.append("row")
+            done.append("checkpoint copy")
+    assert done == ["row", "checkpoint copy"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

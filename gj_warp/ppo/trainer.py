@@ -30,6 +30,7 @@ from gj_warp.ppo.checkpoint import (
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.gae import compute_gae
+from gj_warp.ppo.interrupts import DeferredInterrupt
 from gj_warp.ppo.loss import ppo_loss
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
@@ -41,6 +42,7 @@ from gj_warp.ppo.run_log import (
 )
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
+from gj_warp.ppo.truncation import TruncationPlan, select_envs
 from gj_warp.results import atomic_write_text
 
 LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
@@ -242,6 +244,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     named_params = list(agent.named_parameters())
     params = [p for _, p in named_params]
     guard = NanGuard(named_params, ppo.num_minibatches, device, ppo.update_epochs)
+    truncation = TruncationPlan(env, num_steps, device)
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
@@ -308,6 +311,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     single_process = sync.world_size == 1
     saved_iteration = start_iteration if cfg.resume else None
     unsaved = copy.deepcopy(payload(0, 0.0, {})) if single_process and not cfg.resume else None
+    held_interrupt = DeferredInterrupt()
 
     process_start = time.monotonic()
     iteration, finished, row = start_iteration, start_iteration >= num_iterations, {}
@@ -328,6 +332,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
             # ---- 1. rollout: T steps of every env; statistics of finished episodes summed on the device
             episode_stats = None
+            if ppo.truncation_bootstrap == "final_obs":
+                truncation.plan()
             with torch.no_grad():
                 for step in range(num_steps):
                     inputs = normalizer(carry.raw)
@@ -355,9 +361,18 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     storage.dones[step] = done
                     # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
                     if ppo.truncation_bootstrap == "final_obs":
-                        final_inputs = normalizer(transform(info["final_obs"]))
-                        bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
-                        storage.truncation_values[step] = torch.where(truncated, bootstrap, torch.zeros_like(bootstrap))
+                        ids = truncation.ids[step]  # the envs that can reach the limit now (None: any env)
+                        if ids is None:
+                            final_inputs = normalizer(transform(info["final_obs"]))
+                            bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
+                            storage.truncation_values[step] = torch.where(truncated, bootstrap, 0.0)
+                        else:
+                            storage.truncation_values[step] = 0.0
+                            if len(ids):
+                                final_inputs = normalizer(transform(select_envs(info["final_obs"], ids)))
+                                bootstrap = agent.value.step(final_inputs, select_envs(value_hidden, ids))[0].squeeze(-1)
+                                storage.truncation_values[step, ids] = torch.where(truncated[ids], bootstrap, 0.0)
+                            truncation.watch(step, truncated)
                     elif ppo.truncation_bootstrap == "current_value":
                         storage.truncation_values[step] = torch.where(truncated, value, torch.zeros_like(value))
 
@@ -448,8 +463,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                 "episodes": episode_stats, "losses": loss_means,
                 "explained_variance": explained_variance, "log_std_mean": agent.log_std.detach().mean(),
                 "log_window": log_window, "guard": guard.flags(observations, storage.rewards),
+                "truncation_missed": truncation.missed.reshape(1),
             })
             guard.check(host["guard"], iteration, observations, storage.rewards)
+            truncation.check(host["truncation_missed"][0], iteration)
             if logging_now and host["log_window"][0] >= 2:  # the first ending closes the episode the window opened in
                 logging_now = False
 
@@ -481,21 +498,22 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             stop = sync.any_rank(bool(stop))  # ranks stop together (each reads the time limit on its own clock)
             checkpoint_now = iteration % cfg.checkpoint_every == 0 or stop
             rank_states = sync.gather_rank_states(rank_state) if checkpoint_now else {}
-            if sync.is_main:
-                log.append(row)
-                if greedy is not None and best.update(iteration, global_step, *greedy):
-                    save(iteration, wall_s, {}, BEST_NAME)  # for evaluation: the main rank's own state only
-                if checkpoint_now:
-                    save(iteration, wall_s, rank_states)
-                    saved_iteration, unsaved = iteration, None
-                    plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
-                elif single_process:
-                    unsaved = copy.deepcopy(payload(iteration, wall_s, {}))
-                if progress is not None:
-                    recent = window_summary(window)
-                    progress.update(batch_size)
-                    progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
-                                         ret=f"{recent['return_mean']:.3f}", refresh=False)
+            with held_interrupt.section():  # the metrics row and the state to resume from stay one iteration
+                if sync.is_main:
+                    log.append(row)
+                    if greedy is not None and best.update(iteration, global_step, *greedy):
+                        save(iteration, wall_s, {}, BEST_NAME)  # for evaluation: the main rank's own state only
+                    if checkpoint_now:
+                        save(iteration, wall_s, rank_states)
+                        saved_iteration, unsaved = iteration, None
+                        plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
+                    elif single_process:
+                        unsaved = copy.deepcopy(payload(iteration, wall_s, {}))
+                    if progress is not None:
+                        recent = window_summary(window)
+                        progress.update(batch_size)
+                        progress.set_postfix(sps=f"{row['sps']:.0f}", success=f"{recent['success_rate']:.2f}",
+                                             ret=f"{recent['return_mean']:.3f}", refresh=False)
             if stop:
                 break
     except KeyboardInterrupt:
