@@ -324,6 +324,10 @@ class GroupJoinEnv:
         return self._observation()
 
     # ---- pictures -------------------------------------------------------------------------------
+    def steps_to_truncation(self) -> torch.Tensor:
+        """(N,) int32 on the device: steps until each env's episode reaches episode_steps unless it joins first."""
+        return self.config.episode_steps - self.state.step
+
     def render_camera(self, env_ids=None) -> torch.Tensor:
         """The current first-person frames, uint8 (M, H, W, 3), in any observation mode.
 

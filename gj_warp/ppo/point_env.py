@@ -90,6 +90,10 @@ class PointGoalEnv:
         self._respawn(done)
         return self._observe(self._obs), reward, terminated, truncated, info
 
+    def steps_to_truncation(self) -> torch.Tensor:
+        """(N,) steps until each env's episode reaches episode_steps unless it reaches the goal first."""
+        return self.episode_steps - self.step_count
+
     def state_dict(self) -> dict:
         """Everything that decides the env's future: positions, counters and the random generator."""
         return {"pos": self.pos.clone(), "vel": self.vel.clone(), "step_count": self.step_count.clone(),
