@@ -105,15 +105,20 @@ class EpisodeWriter:
     def _register_channels(self) -> dict[str, int]:
         classes = {"episode_start": self.messages.EpisodeStart, "step": self.messages.Step,
                    "episode_summary": self.messages.EpisodeSummary, **FOXGLOVE_TOPICS}
-        schema_ids = {}
-        for name, cls in classes.items():
-            data = build_file_descriptor_set(cls).SerializeToString()  # mcap-protobuf-support's encoding
-            schema_ids[name] = self._mcap.add_schema(cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, data)
+        # One schema per message type, not per topic: scene and trail both carry foxglove.SceneUpdate, and a
+        # second identical schema record makes readers see two types of one name.
+        schema_ids: dict[str, int] = {}
+        for cls in classes.values():
+            type_name = cls.DESCRIPTOR.full_name
+            if type_name not in schema_ids:
+                data = build_file_descriptor_set(cls).SerializeToString()  # mcap-protobuf-support's encoding
+                schema_ids[type_name] = self._mcap.add_schema(type_name, SchemaEncoding.Protobuf, data)
         channels = {}
         for env_id in self.env_ids:
             for name in topics_of_env(self.frames):
+                type_name = classes[classes_of_topic(name)].DESCRIPTOR.full_name
                 channels[topic(env_id, name)] = self._mcap.add_channel(
-                    topic(env_id, name), MessageEncoding.Protobuf, schema_ids[classes_of_topic(name)])
+                    topic(env_id, name), MessageEncoding.Protobuf, schema_ids[type_name])
         return channels
 
     def time_ns(self, recorder_step: int) -> int:
