@@ -224,19 +224,20 @@ class EpisodeWriter:
         buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(reward))
         t = self.time_ns(seq)
         scene, ch = self.scenes[env_id], self.env_channels[env_id]
-        buffer.messages += [(ch["step"], t, msg.SerializeToString()),
-                            (ch["tf"], t, scene.transforms(t, state))]
-        if buffer.steps % TRAIL_EVERY == TRAIL_EVERY - 1 or done:
-            buffer.messages.append((ch["trail"], t, scene.trail(t, state["robot_pos"], restart=False)))
         frame = self.pending_frame[env_id]
         if frame is not None:
-            # The frame the policy saw before this action: the state one step earlier.
+            # The frame the policy saw before this action: the state one step earlier, so it goes before this
+            # step's messages (a chunk's messages are in log-time order for readers that stream the file).
             ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), self.jpeg_params)
             if not ok:
                 raise EpisodeLogError(f"OpenCV could not JPEG-encode a frame of shape {frame.shape}")
             shown = self.time_ns(seq - 1)
             buffer.messages.append((ch["camera"], shown, scene.image(shown, jpeg.tobytes())))
             buffer.frames += 1
+        buffer.messages += [(ch["step"], t, msg.SerializeToString()),
+                            (ch["tf"], t, scene.transforms(t, state))]
+        if buffer.steps % TRAIL_EVERY == TRAIL_EVERY - 1 or done:
+            buffer.messages.append((ch["trail"], t, scene.trail(t, state["robot_pos"], restart=False)))
         buffer.steps += 1
 
     def _finish(self, env_id: int, seq: int, finished: bool, success: bool, episode_return: float | None) -> None:
