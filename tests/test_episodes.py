@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 from mcap.reader import make_reader
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
+from mcap.reader import NonSeekingReader
+from mcap.records import Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 from gj_warp import EnvConfig, GroupJoinEnv
@@ -37,6 +38,7 @@ def mixed_actions(env, random_policy, straight_policy):
 def record_with_reference(output, steps=70, frames=False, seed=5, device="cpu", **recorder_kwargs):
     """Record envs LOGGED of a 3-env run and, independently, the per-step values the log must hold."""
     env = GroupJoinEnv(EnvConfig(num_envs=3, episode_steps=40), device=device)
+    probe = GroupJoinEnv(EnvConfig(num_envs=1, episode_steps=40), device=device) if frames else None
     random_policy, straight_policy = make_policy("random", env, seed=1), make_policy("straight", env)
     reference = {e: [] for e in LOGGED}  # per env: list of episodes, each a dict of lists
     with EpisodeRecorder(output, env, env_ids=LOGGED, frames=frames, metadata={"policy": "mixed", "n": 3},
@@ -64,6 +66,9 @@ def record_with_reference(output, steps=70, frames=False, seed=5, device="cpu", 
                 ep["truncated"].append(bool(truncated[e]))
                 if frames:
                     ep["frames"].append(jpeg_roundtrip(shown[j]))
+                    ep["final_frame"] = (render_state(probe, source, e) if done else
+                                         jpeg_roundtrip(env.render_camera([e])[0].cpu().numpy()))
+                    ep["final_exact"] = not done  # a terminal state is re-placed: its heading may differ a little
                 if done:
                     ep["summary"] = (int(info["episode_length"][e]), float(info["episode_return"][e]),
                                      bool(info["episode_success"][e]), True)
@@ -81,6 +86,13 @@ def place_near_the_gap(env, e, distance=1.4):
     between = humans[1] - humans[0]
     gap = torch.stack([-between[1], between[0]]) / between.norm()
     env.set_state(robot_pos=(center + distance * gap)[None].cpu(), env_ids=[e])
+
+
+def render_state(probe, state, e):
+    """The first-person frame of env e's ``state`` (a terminal one), rendered by a 1-env probe placed there."""
+    probe.set_state(**{name: state[name][e][None].cpu() for name in STATE_FIELDS if name != "human_heading"},
+                    human_heading=state["human_heading"][e][None].cpu())
+    return jpeg_roundtrip(probe.render_camera([0])[0].cpu().numpy())
 
 
 def _new_reference_episode(env, e):
@@ -112,8 +124,13 @@ def assert_matches_reference(episode, ref, frames):
     assert (s.length, s.episode_return, s.success, s.finished) == ref["summary"]
     if frames:
         np.testing.assert_array_equal(episode.frames, np.stack(ref["frames"]))
+        if ref["final_exact"]:
+            np.testing.assert_array_equal(episode.final_frame, ref["final_frame"])
+        else:  # the terminal state, not the auto-reset one; equal on the CPU, but the probe's f is the kernel's
+            difference = np.abs(episode.final_frame.astype(np.int16) - ref["final_frame"]).mean()
+            assert difference < 1.0, difference
     else:
-        assert episode.frames is None
+        assert episode.frames is None and episode.final_frame is None
 
 
 @pytest.fixture(scope="module")
@@ -133,9 +150,10 @@ def test_round_trip_through_bytesio_every_field_exact(frames_log):
     for episode, ref in zip(got, expected):
         assert_matches_reference(episode, ref, frames=True)
     assert any(e.summary.success for e in got) and any(e.truncated.any() for e in got)  # both endings reached
-    # Log time is simulation time: episode start at recorder step × dt.
+    # Log time is simulation time: an episode's initial state half a step after its recorder step.
     first = [e for e in got if e.episode == got[0].episode and e.env_id == got[0].env_id][0]
-    assert first.start_time_ns == 0
+    assert first.start_time_ns == round(0.5 / 60.0 * 1e9)
+    assert all(e.final_frame is not None for e in got) and any(e.summary.finished for e in got)
 
 
 def test_metadata_records_config_seed_versions_commit(frames_log):
@@ -221,6 +239,70 @@ def test_foxglove_readers_decode_every_topic_and_each_episode_is_its_own_chunk()
     records = list(StreamReader(io.BytesIO(buf.getvalue()), validate_crcs=True).records)  # every CRC checks out
     assert sum(isinstance(r, Message) for r in records) == summary.statistics.message_count
     assert {r.name for r in reader.iter_metadata()} >= {"gj_warp.log", "gj_warp.config", "gj_warp.end"}
+
+
+class NonSeekableStream(io.RawIOBase):
+    """A pipe-like stream: mcap's make_reader then streams records in file order, without the index."""
+
+    def __init__(self, data: bytes):
+        self._data = io.BytesIO(data)
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readinto(self, buffer) -> int:
+        chunk = self._data.read(len(buffer))
+        buffer[:len(chunk)] = chunk
+        return len(chunk)
+
+
+def test_streaming_reader_sees_time_run_forward_one_schema_per_type_and_every_terminal_frame(frames_log):
+    """mcap's non-indexed reader: time runs forward in each chunk and env, one schema per type, terminal frames."""
+    data, _, _ = frames_log
+    reader = make_reader(NonSeekableStream(data), decoder_factories=[DecoderFactory()])
+    assert isinstance(reader, NonSeekingReader)
+    times = {}  # (env, topic name) → log times in stream order
+    last_of_env, terminal_times = {}, {e: [] for e in LOGGED}
+    for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+        env_name, name = channel.topic.strip("/").split("/", 1)
+        env_id = int(env_name.removeprefix("env"))
+        # Each env's episodes are written in order, so its messages never go back in time, across chunks too.
+        assert message.log_time >= last_of_env.get(env_id, 0), channel.topic
+        last_of_env[env_id] = message.log_time
+        times.setdefault((env_id, name), []).append(message.log_time)
+        if name == "step" and (decoded.terminated or decoded.truncated):
+            terminal_times[env_id].append(message.log_time)
+    for env_id in LOGGED:
+        tf, camera = times[(env_id, "tf")], times[(env_id, "camera")]
+        # No two transforms of an env share a time: a new episode's spawn is half a step after the last state.
+        assert len(set(tf)) == len(tf) and tf == sorted(tf)
+        assert camera == tf  # a frame of every logged state, the terminal ones included
+        assert terminal_times[env_id] and set(terminal_times[env_id]) <= set(camera)
+        assert {t + round(0.5 / 60.0 * 1e9) for t in terminal_times[env_id]} <= set(times[(env_id, "episode_start")])
+    schemas, chunks = {}, 0
+    for record in StreamReader(NonSeekableStream(data), emit_chunks=True).records:
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Chunk):  # within a chunk, messages in log-time order (pymcap-cli doctor's check)
+            chunks += 1
+            chunk_times = [r.log_time for r in breakup_chunk(record, validate_crc=True) if isinstance(r, Message)]
+            assert chunk_times == sorted(chunk_times)
+    assert chunks > 2 and len(schemas) == len(set(schemas.values()))  # SceneUpdate once, for scene and trail
+    assert sorted(schemas.values()).count("foxglove.SceneUpdate") == 1
+
+
+def test_a_log_of_format_1_still_reads_and_resimulates():
+    """A log written before format 2 (T frames, no terminal frame, start at recorder step × dt) reads back whole."""
+    path = REPO_ROOT / "tests" / "data" / "episodes_format1.mcap"  # written by gj_warp at 789f8e3
+    assert read_metadata(path)["gj_warp.log"]["format_version"] == "1"
+    episodes = read_episodes(path)
+    assert [(e.length, e.summary.finished, e.start_time_ns) for e in episodes] == [(8, True, 0), (4, False, round(8 / 60 * 1e9))]
+    for episode in episodes:
+        assert episode.frames.shape == (episode.length, 96, 96, 3) and episode.final_frame is None
+        assert resimulate(episode, config_from_log(path), jpeg_quality=jpeg_quality_from_log(path)).exact
 
 
 def test_layout_shows_topics_the_recorder_writes():

@@ -1,7 +1,7 @@
 """Getting the logged envs' data off the device: one gather, one device→host copy per step.
 
 Everything the log needs from a step (the true post-step state, the auto-reset state, the action, the
-reward and its terms, the flags, the counters, the frame) is packed on the device into one byte row per
+reward and its terms, the flags, the counters, the frames) is packed on the device into one byte row per
 logged env by a single ``torch.cat`` of uint8 views, so the host receives the step with one copy and no
 dtype conversion kernels. The views of the env's own (preallocated) buffers are made once and reused
 while the env hands back the same tensors, so the per-step host work is a few calls, not dozens.
@@ -62,18 +62,21 @@ class RowLayout:
         if [self.where[name][0] for name, *_ in fields] != sorted(self.where[name][0] for name, *_ in fields):
             raise AssertionError("RowLayout fields must be listed grouped by dtype, in the order of _GROUPS")
         self.frame_offset = offset
+        # Two frames when frames are logged: the state after the step (after auto-reset), then the true
+        # terminal state (rendered only for envs whose episode ended at the step; stale bytes elsewhere).
         self.state_slices = {which: [(name, self.where[f"{which}.{name}"][1:]) for name in STATE_FIELDS]
                              for which in ("final", "state")}
         self.term_positions = [(name, self.where[f"term.{name}"][1]) for name in term_names]
-        self.row_bytes = offset + (int(np.prod(frame_shape)) if frame_shape is not None else 0)
+        self.row_bytes = offset + (2 * int(np.prod(frame_shape)) if frame_shape is not None else 0)
 
     def unpack(self, rows: np.ndarray) -> tuple[list[list], np.ndarray | None]:
-        """Host rows (K, row_bytes) uint8 → per type group a list of K Python lists, and the (K, H, W, 3) frames."""
+        """Host rows (K, row_bytes) uint8 → per type group a list of K Python lists, and the (K, 2, H, W, 3)
+        frames: [:, 0] of the state after the step, [:, 1] of the terminal state (valid where the episode ended)."""
         groups = [rows[:, start:start + count * np.dtype(t).itemsize].view(t).tolist()
                   for start, count, t in self.groups]
         frames = None
         if self.frame_shape is not None:
-            frames = rows[:, self.frame_offset:].reshape((rows.shape[0], *self.frame_shape))
+            frames = rows[:, self.frame_offset:].reshape((rows.shape[0], 2, *self.frame_shape))
         return groups, frames
 
     def sources(self, actions, reward, terminated, truncated, info, state) -> list[torch.Tensor]:
@@ -110,6 +113,7 @@ class StepCapture:
         self._pool: queue.Queue | None = None
         self._pool_size = pool_size
         self._on_cpu = self.device.type == "cpu"
+        self._terminal_renderer = None  # K envs' worth: the env's own renderer may hold camera observations
         self.writer_alive = lambda: True  # the recorder points this at its writer thread
 
     def _byte_rows(self, t: torch.Tensor, dtype: torch.dtype, name: str) -> torch.Tensor:
@@ -139,12 +143,39 @@ class StepCapture:
         parts = self._views(self.layout.sources(actions, reward, terminated, truncated, info, self.env.state))
         if self.frames:
             images = self.env.render_camera(self.env_ids).reshape(len(self.env_ids), -1).to(torch.uint8)
-            parts.append(images.numpy() if self._on_cpu else images)
+            terminal = self._render_terminal(terminated, truncated, info).reshape(len(self.env_ids), -1)
+            parts += [images.numpy(), terminal.numpy()] if self._on_cpu else [images, terminal]
         rows = np.concatenate(parts, axis=1) if self._on_cpu else torch.cat(parts, dim=1)
         if rows.shape[1] != self.layout.row_bytes:
             raise EpisodeLogError(f"record_step() got tensors of unexpected shapes ({rows.shape[1]} bytes per env, "
                                   f"expected {self.layout.row_bytes}): pass exactly what env.step() took and returned")
         return rows
+
+    def _render_terminal(self, terminated, truncated, info) -> torch.Tensor:
+        """(K, H, W, 3) frames of info["final_state"] for the logged envs whose episode ended at this step.
+
+        render_camera() shows the state after auto-reset, so the terminal state is rendered here, into a
+        renderer of its own, masked on the device by the done flags (no host sync in the step).
+        """
+        ids = self.ids
+        if self._terminal_renderer is None:
+            from gj_warp.camera import CameraConfig, CameraRenderer
+
+            c = CameraConfig.from_env_config(self.env.config)
+            self._terminal_renderer = CameraRenderer(
+                len(self.env_ids), self.env.num_humans, width=c.width, height=c.height, fov_deg=c.fov_deg,
+                traversal=c.traversal, room_half_size=c.room_half_size, device=self.device)
+        final = info["final_state"]
+        take = lambda name: final[name].detach().index_select(0, ids).contiguous()
+        robot_pos, center = take("robot_pos"), take("center")
+        to_center = center - robot_pos
+        distance = torch.linalg.vector_norm(to_center, dim=1, keepdim=True)
+        # f = unit(C − robot) as update_derived computes it; (1, 0) where the robot sits on C (as after reset)
+        forward = torch.where(distance > 1e-6, to_center / distance.clamp(min=1e-6),
+                              torch.tensor([1.0, 0.0], device=self.device)).contiguous()
+        done = (terminated.detach().index_select(0, ids) | truncated.detach().index_select(0, ids)).to(torch.uint8)
+        return self._terminal_renderer.render(robot_pos, forward, take("human_pos"), take("human_heading"),
+                                              mask=done)
 
     def to_host(self, rows: torch.Tensor, block: bool):
         """Start the one device→host copy; returns a HostRows, or None when no buffer is free and not block."""

@@ -39,7 +39,8 @@ class Episode:
     initial_return: float
     """The env's running return at the initial state: 0.0 unless the recording began mid-episode."""
     start_time_ns: int
-    """Log time of the initial state (recorder step × dt, in ns); step i is logged at start + (i+1)·dt."""
+    """Log time of the initial state in ns: (recorder step + ½) × dt, half a step after the previous episode's
+    last state (logs of format 1: recorder step × dt). Step i (0-based) is logged at (recorder step + i + 1)·dt."""
     initial_state: dict[str, np.ndarray]
     """robot_pos (2,), robot_vel (2,), human_pos (K, 2), human_vel (K, 2), human_heading (K,), center (2,)."""
     states: dict[str, np.ndarray]
@@ -59,6 +60,9 @@ class Episode:
     frames: np.ndarray | None = field(default=None)
     """(T, H, W, 3) uint8 RGB decoded from the logged JPEGs: frame i is what the camera saw *before*
     action i (the observation the action answered); None when frames were not logged."""
+    final_frame: np.ndarray | None = field(default=None)
+    """(H, W, 3) uint8 RGB: what the camera saw after the last step (of a finished episode, the true terminal
+    state, not the auto-reset one); None when frames were not logged or the log is of format 1."""
 
     @property
     def length(self) -> int:

@@ -1,7 +1,8 @@
 """Turning a log's decoded messages back into Episode objects (used by the reader).
 
-The recorder writes each episode's messages as one unit: EpisodeStart, then per step the Step message
-(and the camera frame), then EpisodeSummary. The assembler keeps one open episode per env and emits it
+The recorder writes each episode's messages as one unit: EpisodeStart (and the initial camera frame), then
+per step the Step message (and the frame of the state it reached), then EpisodeSummary. Logs of format 1
+have no frame of the last state: T frames instead of T + 1, both read. The assembler keeps one open episode per env and emits it
 when its summary arrives and everything adds up (step numbers 1..T, T = summary length, frames).
 A log metadata record rebuilt from the summary (recovery.py) has no "num_humans" or "frame_shape": they are
 then read off the first episode start and the first frame.
@@ -97,6 +98,9 @@ class EpisodeAssembler:
         frames = self._frames(env_id, start.episode, episode.frames, summary.frames, len(steps))
         if frames is False:
             return None
+        final_frame = None
+        if frames is not None and len(frames) == len(steps) + 1:  # format 2: the last state's frame too
+            frames, final_frame = frames[:-1], frames[-1]
         shapes = self.shapes
         states = {name: np.empty((len(steps), *shapes[name]), dtype=np.float32) for name in STATE_FIELDS}
         for i, step in enumerate(steps):
@@ -116,11 +120,12 @@ class EpisodeAssembler:
                 length=int(summary.length), episode_return=float(np.float32(summary.episode_return)),
                 success=bool(summary.success), finished=bool(summary.finished),
                 term_returns={name: float(getattr(summary.term_returns, name)) for name in self.term_names}),
-            frames=frames,
+            frames=frames, final_frame=final_frame,
         )
 
     def _frames(self, env_id, episode, jpegs: list[bytes], expected: int, length: int):
-        """Decoded (T, H, W, 3) RGB frames, None when not logged, False (with a problem) when inconsistent."""
+        """Decoded (T or T + 1, H, W, 3) RGB frames, None when not logged, False (with a problem) when
+        inconsistent."""
         if self.frame_shape is None and not jpegs:
             return None
         if self.frame_shape is None and self.infer_frame_shape:
@@ -129,10 +134,10 @@ class EpisodeAssembler:
         if self.frame_shape is None:
             self._problems.append(f"env {env_id} episode {episode} has frames, but the log logs none")
             return False
-        if len(jpegs) != expected or expected != length:
+        if len(jpegs) != expected or expected not in (length, length + 1):
             self._problems.append(f"env {env_id} episode {episode} has {len(jpegs)} of {expected} frames")
             return False
-        frames = np.empty((length, *self.frame_shape), dtype=np.uint8)
+        frames = np.empty((len(jpegs), *self.frame_shape), dtype=np.uint8)
         for i, jpeg in enumerate(jpegs):
             bgr = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
             if bgr is None or bgr.shape != self.frame_shape:

@@ -46,10 +46,14 @@ class TopDownView:
 
 
 def _first_person(episode: Episode, t: int, size: int) -> np.ndarray | None:
-    """The logged frame that saw state t, scaled to size × size (the last state has none: the previous one)."""
+    """The logged frame that saw state t, scaled to size × size (the last state: its own frame, or in a log of
+    format 1, which has none, the previous one)."""
     if episode.frames is None:
         return None
-    frame = episode.frames[min(t, episode.length - 1)]
+    if t >= episode.length and episode.final_frame is not None:
+        frame = episode.final_frame
+    else:
+        frame = episode.frames[min(t, episode.length - 1)]
     return cv2.resize(frame, (size, size), interpolation=cv2.INTER_NEAREST)
 
 

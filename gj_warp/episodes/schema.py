@@ -16,8 +16,10 @@ import zlib
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-FORMAT_VERSION = 1
-"""Version of the layout below; the reader refuses files written with a newer one."""
+FORMAT_VERSION = 2
+"""Version of the layout below; the reader refuses files written with a newer one. Version 2 (same messages)
+logs the camera frame of every state of an episode, the terminal one included (``frames`` = length + 1, not
+length), and an episode's initial state half a step after its recorder step, not at it."""
 
 PACKAGE = "gj_warp.episodes"
 FILE_NAME = "gj_warp/episodes.proto"
@@ -101,7 +103,7 @@ def _file_descriptor(term_names: tuple[str, ...]) -> descriptor_pb2.FileDescript
     _field(start, "episode", 2, _F.TYPE_UINT32)
     _field(start, "seed", 3, _F.TYPE_INT64)
     _field(start, "first_step", 4, _F.TYPE_UINT32)  # env step counter at the initial state (0 after a reset)
-    _field(start, "recorder_step", 5, _F.TYPE_UINT64)  # the log time of the initial state is this × dt
+    _field(start, "recorder_step", 5, _F.TYPE_UINT64)  # initial state logged at (this + ½) × dt (v1: this × dt)
     _field(start, "initial_state", 6, _F.TYPE_MESSAGE, type_name="AgentState")
     _field(start, "initial_return", 7, _F.TYPE_FLOAT)  # env's running return there (0 after a reset)
 
@@ -115,7 +117,7 @@ def _file_descriptor(term_names: tuple[str, ...]) -> descriptor_pb2.FileDescript
     _field(summary, "finished", 7, _F.TYPE_BOOL)  # False: the recording stopped before the episode ended
     _field(summary, "term_returns", 8, _F.TYPE_MESSAGE, type_name="RewardTermSums")
     _field(summary, "serial", 9, _F.TYPE_UINT64)  # 0, 1, 2, ... in file order: a gap means a lost episode
-    _field(summary, "frames", 10, _F.TYPE_UINT32)  # number of camera frames logged for this episode
+    _field(summary, "frames", 10, _F.TYPE_UINT32)  # camera frames logged for this episode (v2: length + 1)
     return fdp
 
 

@@ -5,6 +5,13 @@ work is spread evenly), kept with the episode, and written when the episode ends
 then flushed: a finished episode is on disk in one complete, checksummed chunk, and a crash loses at
 most the episodes in progress.
 
+Log time is simulation time: step i of the recorder (its i-th record_step) is logged at i·dt, with the
+camera frame of the state it reached. An episode's initial state (and its frame) is logged half a step
+after the recorder step it begins at, so that it never shares a time with the previous episode's last
+state: at an auto-reset the terminal state is at i·dt and the new spawn at (i + ½)·dt, where Foxglove
+shows a cut between episodes instead of two transforms of one frame at one time. Within a chunk the
+messages are in log-time order (readers that stream the file, not its index, see time run forward).
+
 Counts are in env-steps: every step of a logged env is eventually written (with its episode) or dropped.
 A step is dropped when its packet was dropped at a full queue (non-lossless mode) or when it belongs to
 an episode that lost another step that way: a logged episode is never missing a step.
@@ -98,7 +105,6 @@ class EpisodeWriter:
         self.scenes = {e: EnvScene(e, slot, layout.num_humans, room_half_size) for slot, e in enumerate(env_ids)}
         self.current: dict[int, EpisodeBuffer | None] = {e: None for e in env_ids}
         self.broken = {e: False for e in env_ids}
-        self.pending_frame: dict[int, np.ndarray | None] = {e: None for e in env_ids}
         self.seeds: dict[int, int] = {}
         self.last_seq = -1
 
@@ -121,8 +127,13 @@ class EpisodeWriter:
                     topic(env_id, name), MessageEncoding.Protobuf, schema_ids[type_name])
         return channels
 
-    def time_ns(self, recorder_step: int) -> int:
+    def time_ns(self, recorder_step: float) -> int:
+        """Log time of a recorder step (the state after its step), in ns."""
         return int(round(recorder_step * self.dt * 1e9))
+
+    def start_time_ns(self, recorder_step: int) -> int:
+        """Log time of an episode's initial state when it begins at ``recorder_step``: half a step later."""
+        return self.time_ns(recorder_step + 0.5)
 
     # ---- the stream of packets ------------------------------------------------------------------
     def start(self, seq: int, snap: dict) -> None:
@@ -135,9 +146,9 @@ class EpisodeWriter:
             "env_seeds": json.dumps([int(s) for s in snap["seed"]])}))
         for j, env_id in enumerate(self.env_ids):
             self.broken[env_id] = False
-            self.pending_frame[env_id] = None if snap["frames"] is None else snap["frames"][j].copy()
             self._begin(env_id, seq, snap["states"][j], int(snap["episode"][j]), int(snap["seed"][j]),
-                        int(snap["step"][j]), float(snap["episode_return"][j]))
+                        int(snap["step"][j]), float(snap["episode_return"][j]),
+                        None if snap["frames"] is None else snap["frames"][j])
         self.last_seq = seq
 
     def gap(self, seq: int) -> None:
@@ -148,7 +159,6 @@ class EpisodeWriter:
                 self.dropped += buffer.steps
                 self.current[env_id] = None
             self.broken[env_id] = True
-            self.pending_frame[env_id] = None
 
     def step(self, seq: int, host_rows: np.ndarray) -> None:
         """One step of every logged env (its packed rows on the host)."""
@@ -158,19 +168,19 @@ class EpisodeWriter:
         rows = StepColumns(self.layout, host_rows)
         for j, env_id in enumerate(self.env_ids):
             done = bool(rows.value("terminated", j) or rows.value("truncated", j))
+            after, terminal = (None, None) if rows.frames is None else rows.frames[j]
             if self.broken[env_id]:
                 self.dropped += 1
             else:
-                self._add_step(env_id, seq, rows, j, done)
+                # The frame of the state this step reached: the terminal one if the episode ended here.
+                self._add_step(env_id, seq, rows, j, done, terminal if done else after)
             if done:
                 if not self.broken[env_id]:
                     self._finish(env_id, seq, finished=True, success=bool(rows.value("episode_success", j)),
                                  episode_return=rows.value("episode_return", j))
                 self.broken[env_id] = False
                 self._begin(env_id, seq, rows.state("state", j), rows.value("episode", j), self.seeds[env_id],
-                            rows.value("step", j), 0.0)
-            if rows.frames is not None:
-                self.pending_frame[env_id] = rows.frames[j].copy()
+                            rows.value("step", j), 0.0, after)
 
     def close(self, counts: dict[str, int]) -> None:
         """Write the episodes still in progress (finished=False), the end record, the summary and footer."""
@@ -183,13 +193,20 @@ class EpisodeWriter:
         self._mcap.finish()
 
     # ---- episodes -------------------------------------------------------------------------------
-    def _begin(self, env_id, seq, state, episode, seed, first_step, initial_return) -> None:
+    def _image(self, env_id: int, time_ns: int, frame: np.ndarray) -> tuple[int, int, bytes]:
+        """The camera message of a (H, W, 3) RGB frame, JPEG-encoded."""
+        ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), self.jpeg_params)
+        if not ok:
+            raise EpisodeLogError(f"OpenCV could not JPEG-encode a frame of shape {frame.shape}")
+        return self.env_channels[env_id]["camera"], time_ns, self.scenes[env_id].image(time_ns, jpeg.tobytes())
+
+    def _begin(self, env_id, seq, state, episode, seed, first_step, initial_return, frame) -> None:
         self.seeds[env_id] = seed
         m = self.messages
         state = {name: np.asarray(value, dtype=np.float32).reshape(-1).tolist() for name, value in state.items()}
         buffer = EpisodeBuffer(env_id, episode, seed, first_step, reward_sum=np.float32(initial_return),
                                term_sums={name: 0.0 for name in self.layout.term_names})
-        t = self.time_ns(seq)
+        t = self.start_time_ns(seq)
         start = m.EpisodeStart(env_id=env_id, episode=episode, seed=seed, first_step=first_step,
                                recorder_step=seq, initial_return=initial_return, initial_state=m.AgentState(**state))
         scene, ch = self.scenes[env_id], self.env_channels[env_id]
@@ -200,9 +217,12 @@ class EpisodeWriter:
             (ch["tf_static"], t, scene.static_transforms(t)),
             (ch["tf"], t, scene.transforms(t, state)),
         ]
+        if frame is not None:
+            buffer.messages.append(self._image(env_id, t, frame))
+            buffer.frames += 1
         self.current[env_id] = buffer
 
-    def _add_step(self, env_id: int, seq: int, rows: "StepColumns", j: int, done: bool) -> None:
+    def _add_step(self, env_id: int, seq: int, rows: "StepColumns", j: int, done: bool, frame) -> None:
         buffer = self.current[env_id]
         m = self.messages
         step_in_episode = buffer.first_step + buffer.steps + 1
@@ -224,20 +244,13 @@ class EpisodeWriter:
         buffer.reward_sum = np.float32(buffer.reward_sum + np.float32(reward))
         t = self.time_ns(seq)
         scene, ch = self.scenes[env_id], self.env_channels[env_id]
-        frame = self.pending_frame[env_id]
-        if frame is not None:
-            # The frame the policy saw before this action: the state one step earlier, so it goes before this
-            # step's messages (a chunk's messages are in log-time order for readers that stream the file).
-            ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), self.jpeg_params)
-            if not ok:
-                raise EpisodeLogError(f"OpenCV could not JPEG-encode a frame of shape {frame.shape}")
-            shown = self.time_ns(seq - 1)
-            buffer.messages.append((ch["camera"], shown, scene.image(shown, jpeg.tobytes())))
-            buffer.frames += 1
         buffer.messages += [(ch["step"], t, msg.SerializeToString()),
                             (ch["tf"], t, scene.transforms(t, state))]
         if buffer.steps % TRAIL_EVERY == TRAIL_EVERY - 1 or done:
             buffer.messages.append((ch["trail"], t, scene.trail(t, state["robot_pos"], restart=False)))
+        if frame is not None:
+            buffer.messages.append(self._image(env_id, t, frame))
+            buffer.frames += 1
         buffer.steps += 1
 
     def _finish(self, env_id: int, seq: int, finished: bool, success: bool, episode_return: float | None) -> None:
