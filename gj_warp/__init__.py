@@ -30,8 +30,8 @@ def _register_gymnasium() -> None:
     if "gj_warp/GroupJoin-v0" not in gymnasium.registry:
         gymnasium.register(
             id="gj_warp/GroupJoin-v0",
-            entry_point="gj_warp.gym_api:GroupJoinSingleEnv",
-            vector_entry_point="gj_warp.gym_api:GroupJoinVectorEnv",
+            entry_point="gj_warp.gym_single:make_single_env",
+            vector_entry_point="gj_warp.gym_vector:GroupJoinVectorEnv",
             disable_env_checker=True,
         )
 

@@ -21,6 +21,7 @@ import warp as wp
 from gymnasium.vector.utils import batch_space
 
 from gj_warp.camera import CameraConfig, CameraRenderer, describe
+from gj_warp.env_checks import MAX_SPEED
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera_obs as kernels
 
@@ -65,7 +66,8 @@ class CameraObservation:
 
         spaces = {"image": gym.spaces.Box(0, 255, (h, w, 3), np.uint8)}
         if self.with_speed:
-            spaces["speed"] = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+            # set_state refuses faster agents, so MAX_SPEED bounds every speed the env can report.
+            spaces["speed"] = gym.spaces.Box(-MAX_SPEED, MAX_SPEED, (2,), np.float32)
         self.single_observation_space = gym.spaces.Dict(spaces)
         self.observation_space = batch_space(self.single_observation_space, n)
         self._obs = {"image": self.frames}

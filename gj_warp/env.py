@@ -82,11 +82,17 @@ class GroupJoinEnv:
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
-    def __init__(self, config: EnvConfig | None = None, device: str | torch.device = "cpu"):
+    def __init__(self, config: EnvConfig | None = None, device: str | torch.device = "cpu", autoreset: bool = True):
+        """``autoreset=False`` leaves an ended env at its terminal state until reset() (the gymnasium adapters'
+        NEXT_STEP, DISABLED and single-env modes build on it); info's final_* buffers are then not written."""
         config = EnvConfig() if config is None else config
         if not isinstance(config, EnvConfig):
             raise ConfigError(f"config must be an EnvConfig; got {type(config).__name__}")
+        if not isinstance(autoreset, bool):
+            raise ConfigError(f"autoreset must be a bool; got {autoreset!r}")
         self.config = config
+        self.autoreset = autoreset
+        self.metadata = {**self.metadata, "autoreset_mode": AutoresetMode.SAME_STEP if autoreset else AutoresetMode.DISABLED}
         self.device = resolve_device(device)
         self.num_envs = n = config.num_envs
         self.num_humans = k = config.num_humans
@@ -213,14 +219,27 @@ class GroupJoinEnv:
             self.seed = int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF
             self.state.seed[:] = self.seed
         else:
-            self.state.episode[env_mask] += 1
+            self.state.episode += env_mask.to(torch.int32)  # arithmetic, not a masked index: no host sync on CUDA
         self._action_error.zero_()
         self._error_pending = False
+        self._start_episodes(env_mask)
+        return self._observation(), self._info
+
+    def start_next_episodes(self, mask) -> None:
+        """Start the next episode (same seed, episode index + 1) in the envs of ``mask``, as auto-reset does.
+
+        Unlike reset() it leaves a pending action error to be reported (the gymnasium adapter's NEXT_STEP
+        mode calls it after every step) and returns nothing.
+        """
+        env_mask = to_mask(mask, self.num_envs, self.device)
+        self.state.episode += env_mask.to(torch.int32)
+        self._start_episodes(env_mask)
+
+    def _start_episodes(self, env_mask: torch.Tensor) -> None:
         self._mask.copy_(env_mask)
         self._launch(reset_kernel, [self._sim, self._out, self._mask_wp, self._demo_starts, self._params])
         if self._camera is not None:
             self._camera.refresh(env_mask)
-        return self._observation(), self._info
 
     def step(self, actions: torch.Tensor):
         """Advance every env by one step of SPEC §5 and return ``(obs, reward, terminated, truncated, info)``."""
@@ -231,7 +250,10 @@ class GroupJoinEnv:
             if self._use_graph:
                 self._launch_graph()
             else:
-                self._launch_step(autoreset=1)
+                self._launch_step(autoreset=int(self.autoreset))
+        elif not self.autoreset:
+            self._launch_step(autoreset=0)
+            self._camera.refresh(None)
         else:
             self._launch_step(autoreset=0)
             torch.logical_or(self._terminated, self._truncated, out=self._done)
@@ -256,14 +278,14 @@ class GroupJoinEnv:
 
     def _launch_graph(self) -> None:
         if self._graph is None:
-            self._launch_step(autoreset=1)  # the first step also loads the module, which a capture must not do
+            self._launch_step(autoreset=int(self.autoreset))  # the first step also loads the module, which a capture must not do
             # torch's default stream cannot be captured: capture on a side stream, replay on the current one.
             side = torch.cuda.Stream(self.device)
             side.wait_stream(torch.cuda.current_stream(self.device))
             self._launch_stream = wp.stream_from_torch(side)
             try:
                 with wp.ScopedCapture(device=self._wp_device, stream=self._launch_stream) as capture:
-                    self._launch_step(autoreset=1)
+                    self._launch_step(autoreset=int(self.autoreset))
             finally:
                 self._launch_stream = self._stream
             torch.cuda.current_stream(self.device).wait_stream(side)
@@ -353,3 +375,20 @@ class GroupJoinEnv:
 
     def close(self) -> None:
         self._graph = None
+
+    # ---- copies and pickles: rebuilt from the config, then the state copied in ----------------------
+    def __getstate__(self) -> dict:
+        """The config, device, seed and every state and observation tensor (on the CPU): enough to rebuild."""
+        self._raise_deferred_action_error(wait=self.device.type == "cuda")
+        return {"config": self.config, "device": str(self.device), "autoreset": self.autoreset, "seed": self.seed,
+                "state": {name: t.detach().cpu().clone() for name, t in self.state.items()},
+                "obs": self._obs.detach().cpu().clone()}
+
+    def __setstate__(self, saved: dict) -> None:
+        self.__init__(saved["config"], device=saved["device"], autoreset=saved["autoreset"])
+        for name, tensor in saved["state"].items():
+            self.state[name].copy_(tensor)
+        self._obs.copy_(saved["obs"])
+        self.seed = saved["seed"]
+        if self._camera is not None:
+            self._camera.refresh(None)

@@ -1,0 +1,155 @@
+"""``gymnasium.make("gj_warp/GroupJoin-v0")``: one env (N = 1) on the CPU with numpy in and out.
+
+The core env runs without auto-reset here, so after the last step the env stands at its terminal state
+(render() shows it, as a video's last frame should) and reset() starts exactly the next episode of the
+(seed, i, e) stream. The episode limit is the env's own ``episode_steps``: ``spec.max_episode_steps``
+reports it and ``gym.make(ID, max_episode_steps=K)`` sets it, so one limit ends every episode and the
+last step's info says whether it succeeded (``is_success``, read by SB3's success rate).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from gj_warp.config import EnvConfig
+from gj_warp.env import GroupJoinEnv
+from gj_warp.errors import ActionError, ConfigError
+from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, render_fps
+from gj_warp.topdown import draw_topdown
+
+
+def _numpy(x):
+    if isinstance(x, dict):
+        return {k: _numpy(v) for k, v in x.items()}
+    return x.detach().cpu().numpy().copy()
+
+
+def refuse_batch_arguments(num_envs, device, where: str) -> None:
+    """The single env is one env on the CPU: a batch or a device belongs to make_vec."""
+    if num_envs is not None and num_envs != 1:
+        raise ConfigError(f"{where} gives one env; got num_envs={num_envs!r}. For a batch use "
+                          f"gymnasium.make_vec({ENV_ID!r}, num_envs={num_envs!r}, device=...)")
+    if device is not None and str(device) != "cpu":
+        raise ConfigError(f"{where} gives one env on the CPU; got device={device!r}. For envs on {device!r} use "
+                          f"gymnasium.make_vec({ENV_ID!r}, num_envs=N, device={device!r})")
+
+
+def topdown_frame(env: GroupJoinEnv, index: int, size: int = 256) -> np.ndarray:
+    """Env ``index`` seen from above, RGB uint8 (size, size, 3), on a fixed view of the spawn area (a video
+    whose frame followed the agents would hide their motion)."""
+    c, s = env.config, env.state
+    half = min(max(c.robot_range, c.center_range + c.ospace_radius) + 2.0, c.room_half_size + 0.5)
+    return draw_topdown(s.robot_pos[index], s.robot_forward[index], s.human_pos[index], s.human_heading[index],
+                        s.center[index], size=size, view_center=(0.0, 0.0), half_extent=half,
+                        ospace_radius=c.ospace_radius, fov_deg=c.camera_fov_deg, room_half_size=c.room_half_size)
+
+
+def check_render_mode(render_mode, where: str) -> None:
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ConfigError(f"{where}: render_mode={render_mode!r} is not allowed; choose None or one of "
+                          f"{', '.join(map(repr, RENDER_MODES))}")
+
+
+def _max_episode_steps_from_make():
+    """The ``max_episode_steps`` given to ``gymnasium.make``, read from its frame.
+
+    gymnasium.make keeps that argument for its TimeLimit wrapper and never passes it to the env, yet the
+    env must truncate at the same step to report ``is_success`` on the last step. This entry point is
+    called by make itself, so make's frame is our caller's; anything else (a direct call) gives None.
+    """
+    frame = sys._getframe(2)
+    if frame.f_code.co_name == "make" and frame.f_globals.get("__name__") == "gymnasium.envs.registration":
+        value = frame.f_locals.get("max_episode_steps")
+        return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
+    return None
+
+
+def make_single_env(**kwargs) -> "GroupJoinSingleEnv":
+    """The registered entry point of ``gymnasium.make``: GroupJoinSingleEnv with make's max_episode_steps."""
+    return GroupJoinSingleEnv(max_episode_steps=_max_episode_steps_from_make(), **kwargs)
+
+
+class GroupJoinSingleEnv(gym.Env):
+    """One env on the CPU with numpy observations and actions, for tools that expect ``gym.Env``."""
+
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 60}
+
+    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, *, num_envs=None,
+                 device=None, max_episode_steps: int | None = None, **overrides):
+        where = "gymnasium.make"
+        refuse_batch_arguments(num_envs, device, where)
+        check_render_mode(render_mode, where)
+        overrides = episode_steps_from(max_episode_steps, overrides, where)
+        self.env = GroupJoinEnv(env_config(1, config, overrides, where), device="cpu", autoreset=False)
+        self.observation_space = self.env.single_observation_space
+        self.action_space = self.env.single_action_space
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": render_fps(self.env.config)}
+        self._actions = torch.zeros(1, 2)
+        self._spec = None
+
+    @property
+    def spec(self):
+        """gymnasium's EnvSpec with ``max_episode_steps`` = the env's own episode_steps (TimeAwareObservation
+        and anyone else reading the limit see the one the env truncates at)."""
+        if self._spec is None:
+            return None
+        spec = copy.copy(self._spec)
+        spec.max_episode_steps = self.env.config.episode_steps
+        return spec
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self._spec = value
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            obs, _ = self.env.reset(seed=seed)
+        elif int(self.env.state.step[0]) != 0:  # an env still at step 0 keeps that episode: no index is skipped
+            obs, _ = self.env.reset()
+        else:
+            obs = self.env._observation()
+        return self._single(obs), {}
+
+    def step(self, action):
+        self._actions[0] = torch.from_numpy(self._action_array(action))
+        obs, reward, terminated, truncated, info = self.env.step(self._actions)
+        terminated, truncated = bool(terminated[0]), bool(truncated[0])
+        step_info = {name: float(v[0]) for name, v in info["reward_terms"].items()}
+        if terminated or truncated:
+            step_info["is_success"] = bool(info["episode_success"][0])
+        return self._single(obs), float(reward[0]), terminated, truncated, step_info
+
+    @staticmethod
+    def _action_array(action) -> np.ndarray:
+        """``action`` as a float32 (2,) array, or an ActionError naming what the action space expects."""
+        expected = "an array of shape (2,) of real numbers (the action space's shape)"
+        try:
+            arr = np.asarray(action)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(f"action must be {expected}; got {type(action).__name__}") from exc
+        if arr.dtype.kind not in "iuf":
+            raise ActionError(f"action must be {expected}; got dtype {arr.dtype}")
+        if arr.shape != (2,):
+            raise ActionError(f"action must be {expected}; got shape {arr.shape}")
+        return arr.astype(np.float32)
+
+    def _single(self, obs):
+        arr = _numpy(obs)
+        return {k: v[0] for k, v in arr.items()} if isinstance(arr, dict) else arr[0]
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.env.render_camera()[0].numpy()
+        if self.render_mode == "rgb_array_topdown":
+            return topdown_frame(self.env, 0)
+        return None
+
+    def close(self):
+        self.env.close()
