@@ -198,9 +198,14 @@ class TrainConfig:
     time_limit_s: float = 0.0
     """Stop (with a checkpoint) after this much wall time in this process; 0 = no limit."""
     log_episodes: int = 0
-    """Record this many envs' episodes to <out>/episodes.mcap (0 = off)."""
+    """Record the episodes of the first K envs (ids 0..K-1: K envs, not K episodes) to <out>/episodes.mcap, in
+    logging windows; 0 = off. A window opens at the start of every log_every-th iteration and closes at the end
+    of the first iteration by which each of the K envs has finished an episode that began inside it, so per
+    env it holds the rest of the episode in progress when it opened (from its current step), one or more whole
+    episodes, and the episode in progress when it closed (written as unfinished)."""
     log_every: int = 10
-    """With log_episodes: record the episodes of one iteration out of this many."""
+    """With log_episodes: a logging window opens at iterations 1, 1 + log_every, 1 + 2·log_every, ... (unless the
+    previous one is still open)."""
     tensorboard: bool = False
     """Also write TensorBoard scalars (needs the optional tensorboard package)."""
     cpu_threads: int = 1
