@@ -2,6 +2,7 @@
 
     python scripts/rollout.py sfm --num-envs 64 --episodes 256
     python scripts/rollout.py straight --demo
+    python scripts/rollout.py sfm --demo --log-envs 2 --log-frames --out runs/demo   # episodes of envs 0, 1
 
 Baselines only: a PPO checkpoint is scored with scripts/evaluate.py (RUN or RUN/best.pt beside the baselines).
 Bad input ends with one line, `error: <ErrorType>: <what was expected>`, and exit status 1.
@@ -13,7 +14,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import tyro
 
@@ -40,10 +41,12 @@ class RolloutArgs:
     """'cpu' or 'cuda[:N]'."""
     num_humans: int = 2
     """Humans per group."""
-    log_episodes: int = 0
-    """Log this many envs' episodes to OUT/episodes.mcap (0: no log)."""
+    log_envs: Annotated[int, tyro.conf.arg(aliases=("--log-episodes",))] = 0
+    """Record the episodes of the first N envs (ids 0..N-1: N envs, not N episodes) to OUT/episodes.mcap: every
+    episode they run, from the first step to the end of the rollout (one still running then is written as
+    unfinished); 0: no log. --log-episodes is its old name."""
     out: Optional[str] = None
-    """Output directory for --log-episodes."""
+    """Output directory for --log-envs."""
     log_frames: bool = False
     """Also log each logged env's first-person frame (JPEG) every step."""
 
@@ -56,11 +59,11 @@ def check_args(args: RolloutArgs) -> None:
                           "scripts/evaluate.py")
     if isinstance(args.episodes, bool) or args.episodes < 1:
         raise ConfigError(f"--episodes = {args.episodes!r} is out of range; allowed: an int >= 1")
-    if args.log_episodes < 0:
-        raise ConfigError(f"--log-episodes = {args.log_episodes!r} is out of range; allowed: 0 (no log) or an "
+    if args.log_envs < 0:
+        raise ConfigError(f"--log-envs = {args.log_envs!r} is out of range; allowed: 0 (no log) or an "
                           "int >= 1")
-    if args.log_episodes > 0 and args.out is None:
-        raise ConfigError("--log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)")
+    if args.log_envs > 0 and args.out is None:
+        raise ConfigError("--log-envs needs --out DIR (the log is written to DIR/episodes.mcap)")
     if args.out is not None:
         out = Path(args.out)
         blocker = next((p for p in (out, *out.parents) if p.exists()), None)
@@ -70,13 +73,13 @@ def check_args(args: RolloutArgs) -> None:
 
 
 def open_recorder(args: RolloutArgs, env):
-    """An episode recorder for the first --log-episodes envs, started on the current state (or None)."""
-    if args.log_episodes <= 0:
+    """An episode recorder of envs 0..--log-envs − 1, started on the current state (or None)."""
+    if args.log_envs <= 0:
         return None
     if args.out is None:
-        raise ConfigError("--log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)")
-    if args.log_episodes > env.num_envs:
-        raise ConfigError(f"--log-episodes = {args.log_episodes} is out of range; allowed: [0, {env.num_envs}] (the env count)")
+        raise ConfigError("--log-envs needs --out DIR (the log is written to DIR/episodes.mcap)")
+    if args.log_envs > env.num_envs:
+        raise ConfigError(f"--log-envs = {args.log_envs} is out of range; allowed: [0, {env.num_envs}] (the env count)")
     from gj_warp.episodes import EpisodeRecorder
 
     try:
@@ -84,7 +87,7 @@ def open_recorder(args: RolloutArgs, env):
     except OSError as exc:
         raise ConfigError(f"--out {args.out!r} must be a directory gj_warp can create or write to: "
                           f"{exc.strerror or exc}") from exc
-    recorder = EpisodeRecorder(Path(args.out) / "episodes.mcap", env, env_ids=list(range(args.log_episodes)),
+    recorder = EpisodeRecorder(Path(args.out) / "episodes.mcap", env, env_ids=list(range(args.log_envs)),
                                frames=args.log_frames, metadata={"policy": args.policy, "source": "scripts/rollout.py"})
     recorder.start()
     return recorder

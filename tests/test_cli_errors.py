@@ -90,10 +90,10 @@ def test_replay_reports_a_damaged_log_in_one_warning_line(small_log, tmp_path):
     (["nosuch"], ("ConfigError: policy 'nosuch' is not a baseline; choose one of 'random', 'sfm', 'straight', "
                   "'straight@V', 'linger@D'")),
     (["sfm", "--num-envs", "0"], "ConfigError: EnvConfig.num_envs = 0 is out of range; allowed: [1, 16777216]"),
-    (["sfm", "--log-episodes", "1"],
-     "ConfigError: --log-episodes needs --out DIR (the log is written to DIR/episodes.mcap)"),
-    (["sfm", "--log-episodes", "-1"],
-     "ConfigError: --log-episodes = -1 is out of range; allowed: 0 (no log) or an int >= 1"),
+    (["sfm", "--log-envs", "1"],
+     "ConfigError: --log-envs needs --out DIR (the log is written to DIR/episodes.mcap)"),
+    (["sfm", "--log-envs", "-1"],
+     "ConfigError: --log-envs = -1 is out of range; allowed: 0 (no log) or an int >= 1"),
     (["sfm", "--episodes", "0"], "ConfigError: --episodes = 0 is out of range; allowed: an int >= 1"),
     (["sfm", "--episodes", "-1"], "ConfigError: --episodes = -1 is out of range; allowed: an int >= 1"),
 ])
@@ -109,7 +109,7 @@ def test_rollout_refuses_an_out_that_is_a_file(tmp_path):
     """--out naming a file (or a path under one) is refused before any env is stepped."""
     (tmp_path / "file").write_text("x")
     for out in (tmp_path / "file", tmp_path / "file" / "sub"):
-        status, _, stderr = run_script("rollout.py", "sfm", "--log-episodes", "1", "--out", out)
+        status, _, stderr = run_script("rollout.py", "sfm", "--log-envs", "1", "--out", out)
         assert status == 1
         assert error_line(stderr) == (f"error: ConfigError: --out {str(out)!r} must be a directory (or a new path); "
                                       f"{str(tmp_path / 'file')!r} is a file")
@@ -159,3 +159,36 @@ def test_snapshot_refuses_bad_input_in_one_line(tmp_path):
     status, _, stderr = run_script("snapshot.py", "--num-envs", "0", "--out", tmp_path / "s.png")
     assert status == 1 and not (tmp_path / "s.png").exists()
     assert error_line(stderr) == "error: ConfigError: EnvConfig.num_envs = 0 is out of range; allowed: [1, 16777216]"
+
+
+@pytest.mark.parametrize("args,expected", [
+    (("--num-envs", "0"), "error: ConfigError: EnvConfig.num_envs = 0 is out of range; allowed: [1, 16777216]"),
+    (("--ppo.gamma", "2"), "error: ConfigError: PPOConfig.gamma = 2.0 is out of range; allowed: [0, 1]"),
+    (("--log-episodes", "500"),
+     "error: ConfigError: TrainConfig.log_episodes = 500 is out of range; allowed: [0, num_envs=128]"),
+])
+def test_train_names_the_bad_field_in_one_line(tmp_path, args, expected):
+    """train.py with a value its config refuses: our one ConfigError line naming the field (no tyro box), exit 1."""
+    status, _, stderr = run_script("train.py", "quick", "--out", tmp_path / "run", *args)
+    assert status == 1 and error_line(stderr) == expected
+    assert not (tmp_path / "run").exists()
+
+
+def test_checks_deferred_holds_back_config_checks_until_run_checks():
+    """Inside checks_deferred() a bad EnvConfig is built; run_checks() then raises the ConfigError it would have."""
+    from gj_warp.config import checks_deferred, run_checks
+    from gj_warp.errors import ConfigError
+    from gj_warp.ppo.presets import quick
+
+    with checks_deferred():
+        cfg = quick().replace(env=EnvConfig(num_envs=0))
+    with pytest.raises(ConfigError, match=r"^EnvConfig\.num_envs = 0 is out of range"):
+        run_checks(cfg)
+    with pytest.raises(ConfigError, match=r"^EnvConfig\.num_envs = 0 is out of range"):
+        EnvConfig(num_envs=0)  # outside, the check runs at construction as always
+
+
+def test_bench_train_refuses_zero_iterations():
+    """bench.py train --iterations 0 is refused by name (it divided by zero after training)."""
+    status, _, stderr = run_script("bench.py", "train", "--iterations", "0")
+    assert status == 1 and error_line(stderr) == "error: ConfigError: --iterations = 0 is out of range; allowed: an int >= 1"

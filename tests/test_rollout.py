@@ -33,8 +33,8 @@ def test_straight_joins_from_every_demo_start():
 
 
 def test_rollout_script_logs_episodes(tmp_path, capsys):
-    """--log-episodes K --out DIR writes DIR/episodes.mcap with K envs' complete episodes, none dropped."""
-    args = rollout_script.RolloutArgs(policy="straight", demo=True, log_episodes=2, out=str(tmp_path))
+    """--log-envs K --out DIR writes DIR/episodes.mcap with the complete episodes of envs 0..K-1, none dropped."""
+    args = rollout_script.RolloutArgs(policy="straight", demo=True, log_envs=2, out=str(tmp_path))
     rollout_script.main(args)
     printed = capsys.readouterr().out
     assert "dropped 0 env-steps" in printed and "success rate  1.000" in printed
@@ -45,6 +45,14 @@ def test_rollout_script_logs_episodes(tmp_path, capsys):
 
 
 def test_rollout_script_log_needs_out():
-    """--log-episodes without --out is a ConfigError."""
-    with pytest.raises(ConfigError, match="--log-episodes needs --out DIR"):
-        rollout_script.main(rollout_script.RolloutArgs(policy="sfm", demo=True, log_episodes=1))
+    """--log-envs without --out is a ConfigError."""
+    with pytest.raises(ConfigError, match="--log-envs needs --out DIR"):
+        rollout_script.main(rollout_script.RolloutArgs(policy="sfm", demo=True, log_envs=1))
+
+
+def test_rollout_script_keeps_log_episodes_as_the_old_name_of_log_envs():
+    """--log-episodes, the flag's old name, still parses, to log_envs."""
+    import tyro
+
+    args = tyro.cli(rollout_script.RolloutArgs, args=["sfm", "--log-episodes", "3", "--out", "x"])
+    assert args.log_envs == 3 and tyro.cli(rollout_script.RolloutArgs, args=["--log-envs", "2"]).log_envs == 2
