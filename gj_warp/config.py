@@ -2,12 +2,47 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
 
 from gj_warp.errors import ConfigError
+
+
+# A command-line parser (tyro) builds nested configs field by field and turns a ValueError raised while building
+# one into an error box naming its internal wrapper ("__tyro-dummy-inner__.env"); the scripts therefore build
+# them with the checks held back and run them once on the finished config, so a bad value gets our one-line
+# ConfigError, which names the field.
+_CHECKS_DEFERRED = contextvars.ContextVar("gj_warp_config_checks_deferred", default=False)
+
+
+@contextlib.contextmanager
+def checks_deferred():
+    """Inside, config dataclasses skip their __post_init__ checks; run_checks() runs them afterwards."""
+    token = _CHECKS_DEFERRED.set(True)
+    try:
+        yield
+    finally:
+        _CHECKS_DEFERRED.reset(token)
+
+
+def checks_are_deferred() -> bool:
+    """True inside checks_deferred(): a config's __post_init__ returns at once."""
+    return _CHECKS_DEFERRED.get()
+
+
+def run_checks(config):
+    """Run the __post_init__ checks of ``config`` and of every config dataclass inside it (innermost first)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            run_checks(value)
+    if hasattr(config, "__post_init__"):
+        config.__post_init__()
+    return config
 
 ObsMode = Literal["vector", "camera", "camera_speed"]
 RewardPreset = Literal["polite", "v0.2a", "v0.1a", "v0.2b"]
@@ -134,6 +169,8 @@ class EnvConfig:
     """On CUDA, capture step() as a CUDA graph (ignored on the CPU)."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         _check_range("num_envs", self.num_envs, 1, 1 << 24, integer=True)
         _check_range("num_humans", self.num_humans, 2, 8, integer=True)
         _check_choice("obs_mode", self.obs_mode, ("vector", "camera", "camera_speed"))

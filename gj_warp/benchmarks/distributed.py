@@ -18,7 +18,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gj_warp.benchmarks.train import fitting_minibatches
+from gj_warp.benchmarks.train import check_counts, fitting_minibatches
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.run_log import read_metrics
 
@@ -47,6 +47,9 @@ class Config:
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's."""
     timeout_s: int = 1800
     """Wall-clock limit of one torchrun job."""
+
+    def __post_init__(self) -> None:
+        check_counts(self)
 
 
 def _free_port() -> int:

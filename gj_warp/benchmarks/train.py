@@ -38,6 +38,23 @@ class Config:
     encoder: str = ""
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
 
+    def __post_init__(self) -> None:
+        check_counts(self)
+
+
+def check_counts(cfg) -> None:
+    """ConfigError unless a benchmark's iteration and env counts can be timed: iterations ≥ 1, the rest ≥ 0."""
+    from gj_warp.config import checks_are_deferred
+    from gj_warp.errors import ConfigError
+
+    if checks_are_deferred():
+        return
+    lows = {"iterations": 1, "warmup": 0, "num_envs": 0, "camera_num_envs": 0}
+    for name, low in lows.items():
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(f"--{name.replace('_', '-')} = {value!r} is out of range; allowed: an int >= {low}")
+
 
 def fitting_minibatches(run, num_envs: int) -> int:
     """The preset's minibatches per epoch, halved until they divide the samples (or, when recurrent, the

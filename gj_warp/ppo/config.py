@@ -13,7 +13,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from gj_warp.config import EnvConfig
+from gj_warp.config import EnvConfig, checks_are_deferred
 from gj_warp.errors import ConfigError
 
 Activation = Literal["tanh", "relu", "elu"]
@@ -93,6 +93,8 @@ class PPOConfig:
     original's ML-Agents 0.3 do); or not at all ('none': the time limit ends the task, as in CleanRL)."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         owner = "PPOConfig"
         for name in ("num_steps", "num_minibatches", "update_epochs", "seq_len"):
             _number(owner, name, getattr(self, name), 1, 1 << 20, integer=True)
@@ -134,6 +136,8 @@ class NetConfig:
     on an H200 1.7x the float32 encoder's images/s (BENCHMARKS.md sae-cuda). The camera presets turn it on for CUDA."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         owner = "NetConfig"
         _sizes(owner, "hidden", self.hidden, allow_empty=False)
         _sizes(owner, "speed_hidden", self.speed_hidden, allow_empty=False)
@@ -222,6 +226,8 @@ class TrainConfig:
     """With distributed: a process waiting longer than this for the others in a collective ends the job."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         owner = "TrainConfig"
         _number(owner, "total_steps", self.total_steps, 1, 1 << 50, integer=True)
         _number(owner, "seed", self.seed, 0, (1 << 31) - 1, integer=True)
