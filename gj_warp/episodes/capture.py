@@ -157,7 +157,6 @@ class StepCapture:
         render_camera() shows the state after auto-reset, so the terminal state is rendered here, into a
         renderer of its own, masked on the device by the done flags (no host sync in the step).
         """
-        ids = self.ids
         if self._terminal_renderer is None:
             from gj_warp.camera import CameraConfig, CameraRenderer
 
@@ -166,16 +165,16 @@ class StepCapture:
                 len(self.env_ids), self.env.num_humans, width=c.width, height=c.height, fov_deg=c.fov_deg,
                 traversal=c.traversal, room_half_size=c.room_half_size, device=self.device)
         final = info["final_state"]
-        take = lambda name: final[name].detach().index_select(0, ids).contiguous()
-        robot_pos, center = take("robot_pos"), take("center")
-        to_center = center - robot_pos
-        distance = torch.linalg.vector_norm(to_center, dim=1, keepdim=True)
-        # f = unit(C − robot) as update_derived computes it; (1, 0) where the robot sits on C (as after reset)
-        forward = torch.where(distance > 1e-6, to_center / distance.clamp(min=1e-6),
-                              torch.tensor([1.0, 0.0], device=self.device)).contiguous()
-        done = (terminated.detach().index_select(0, ids) | truncated.detach().index_select(0, ids)).to(torch.uint8)
-        return self._terminal_renderer.render(robot_pos, forward, take("human_pos"), take("human_heading"),
-                                              mask=done)
+        # Rows of contiguous env_ids are contiguous views (no copy); others are gathered.
+        take = ((lambda t: t.detach()[self._rows]) if self._rows is not None
+                else (lambda t: t.detach().index_select(0, self.ids)))
+        robot_pos = take(final["robot_pos"])
+        # The forward vector is C − robot: the view kernel normalizes it, as update_derived does (and takes
+        # (1, 0) where the robot sits on C), so this is f = unit(C − robot) without more kernels here.
+        to_center = take(final["center"]) - robot_pos
+        done = (take(terminated) | take(truncated)).to(torch.uint8)
+        return self._terminal_renderer.render(robot_pos, to_center, take(final["human_pos"]),
+                                              take(final["human_heading"]), mask=done)
 
     def to_host(self, rows: torch.Tensor, block: bool):
         """Start the one device→host copy; returns a HostRows, or None when no buffer is free and not block."""
