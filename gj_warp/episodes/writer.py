@@ -9,8 +9,11 @@ Log time is simulation time: step i of the recorder (its i-th record_step) is lo
 camera frame of the state it reached. An episode's initial state (and its frame) is logged half a step
 after the recorder step it begins at, so that it never shares a time with the previous episode's last
 state: at an auto-reset the terminal state is at i·dt and the new spawn at (i + ½)·dt, where Foxglove
-shows a cut between episodes instead of two transforms of one frame at one time. Within a chunk the
-messages are in log-time order (readers that stream the file, not its index, see time run forward).
+shows a cut between episodes instead of two transforms of one frame at one time. Within a chunk, and so
+within each env (whose episodes are written in order), messages are in log-time order: a reader that
+streams the file without its index sees each env's time run forward. The chunks of different envs
+overlap in time (each is one env's episode, written when it ends), so such a reader that merges envs
+must order them itself; indexed readers (Foxglove, mcap's make_reader on a seekable file) do.
 
 Counts are in env-steps: every step of a logged env is eventually written (with its episode) or dropped.
 A step is dropped when its packet was dropped at a full queue (non-lossless mode) or when it belongs to
