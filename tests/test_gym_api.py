@@ -173,44 +173,62 @@ def test_make_vec_refuses_bad_actions_by_shape(actions, message):
     assert int(venv.env.state.step.sum()) == 0
 
 
-def _native_run(steps: int, episode_steps: int):
-    """(obs after each step, final_obs, done) of the core env in its own SAME_STEP mode, zero actions."""
-    native = GroupJoinEnv(EnvConfig(num_envs=2, episode_steps=episode_steps))
-    first = native.reset(seed=9)[0].clone()
+CAMERA = {"obs_mode": "camera_speed", "camera_width": 16, "camera_height": 16}
+
+
+def _numpy(x):
+    return {k: v.clone().numpy() for k, v in x.items()} if isinstance(x, dict) else x.clone().numpy()
+
+
+def assert_same(a, b):
+    """Equal observations, vector or dict (camera modes)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+    else:
+        np.testing.assert_array_equal(a, b)
+
+
+def _native_run(steps: int, **kwargs):
+    """(first obs, [(obs after each step, final_obs)]) of the core env in its own SAME_STEP mode, zero actions."""
+    native = GroupJoinEnv(EnvConfig(num_envs=2, **kwargs))
+    first = _numpy(native.reset(seed=9)[0])
     rows = []
     for _ in range(steps):
-        obs, _, terminated, truncated, info = native.step(torch.zeros(2, 2))
-        rows.append((obs.clone().numpy(), info["final_obs"].clone().numpy(), (terminated | truncated).numpy().copy()))
-    return first.numpy(), rows
+        obs, _, _, _, info = native.step(torch.zeros(2, 2))
+        rows.append((_numpy(obs), _numpy(info["final_obs"])))
+    return first, rows
 
 
+@pytest.mark.parametrize("obs_kwargs", [{}, CAMERA], ids=["vector", "camera_speed"])
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-def test_every_autoreset_mode_plays_the_core_envs_episodes(mode):
+def test_every_autoreset_mode_plays_the_core_envs_episodes(mode, obs_kwargs):
     """In each mode env i's episodes are the core env's (seed, i, e) episodes, laid out as gymnasium says."""
-    first, native = _native_run(steps=5, episode_steps=3)
-    venv = gym.make_vec(ID, num_envs=2, episode_steps=3, autoreset_mode=mode)
+    first, native = _native_run(steps=5, episode_steps=3, **obs_kwargs)
+    venv = gym.make_vec(ID, num_envs=2, episode_steps=3, autoreset_mode=mode, **obs_kwargs)
     assert venv.metadata["autoreset_mode"] == mode
     obs, _ = venv.reset(seed=9)
-    np.testing.assert_array_equal(obs, first)
+    assert_same(obs, first)
     for t in range(2):
-        np.testing.assert_array_equal(venv.step(np.zeros((2, 2)))[0], native[t][0])
+        assert_same(venv.step(np.zeros((2, 2)))[0], native[t][0])
     obs, _, terminated, truncated, info = venv.step(np.zeros((2, 2)))
     assert (truncated & ~terminated).all() and info["_episode_length"].all() and (info["episode_length"] == 3).all()
     if mode == AutoresetMode.SAME_STEP:  # the next episode's first observation, the ended one's in final_obs
-        np.testing.assert_array_equal(obs, native[2][0])
-        np.testing.assert_array_equal(info["final_obs"], native[2][1])
+        assert_same(obs, native[2][0])
+        assert_same(info["final_obs"], native[2][1])
         assert info["_final_obs"].all() and info["_final_info"].all() and info["final_info"]["is_success"].dtype == np.bool_
-        np.testing.assert_array_equal(venv.step(np.zeros((2, 2)))[0], native[3][0])
+        assert_same(venv.step(np.zeros((2, 2)))[0], native[3][0])
         return
-    np.testing.assert_array_equal(obs, native[2][1])  # the terminal observation itself
+    assert_same(obs, native[2][1])  # the terminal observation itself
     assert "final_obs" not in info
     if mode == AutoresetMode.NEXT_STEP:  # the next step resets: first observation, reward 0, not done
         obs, reward, terminated, truncated, _ = venv.step(np.ones((2, 2)))
         assert (reward == 0).all() and not (terminated | truncated).any()
     else:  # DISABLED: the caller resets
         obs, _ = venv.reset(options={"reset_mask": np.array([True, True])})
-    np.testing.assert_array_equal(obs, native[2][0])
-    np.testing.assert_array_equal(venv.step(np.zeros((2, 2)))[0], native[3][0])
+    assert_same(obs, native[2][0])
+    assert_same(venv.step(np.zeros((2, 2)))[0], native[3][0])
 
 
 def test_reset_gives_a_fresh_info_and_accepts_a_list_of_seeds():
