@@ -37,7 +37,8 @@ from gj_warp.config import checks_deferred, run_checks
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
-from gj_warp.ppo.trainer import TrainingInterrupted, train
+from gj_warp.ppo.outcome import TrainingInterrupted
+from gj_warp.ppo.trainer import train
 
 
 FINAL_EVAL_EPISODES = 200

@@ -41,7 +41,8 @@ import torch.distributed as dist
 from gj_warp.errors import CheckpointError, ConfigError, TrainingError
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.sync import RANK_SEED_STRIDE, LocalSync  # noqa: F401  (re-exported: the seed offset of a rank)
-from gj_warp.ppo.trainer import TrainResult, train
+from gj_warp.ppo.outcome import TrainResult
+from gj_warp.ppo.trainer import train
 
 TORCHRUN_VARIABLES = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")
 LAUNCH_HINT = "torchrun --nproc-per-node=G scripts/train.py PRESET --distributed ..."

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import random
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ from gj_warp.ppo.checkpoint import (
     save_checkpoint,
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
+from gj_warp.ppo.episode_stats import add_finished_episodes
 from gj_warp.ppo.gae import compute_gae
 from gj_warp.ppo.interrupts import DeferredInterrupt
 from gj_warp.ppo.loss import ppo_loss
@@ -36,21 +36,18 @@ from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
+from gj_warp.ppo.outcome import TrainResult, interrupted
 from gj_warp.ppo.policy import LearnedPolicy
+from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir
 from gj_warp.ppo.run_log import (
-    CURVE_NAME, METRICS_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
+    CURVE_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
 )
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
-from gj_warp.ppo.truncation import TruncationPlan, select_envs
+from gj_warp.ppo.truncation import TruncationPlan
 from gj_warp.results import atomic_write_text
 
 LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
-# Fields that may differ between a run and its resumption: they steer this process, not the learning.
-RUN_CONTROL_FIELDS = ("resume", "overwrite", "stop_after_iterations", "time_limit_s", "progress", "record",
-                      "checkpoint_every", "cpu_threads", "out", "distributed_timeout_s")
-# A directory holding one of these holds a run: a fresh run there needs TrainConfig.overwrite.
-RUN_FILES = (CHECKPOINT_NAME, BEST_NAME, METRICS_NAME)
 
 
 @dataclass
@@ -66,46 +63,6 @@ class RolloutCarry:
     term_names: tuple[str, ...] = ()
 
 
-@dataclass
-class TrainResult:
-    """What train() did: where, how far, and the last iteration's metrics."""
-
-    run_dir: Path
-    iteration: int
-    global_step: int
-    finished: bool
-    wall_s: float
-    last_metrics: dict = field(default_factory=dict)
-    episode_window: dict = field(default_factory=dict)
-    start_iteration: int = 0
-    """Where this process began: the resumed checkpoint's iteration (0 for a fresh run)."""
-
-    def summary_line(self, preset: str) -> str:
-        """One line on how the run went (what scripts/train.py prints at the end)."""
-        if self.finished and self.iteration == self.start_iteration:
-            return (f"{preset}: already complete ({self.iteration} iterations, {self.global_step:,} env steps); "
-                    f"nothing to train (a larger --total-steps extends it); files in {self.run_dir}")
-        state = "finished" if self.finished else "stopped (resume with --resume)"
-        window = self.episode_window
-        recent = (f"success {window['success_rate']:.3f}, return {window['return_mean']:.3f}"
-                  if window.get("episodes") else "no episode ended")
-        return (f"{preset}: {state} after {self.iteration} iterations, {self.global_step:,} env steps in "
-                f"{self.wall_s:.1f} s ({self.global_step / max(self.wall_s, 1e-9):,.0f} env-steps/s); last iterations: "
-                f"{recent}; files in {self.run_dir}")
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped train(): the partial iteration is dropped and (one process) the checkpoint of the last completed
-    iteration written; the message says where it stopped and how to resume (scripts/train.py exits 130 with it)."""
-
-    def __init__(self, message: str, run_dir: Path, iteration: int | None):
-        super().__init__(message)
-        self.run_dir, self.iteration = run_dir, iteration
-
-    def __str__(self) -> str:
-        return self.args[0]
-
-
 def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[float, float, float]:
     """(learning rate, clip ε, entropy β) of an iteration: linear decay over the run when annealing."""
     ppo = cfg.ppo
@@ -114,74 +71,6 @@ def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[fl
     frac = 1.0 - (iteration - 1.0) / num_iterations
     return (frac * ppo.learning_rate, ppo.clip_coef_final + frac * (ppo.clip_coef - ppo.clip_coef_final),
             ppo.ent_coef_final + frac * (ppo.ent_coef - ppo.ent_coef_final))
-
-
-def _check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
-    """ConfigError unless ``cfg`` continues ``saved``: the same learning fields, total_steps the same or raised."""
-    if cfg.total_steps < saved.total_steps:
-        raise ConfigError(f"--resume may raise TrainConfig.total_steps but not lower it: {cfg.total_steps} here, "
-                          f"{saved.total_steps} saved (pass --total-steps {saved.total_steps} or more; "
-                          "--stop-after-iterations stops a run early)")
-    mine, theirs = config_to_dict(cfg), config_to_dict(saved)
-    differ = []
-    for section in theirs:
-        if section in RUN_CONTROL_FIELDS or section == "total_steps":
-            continue
-        if isinstance(theirs[section], dict):
-            differ += [f"{section}.{k} ({mine[section][k]!r} here, {v!r} saved)"
-                       for k, v in theirs[section].items() if mine[section][k] != v]
-        elif mine[section] != theirs[section]:
-            differ.append(f"{section} ({mine[section]!r} here, {theirs[section]!r} saved)")
-    if differ:
-        raise ConfigError("--resume continues the saved run exactly, so its config must match; differs: "
-                          + "; ".join(differ))
-
-
-def _check_writable_dir(cfg: TrainConfig, run_dir: Path) -> None:
-    """ConfigError unless ``run_dir`` is, or can be made, a directory this process can write into (checked before
-    any training, so a bad --out costs nothing)."""
-    field_name = "TrainConfig.resume" if cfg.resume else "TrainConfig.out"
-    where = f"{field_name} = {str(run_dir)!r}"
-    expected = "expected a directory this process can write into (or a new path under one)"
-    existing = next(p for p in (run_dir, *run_dir.parents) if p.exists() or p == Path(p.anchor or "."))
-    if existing.exists() and not existing.is_dir():
-        what = "is a file" if existing == run_dir else f"is under {str(existing)!r}, a file"
-        raise ConfigError(f"{where} {what}; {expected}")
-    if existing == run_dir and not os.access(run_dir, os.W_OK | os.X_OK):
-        raise ConfigError(f"{where} is a directory this process cannot write into; {expected}")
-    try:
-        if not cfg.resume:  # a missing resume directory is load_checkpoint's error, with no directory left behind
-            run_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ConfigError(f"{where} cannot be created ({err.strerror or err}); {expected}") from None
-
-
-def _claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
-    """A fresh run into a directory that holds a run: ConfigError, or with overwrite its files removed (main rank)."""
-    _check_writable_dir(cfg, run_dir)
-    found = [name for name in RUN_FILES if (run_dir / name).exists()]
-    if cfg.resume or not found:
-        return
-    if not cfg.overwrite:
-        hint = f"continue it with --resume {run_dir}, or" if CHECKPOINT_NAME in found else "it has no checkpoint.pt;"
-        raise ConfigError(f"{run_dir} already holds a run ({', '.join(found)}); {hint} start it over with --overwrite "
-                          "(TrainConfig.overwrite)")
-    if is_main:
-        logs = [p.name for p in run_dir.glob("episodes*.mcap*")]
-        for name in (*RUN_FILES, CURVE_NAME, *logs):
-            (run_dir / name).unlink(missing_ok=True)
-
-
-def _interrupted(run_dir: Path, saved_iteration: int | None, single_process: bool) -> TrainingInterrupted:
-    """The one line for a Ctrl-C: where the run stopped and how to resume it."""
-    if saved_iteration is None:
-        where = "before its first periodic checkpoint; nothing to resume (start over with --overwrite)"
-    elif single_process:
-        where = f"after iteration {saved_iteration}, checkpoint written to {run_dir / CHECKPOINT_NAME}"
-    else:
-        where = f"(distributed: nothing written at the interrupt) at the last periodic checkpoint, iteration {saved_iteration}"
-    resume = f"; continue with --resume {run_dir}" if saved_iteration is not None else ""
-    return TrainingInterrupted(f"interrupted (Ctrl-C): stopped {where}{resume}", run_dir, saved_iteration)
 
 
 def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
@@ -201,7 +90,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                           "gj_warp.ppo.distributed.train_distributed (as scripts/train.py --distributed does)")
     sync = sync or LocalSync()
     run_dir = Path(cfg.resume or cfg.run_dir)
-    _claim_run_dir(cfg, run_dir, sync.is_main)
+    claim_run_dir(cfg, run_dir, sync.is_main)
     device = sync.torch_device(cfg.device)
     ppo = cfg.ppo
     own_envs = []
@@ -248,7 +137,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
-        _check_resume_config(cfg, saved["config"])
+        check_resume_config(cfg, saved["config"])
         agent.load_state_dict(saved["agent"])
         optimizer.load_state_dict(saved["optimizer"])
         normalizer.load_state_dict(saved["normalizer"])
@@ -361,35 +250,13 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     storage.dones[step] = done
                     # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
                     if ppo.truncation_bootstrap == "final_obs":
-                        ids = truncation.ids[step]  # the envs that can reach the limit now (None: any env)
-                        if ids is None:
-                            final_inputs = normalizer(transform(info["final_obs"]))
-                            bootstrap = agent.value.step(final_inputs, value_hidden)[0].squeeze(-1)
-                            storage.truncation_values[step] = torch.where(truncated, bootstrap, 0.0)
-                        else:
-                            storage.truncation_values[step] = 0.0
-                            if len(ids):
-                                final_inputs = normalizer(transform(select_envs(info["final_obs"], ids)))
-                                bootstrap = agent.value.step(final_inputs, select_envs(value_hidden, ids))[0].squeeze(-1)
-                                storage.truncation_values[step, ids] = torch.where(truncated[ids], bootstrap, 0.0)
-                            truncation.watch(step, truncated)
+                        storage.truncation_values[step] = truncation.bootstrap(
+                            step, truncated, info["final_obs"], value_hidden,
+                            lambda obs, hidden: agent.value.step(normalizer(transform(obs)), hidden)[0].squeeze(-1))
                     elif ppo.truncation_bootstrap == "current_value":
                         storage.truncation_values[step] = torch.where(truncated, value, torch.zeros_like(value))
 
-                    terms = info.get("reward_terms") or {}
-                    if carry.episode_terms is None:
-                        carry.term_names = tuple(terms)
-                        carry.episode_terms = torch.zeros(num_envs, len(terms), device=device)
-                    if terms:
-                        carry.episode_terms += torch.stack([terms[name] for name in carry.term_names], dim=1)
-                    per_env = torch.cat([
-                        torch.ones_like(done)[:, None], info["episode_return"].float()[:, None],
-                        info["episode_success"].float()[:, None], info["episode_length"].float()[:, None],
-                        carry.episode_terms,
-                    ], dim=1)
-                    finished_now = done @ per_env
-                    episode_stats = finished_now if episode_stats is None else episode_stats + finished_now
-                    carry.episode_terms *= (1.0 - done)[:, None]
+                    episode_stats = add_finished_episodes(episode_stats, carry, done, info)
 
                     carry.raw = transform(obs)
                     carry.policy_hidden = _reset_where(policy_hidden, done)
@@ -520,7 +387,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         if unsaved is not None:
             save_checkpoint(run_dir / CHECKPOINT_NAME, unsaved)
             saved_iteration = unsaved["iteration"]
-        raise _interrupted(run_dir, saved_iteration, single_process) from None
+        raise interrupted(run_dir, saved_iteration, single_process) from None
     finally:
         if progress is not None:
             progress.close()

@@ -16,7 +16,7 @@ from gj_warp.errors import ConfigError
 from gj_warp.ppo.checkpoint import CHECKPOINT_NAME
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.presets import preset
-from gj_warp.ppo.trainer import RUN_CONTROL_FIELDS
+from gj_warp.ppo.run_dir import RUN_CONTROL_FIELDS
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Step, encoder_of, run_key, sae_key
 

@@ -1,0 +1,78 @@
+"""A run's directory: whether train() may start in it, and whether a resumed config continues the saved one.
+
+A directory holding a run is never overwritten unless the user asks (TrainConfig.overwrite); a bad --out is
+refused before any training, so it costs nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from gj_warp.errors import ConfigError
+from gj_warp.ppo.best import BEST_NAME
+from gj_warp.ppo.checkpoint import CHECKPOINT_NAME
+from gj_warp.ppo.config import TrainConfig, config_to_dict
+from gj_warp.ppo.run_log import CURVE_NAME, METRICS_NAME
+
+# Fields that may differ between a run and its resumption: they steer this process, not the learning.
+RUN_CONTROL_FIELDS = ("resume", "overwrite", "stop_after_iterations", "time_limit_s", "progress", "record",
+                      "checkpoint_every", "cpu_threads", "out", "distributed_timeout_s")
+# A directory holding one of these holds a run: a fresh run there needs TrainConfig.overwrite.
+RUN_FILES = (CHECKPOINT_NAME, BEST_NAME, METRICS_NAME)
+
+
+def check_resume_config(cfg: TrainConfig, saved: TrainConfig) -> None:
+    """ConfigError unless ``cfg`` continues ``saved``: the same learning fields, total_steps the same or raised."""
+    if cfg.total_steps < saved.total_steps:
+        raise ConfigError(f"--resume may raise TrainConfig.total_steps but not lower it: {cfg.total_steps} here, "
+                          f"{saved.total_steps} saved (pass --total-steps {saved.total_steps} or more; "
+                          "--stop-after-iterations stops a run early)")
+    mine, theirs = config_to_dict(cfg), config_to_dict(saved)
+    differ = []
+    for section in theirs:
+        if section in RUN_CONTROL_FIELDS or section == "total_steps":
+            continue
+        if isinstance(theirs[section], dict):
+            differ += [f"{section}.{k} ({mine[section][k]!r} here, {v!r} saved)"
+                       for k, v in theirs[section].items() if mine[section][k] != v]
+        elif mine[section] != theirs[section]:
+            differ.append(f"{section} ({mine[section]!r} here, {theirs[section]!r} saved)")
+    if differ:
+        raise ConfigError("--resume continues the saved run exactly, so its config must match; differs: "
+                          + "; ".join(differ))
+
+
+def check_writable_dir(cfg: TrainConfig, run_dir: Path) -> None:
+    """ConfigError unless ``run_dir`` is, or can be made, a directory this process can write into (checked before
+    any training, so a bad --out costs nothing)."""
+    field_name = "TrainConfig.resume" if cfg.resume else "TrainConfig.out"
+    where = f"{field_name} = {str(run_dir)!r}"
+    expected = "expected a directory this process can write into (or a new path under one)"
+    existing = next(p for p in (run_dir, *run_dir.parents) if p.exists() or p == Path(p.anchor or "."))
+    if existing.exists() and not existing.is_dir():
+        what = "is a file" if existing == run_dir else f"is under {str(existing)!r}, a file"
+        raise ConfigError(f"{where} {what}; {expected}")
+    if existing == run_dir and not os.access(run_dir, os.W_OK | os.X_OK):
+        raise ConfigError(f"{where} is a directory this process cannot write into; {expected}")
+    try:
+        if not cfg.resume:  # a missing resume directory is load_checkpoint's error, with no directory left behind
+            run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"{where} cannot be created ({err.strerror or err}); {expected}") from None
+
+
+def claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
+    """A fresh run into a directory that holds a run: ConfigError, or with overwrite its files removed (main rank)."""
+    check_writable_dir(cfg, run_dir)
+    found = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if cfg.resume or not found:
+        return
+    if not cfg.overwrite:
+        hint = f"continue it with --resume {run_dir}, or" if CHECKPOINT_NAME in found else "it has no checkpoint.pt;"
+        raise ConfigError(f"{run_dir} already holds a run ({', '.join(found)}); {hint} start it over with --overwrite "
+                          "(TrainConfig.overwrite)")
+    if is_main:
+        logs = [p.name for p in run_dir.glob("episodes*.mcap*")]
+        for name in (*RUN_FILES, CURVE_NAME, *logs):
+            (run_dir / name).unlink(missing_ok=True)
