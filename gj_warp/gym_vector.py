@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
+from gj_warp.env_checks import to_mask
 from gj_warp.errors import ActionError, ConfigError
 from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, render_fps
 from gj_warp.gym_single import check_render_mode, topdown_frame
@@ -127,10 +128,7 @@ class GroupJoinVectorEnv(VectorEnv):
         return self._out(self.env._observation()), {}
 
     def _reset_mask(self, options: dict | None) -> torch.Tensor:
-        from gj_warp.env_checks import to_mask
-
-        mask = (options or {}).get("reset_mask")
-        return to_mask(mask, self.num_envs, self.device)
+        return to_mask((options or {}).get("reset_mask"), self.num_envs, self.device)
 
     def _reset_some(self, seed, mask: torch.Tensor) -> None:
         if seed is not None:

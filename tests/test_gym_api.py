@@ -21,7 +21,7 @@ ZERO = np.zeros(2, np.float32)
 
 
 # ---- the single env ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("obs_mode", ["vector", "camera_speed"])
+@pytest.mark.parametrize("obs_mode", ["vector", "camera", "camera_speed"])
 def test_single_env_passes_check_env_without_warnings(obs_mode):
     """gymnasium.make gives a numpy env that passes gymnasium's env checker without a warning (bounded spaces)."""
     env = gym.make(ID, obs_mode=obs_mode, camera_width=16, camera_height=16)
@@ -81,6 +81,7 @@ def test_the_episode_limit_is_one_number():
     assert ends == [False] * 6 + [True]
     with pytest.raises(ConfigError, match=re.escape("gymnasium.make: max_episode_steps=7 and episode_steps=5 disagree")):
         gym.make(ID, max_episode_steps=7, episode_steps=5)
+    assert gym.make_vec(ID, num_envs=2, max_episode_steps=7).env.config.episode_steps == 7
 
 
 @pytest.mark.parametrize("kwargs, message", [

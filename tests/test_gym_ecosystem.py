@@ -87,7 +87,7 @@ def test_time_aware_observation_reads_the_episode_limit():
     assert obs.shape == (17,) and env.observation_space.shape == (17,)
 
 
-@pytest.mark.parametrize("obs_mode", ["vector", "camera_speed"])
+@pytest.mark.parametrize("obs_mode", ["vector", "camera", "camera_speed"])
 def test_sb3_check_env_passes_without_warnings(obs_mode):
     """SB3's env checker accepts the single env without a warning."""
     from stable_baselines3.common.env_checker import check_env
