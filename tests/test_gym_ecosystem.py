@@ -104,8 +104,9 @@ def test_readme_gymnasium_snippet_runs(tmp_path, monkeypatch):
     assert (tmp_path / "videos" / "rl-video-episode-0.mp4").stat().st_size > 0
 
 
-def test_readme_sb3_snippet_learns_on_the_single_env_and_a_vec_env():
+def test_readme_sb3_snippet_learns_on_the_single_env_and_a_vec_env(tmp_path, monkeypatch):
     """The README's SB3 snippet runs PPO.learn on the env and on a DummyVecEnv of it; success_rate is fed."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's logger folder, /tmp/SB3-<date> otherwise
     namespace = {}
     exec(readme_snippets()[1], namespace)
     model = namespace["model"]
