@@ -50,6 +50,8 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
     full = preset(name)
     if name == "quick":
         assert full.net.hidden == (64, 64) and full.env.obs_mode == "vector" and full.env.episode_steps == 1200
+    elif name == "quick-camera":
+        assert full.net.hidden == (64, 64) and full.net.speed_hidden == (32, 32) and full.env.obs_mode == "camera_speed"
     elif name.startswith("vector"):
         assert full.net.hidden == (512, 512, 512) and full.net.bias and full.env.obs_mode == "vector"
     else:
@@ -57,7 +59,7 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
         assert full.env.obs_mode == ("camera_speed" if name.startswith("camera_speed") else "camera")
         assert full.net.speed_hidden == (512, 512, 512)
     assert full.net.lstm_size == (64 if name.endswith("lstm") else 0) and full.ppo.seq_len == 64
-    if name != "quick":  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
+    if not name.startswith("quick"):  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
         assert full.env.num_envs == 256 and full.env.episode_steps == 1200
         assert full.ppo.num_minibatches == (2 if full.net.lstm_size else 8)
     assert full.ppo.gamma == 0.99 and full.ppo.gae_lambda == 0.95 and full.ppo.update_epochs in (3, 4)
@@ -71,14 +73,33 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
     first = weights["policy.body.0.weight"]
     assert first.shape[0] == cfg.net.hidden[0] and ("policy.body.0.bias" in weights) == cfg.net.bias
     if full.env.obs_mode != "vector":
-        assert first.shape[1] == (48 if "saev" in name else 512)  # the frozen encoder's features
-    assert ("policy.speed_body.0.weight" in weights) == name.startswith("camera_speed")
-    if name.startswith("camera_speed"):
+        assert first.shape[1] == (512 if "convae" in name else 48)  # the frozen encoder's features
+    assert ("policy.speed_body.0.weight" in weights) == (full.env.obs_mode == "camera_speed")
+    if full.env.obs_mode == "camera_speed":
         assert tuple(weights["value.speed_body.0.weight"].shape) == (32, 2)  # the two speeds have their own branch
     assert ("policy.lstm.weight_hh" in weights) == name.endswith("lstm")
     if name.endswith("lstm"):
         assert tuple(weights["value.lstm.weight_hh"].shape) == (4 * 64, 64)
         assert weights["policy.head.weight"].shape[1] == 64
+
+
+def test_quick_camera_has_its_documented_shape():
+    """quick-camera is camera_speed on 24×24 frames, 64 envs × 32 steps for 1M steps on the CPU, through the shipped
+    saev-24: a SAEV for 24×24 frames, < 1 MB, in bf16, whose reconstructions beat fresh frames' mean frame."""
+    from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
+    from gj_warp.sae.data import SimulatorTriplets, collect_frames
+    from gj_warp.sae.train import evaluate, mean_image_mse
+
+    cfg = preset("quick-camera")
+    assert (cfg.env.obs_mode, cfg.env.camera_width, cfg.env.camera_height) == ("camera_speed", 24, 24)
+    assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
+    assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
+    assert cfg.net.encoder == "saev-24" and cfg.net.encoder_bf16 and cfg.ppo.truncation_bootstrap == "current_value"
+    assert (CHECKPOINT_DIR / "saev-24.pt").stat().st_size < 1_000_000
+    model = load_pretrained("saev-24")
+    assert isinstance(model, SAEV) and model.image_size == 24 and model.feature_dim == 48
+    frames = collect_frames(SimulatorTriplets(32, num_envs=32, seed=5, stride=30, image_size=24), 32)
+    assert evaluate(model, frames)["mse"] < 0.85 * mean_image_mse(frames)
 
 
 def test_resume_on_the_simulator_continues_exactly(tmp_path):

@@ -1,4 +1,5 @@
-"""Named training configurations: the thesis' (SPEC §8) and ``quick``, a small vector run for this CPU.
+"""Named training configurations: the thesis' (SPEC §8), ``quick``, a small vector run for this CPU, and
+``quick-camera``, a small camera_speed run for it.
 
 The thesis presets keep its architectures (vector 3×512 tanh; camera 3×2048 tanh without bias on frozen
 encoder features; camera_speed adds a 3×512 tanh branch; LSTM 64 per stream, sequences of 64), its γ 0.99,
@@ -140,6 +141,46 @@ def quick() -> TrainConfig:
     )
 
 
+QUICK_CAMERA_IMAGE = 24
+"""Image side of quick-camera: 24×24 frames, whose encoder does 1/37 of the multiply-adds of the thesis' 96×96."""
+
+
+def quick_camera() -> TrainConfig:
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 4 minutes): 24×24 frames
+    through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
+    RESULTS.md sae-saev-24) in bf16, 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs
+    × 32 steps. On this CPU it joins in at least 99.8 % of 1000 episodes on every seed measured, training in
+    209-279 s two runs at a time (RESULTS.md seeds-cpu-quick-camera).
+
+    Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b):
+    - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
+      10.0k / 11.2k env-steps/s at 16 / 64 / 256 envs, in float32 3.1-3.2k; 32×32 in bf16 4.0k / 4.8k / 3.6k.
+      So 24×24 and bf16; the humans stay visible there (several pixels wide within a few metres).
+    - Training at 64 envs: 3.6k env-steps/s with the default final_obs bootstrap (a72f49b's trainer encodes
+      every env's final observation on every step), 5.8k with 'current_value' (no second encoding; a
+      truncation is rare once the policy joins), 1.4k with the encoder in float32; 128 envs gave 3.8k against
+      3.6k, so 64.
+    - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
+      return flat after ~300k steps, so 1M (RESULTS.md learning-quick-camera). What 1M steps do not learn is to
+      round the humans: the policies pass about as close as straight (10.6-10.8 intrusion steps against its
+      10.9), as the vector quick does at 1M steps (11.5; it rounds them with its 6M).
+    - The encoder: an untrained SAEV of the same shape did better on 3 seeds (return 1.15-1.17 against
+      saev-24's 0.76-0.85, 9.1-9.3 intrusion steps): its near-uniform maps barely move its points, which the
+      observation normaliser turns into smooth image features, while saev-24's peaked maps (presence ~0.8)
+      make its points jump across the image. The preset keeps the pretrained encoder of the thesis' method;
+      a pretrained encoder with smoother points is the open step.
+    """
+    return TrainConfig(
+        env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
+                      camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE),
+        ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
+                      truncation_bootstrap="current_value"),
+        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=True),
+        preset="quick-camera", total_steps=1_000_000, device="cpu",
+        best_every=122,  # 4 evaluations for best.pt in its 488 iterations (each renders and encodes up to 154k frames)
+    )
+
+
 PRESETS = {
     "vector-ff": vector_ff,
     "vector-lstm": vector_lstm,
@@ -150,6 +191,7 @@ PRESETS = {
     "camera_speed-saev-ff": camera_speed_saev_ff,
     "camera_speed-saev-lstm": camera_speed_saev_lstm,
     "quick": quick,
+    "quick-camera": quick_camera,
 }
 
 
