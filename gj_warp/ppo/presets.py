@@ -166,9 +166,10 @@ def quick_camera() -> TrainConfig:
       10.9), as the vector quick does at 1M steps (11.5; it rounds them with its 6M).
     - The encoder: an untrained SAEV of the same shape did better on 3 seeds (return 1.15-1.17 against
       saev-24's 0.76-0.85, 9.1-9.3 intrusion steps): its near-uniform maps barely move its points, which the
-      observation normaliser turns into smooth image features, while saev-24's peaked maps (presence ~0.8)
-      make its points jump across the image. The preset keeps the pretrained encoder of the thesis' method;
-      a pretrained encoder with smoother points is the open step.
+      observation normaliser turns into smooth image features, while saev-24's peaked maps make its points jump
+      across the image: SPEC §7's presence term 0.1·(ρ − 1)² pulls ρ to 1, which a 10×10 map reaches by going
+      one-hot (held-out ρ 0.81; the 96×96 encoders' 82×82 maps stay near 0.002). The preset keeps the
+      pretrained encoder of the thesis' method; a pretrained encoder with smoother points is the open step.
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
