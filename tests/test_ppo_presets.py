@@ -84,8 +84,7 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
 
 
 def test_quick_camera_has_its_documented_shape():
-    """quick-camera is camera_speed on 24×24 frames, 64 envs × 32 steps for 1M steps on the CPU, through the shipped
-    saev-24: a SAEV for 24×24 frames, < 1 MB, in bf16, whose reconstructions beat fresh frames' mean frame."""
+    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, through a shipped saev-24 that beats the mean frame."""
     from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
     from gj_warp.sae.train import evaluate, mean_image_mse
