@@ -1,6 +1,7 @@
 """Train PPO from a named preset; every field can be overridden.
 
     python scripts/train.py quick                          # a small vector run for a CPU (minutes)
+    python scripts/train.py quick-camera                   # a small camera_speed run for a CPU (~4 minutes)
     python scripts/train.py vector-ff --device cuda --seed 1 --out runs/vff-1
     python scripts/train.py quick --total-steps 200000 --num-envs 64 --ppo.learning-rate 3e-4
     python scripts/train.py quick --resume runs/quick-seed0    # continue exactly where it stopped
@@ -15,7 +16,7 @@ hosts, start on each: torchrun --nnodes=H --node-rank=h --nproc-per-node=G --rdz
 --rdzv-endpoint HOST:PORT scripts/train.py PRESET --distributed ...
 
 Presets: vector-ff, vector-lstm, camera-saev-ff, camera-saev-lstm, camera-convae-ff, camera-convae-lstm,
-camera_speed-saev-ff, camera_speed-saev-lstm, quick. Writes <out>/checkpoint.pt, best.pt (the checkpoint
+camera_speed-saev-ff, camera_speed-saev-lstm, quick, quick-camera. Writes <out>/checkpoint.pt, best.pt (the checkpoint
 whose deterministic policy joined most often in the evaluations every --best-every iterations; why:
 gj_warp/ppo/best.py), metrics.jsonl, learning_curve.png and config.json.
 
