@@ -209,7 +209,10 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     assert train_config(full.replace(best_every=5, evaluate_checkpoint="final"), step).best_every == 0  # unused
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
-    assert vector.ppo.truncation_bootstrap == "final_obs" and camera.ppo.truncation_bootstrap == "current_value"
+    assert vector.ppo.truncation_bootstrap == camera.ppo.truncation_bootstrap == "final_obs"  # the presets'
+    cheaper = train_config(full.replace(camera_truncation_bootstrap="current_value"),
+                           Step("train", "k", group="main", config="camera_speed-saev-ff", seed=0))
+    assert cheaper.ppo.truncation_bootstrap == "current_value"
     assert (vector.ppo.gamma, camera.ppo.gamma) == (0.99, 0.99)  # the presets' unless the study sets one
     discounted = train_config(full.replace(gamma=0.995), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert discounted.ppo.gamma == 0.995

@@ -87,9 +87,10 @@ class StudyConfig:
     """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
     gamma: float = 0.0
     """Discount factor of every run (0 = the preset's: SPEC §8's 0.99)."""
-    camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "current_value"
-    """How camera runs bootstrap truncated episodes: 'current_value' saves the second encoding of every step
-    that 'final_obs' costs (see PPOConfig.truncation_bootstrap); vector runs always use 'final_obs'."""
+    camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "final_obs"
+    """How camera runs bootstrap truncated episodes: 'final_obs', as the presets and vector runs do (the trainer
+    encodes final observations only for the envs that can reach the limit at a step, gj_warp/ppo/truncation.py,
+    so it no longer costs a second encoding per step), or 'current_value' (see PPOConfig.truncation_bootstrap)."""
     image_size: int = 96
     """Side of the camera images and of the autoencoders' input (SPEC §6: 96; smaller only on the CPU)."""
     episode_steps: int = EnvConfig.episode_steps
