@@ -34,6 +34,14 @@ def checks_are_deferred() -> bool:
     return _CHECKS_DEFERRED.get()
 
 
+def parse_checked(parse, *args, **kwargs):
+    """``parse(*args, **kwargs)`` (tyro.cli, tyro.extras.overridable_config_cli) with the checks held back, then
+    run on the parsed config: a bad value ends as the field's one-line ConfigError."""
+    with checks_deferred():
+        config = parse(*args, **kwargs)
+    return run_checks(config)
+
+
 def run_checks(config):
     """Run the __post_init__ checks of ``config`` and of every config dataclass inside it (innermost first)."""
     for f in dataclasses.fields(config):

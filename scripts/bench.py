@@ -17,7 +17,7 @@ import torch
 import tyro
 
 import gj_warp.benchmarks as benchmarks
-from gj_warp.config import checks_deferred, run_checks
+from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
 
@@ -47,9 +47,7 @@ def main() -> None:
     module = modules[area]
     record = "--record" in sys.argv[2:]
     argv = [a for a in sys.argv[2:] if a != "--record"]
-    with checks_deferred():  # a bad value is then our one-line ConfigError (see gj_warp.config.checks_deferred)
-        cfg = tyro.cli(module.Config, args=argv, prog=f"bench.py {area}")
-    run_checks(cfg)
+    cfg = parse_checked(tyro.cli, module.Config, args=argv, prog=f"bench.py {area}")  # one-line ConfigErrors
     rows = module.run(cfg)
     table = markdown_table(rows)
     print(table)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import tyro
 
-from gj_warp.config import RewardPreset
+from gj_warp.config import RewardPreset, checks_are_deferred, parse_checked
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
 from gj_warp.policies import BASELINE_NAMES
@@ -59,6 +59,8 @@ class EvaluateArgs:
     """Write the tables into this section of RESULTS.md (e.g. eval-quick)."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         if not self.policies:
             raise ConfigError(f"EvaluateArgs.policies is empty; give at least one checkpoint (a run directory or a "
                               f"checkpoint file such as RUN/best.pt) or baseline ({', '.join(BASELINE_NAMES)})")
@@ -89,7 +91,7 @@ def config_origin(args: EvaluateArgs, policies) -> str:
 
 
 def main(args: EvaluateArgs | None = None) -> str:
-    args = args or tyro.cli(EvaluateArgs)
+    args = args or parse_checked(tyro.cli, EvaluateArgs)
     policies = [policy_source(spec) for spec in args.policies]  # every name checked before any evaluation
     reference = policy_source(args.vector_reference) if args.vector_reference else None
     suite = evaluate_suite(policies, None, args.episodes, args.device, args.seed, args.num_envs, reference,

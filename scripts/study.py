@@ -17,6 +17,7 @@ import sys
 
 import tyro
 
+from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.study import StudyConfig, run_study, study_size
 
@@ -26,7 +27,7 @@ SIZE_FLAGS = ("--quick", "--tiny")
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     base = study_size(quick="--quick" in argv, tiny="--tiny" in argv)
-    cfg = tyro.cli(StudyConfig, default=base, args=[a for a in argv if a not in SIZE_FLAGS], description=__doc__)
+    cfg = parse_checked(tyro.cli, StudyConfig, default=base, args=[a for a in argv if a not in SIZE_FLAGS], description=__doc__)
     run_study(cfg, command="python scripts/study.py " + " ".join(shlex.quote(a) for a in argv))
 
 

@@ -34,7 +34,7 @@ import sys
 import tyro
 from torch.distributed.elastic.multiprocessing.errors import record
 
-from gj_warp.config import checks_deferred, run_checks
+from gj_warp.config import parse_checked
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
 from gj_warp.ppo.presets import PRESETS
@@ -61,9 +61,8 @@ def final_eval_episodes(argv: list[str]) -> tuple[int, list[str]]:
 def main() -> None:
     configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
     episodes, argv = final_eval_episodes(sys.argv[1:])
-    with checks_deferred():  # so a bad value is our one-line ConfigError, not a box naming tyro's wrapper
-        cfg = tyro.extras.overridable_config_cli(configs, use_underscores=False, args=argv)
-    run_checks(cfg)
+    # checks run on the parsed config: a bad value is our one-line ConfigError, not a box naming tyro's wrapper
+    cfg = parse_checked(tyro.extras.overridable_config_cli, configs, use_underscores=False, args=argv)
     check_launch(cfg)
     result = train_distributed(cfg) if cfg.distributed else train(cfg)
     if not is_main_process():

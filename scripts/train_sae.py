@@ -18,13 +18,14 @@ import sys
 
 import tyro
 
+from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.sae.run import run_training
 from gj_warp.sae.train import SAETrainConfig
 
 
 def main() -> None:
-    cfg = tyro.cli(SAETrainConfig)
+    cfg = parse_checked(tyro.cli, SAETrainConfig)
     command = "python scripts/train_sae.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = run_training(cfg, command=command.strip(), results_path="RESULTS.md")
     print(json.dumps(summary, indent=2, default=float))

@@ -192,3 +192,15 @@ def test_bench_train_refuses_zero_iterations():
     """bench.py train --iterations 0 is refused by name (it divided by zero after training)."""
     status, _, stderr = run_script("bench.py", "train", "--iterations", "0")
     assert status == 1 and error_line(stderr) == "error: ConfigError: --iterations = 0 is out of range; allowed: an int >= 1"
+
+
+@pytest.mark.parametrize("script,args,expected", [
+    ("evaluate.py", ("straight", "--episodes", "0"),
+     "error: ConfigError: EvaluateArgs.episodes = 0 is out of range; allowed: an int >= 1"),
+    ("study.py", ("--seeds", "1"),
+     "error: ConfigError: StudyConfig.seeds = 1 is out of range; allowed: [3, 1000] (2 only at the tiny size)"),
+])
+def test_config_checks_end_in_one_line_in_every_script(script, args, expected):
+    """evaluate.py and study.py run their config checks after parsing: one ConfigError line, exit 1 (not a tyro box)."""
+    status, _, stderr = run_script(script, *args)
+    assert status == 1 and error_line(stderr) == expected

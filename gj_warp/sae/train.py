@@ -27,6 +27,7 @@ from typing import Callable, Literal
 
 import torch
 
+from gj_warp.config import checks_are_deferred
 from gj_warp.errors import ConfigError, TrainingError
 from gj_warp.sae.checkpoint import save_checkpoint
 from gj_warp.sae.data import TripletBatch
@@ -86,6 +87,8 @@ class SAETrainConfig:
     """CPU threads for torch (0: torch's default). On a busy 2-core machine 1 thread can be faster."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         if self.model not in ("saev", "convae", "finn"):
             raise ConfigError(f"SAETrainConfig.model = {self.model!r} is not allowed; choose one of 'saev', 'convae', 'finn'")
         if self.source not in ("simulator", "synthetic"):

@@ -15,7 +15,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from gj_warp.config import REWARD_PRESETS, EnvConfig, ObsFrame, RewardPreset
+from gj_warp.config import REWARD_PRESETS, EnvConfig, ObsFrame, RewardPreset, checks_are_deferred
 from gj_warp.errors import ConfigError
 
 THESIS_CONFIGS = ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm", "camera-convae-ff",
@@ -156,6 +156,8 @@ class StudyConfig:
     """Steps between two frames of the side-by-side MP4 (3 = 20 frames per simulated second, real time)."""
 
     def __post_init__(self) -> None:
+        if checks_are_deferred():
+            return
         _choice("size", self.size, ("full", "quick", "tiny"))
         if not isinstance(self.out, str) or not self.out:
             raise ConfigError(f"StudyConfig.out = {self.out!r} is not allowed; expected a folder path")
