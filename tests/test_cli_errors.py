@@ -1,4 +1,5 @@
-"""scripts/replay.py, rollout.py and snapshot.py on bad input: one `error: <ErrorType>: <message>` line, exit 1."""
+"""The scripts on bad input (replay, rollout, snapshot, train, bench, evaluate, study): one
+`error: <ErrorType>: <message>` line, exit 1."""
 
 import subprocess
 import sys
