@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from gj_warp.config import EnvConfig
-from gj_warp.errors import ConfigError
+from gj_warp.errors import ActionError, ConfigError
 
 ENV_ID = "gj_warp/GroupJoin-v0"
 RENDER_MODES = ["rgb_array", "rgb_array_topdown"]
@@ -50,6 +52,17 @@ def episode_steps_from(max_episode_steps, overrides: dict, where: str) -> dict:
         raise ConfigError(f"{where}: max_episode_steps={max_episode_steps!r} and episode_steps={given!r} disagree; "
                           "give one (they are the same limit: the env truncates its episodes itself)")
     return {**overrides, "episode_steps": max_episode_steps}
+
+
+def real_array(value, noun: str, expected: str) -> np.ndarray:
+    """``value`` as a numpy array of real numbers, or an ActionError '<noun> must be <expected>; got ...'."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ActionError(f"{noun} must be {expected}; got {type(value).__name__}") from exc
+    if arr.dtype.kind not in "iuf":
+        raise ActionError(f"{noun} must be {expected}; got dtype {arr.dtype}")
+    return arr
 
 
 def render_fps(config: EnvConfig) -> int:

@@ -19,7 +19,7 @@ import torch
 from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, render_fps
+from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
 from gj_warp.topdown import draw_topdown
 
 
@@ -130,12 +130,7 @@ class GroupJoinSingleEnv(gym.Env):
     def _action_array(action) -> np.ndarray:
         """``action`` as a float32 (2,) array, or an ActionError naming what the action space expects."""
         expected = "an array of shape (2,) of real numbers (the action space's shape)"
-        try:
-            arr = np.asarray(action)
-        except (TypeError, ValueError) as exc:
-            raise ActionError(f"action must be {expected}; got {type(action).__name__}") from exc
-        if arr.dtype.kind not in "iuf":
-            raise ActionError(f"action must be {expected}; got dtype {arr.dtype}")
+        arr = real_array(action, "action", expected)
         if arr.shape != (2,):
             raise ActionError(f"action must be {expected}; got shape {arr.shape}")
         return arr.astype(np.float32)

@@ -32,7 +32,7 @@ from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.env_checks import to_mask
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, render_fps
+from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
 from gj_warp.gym_single import check_render_mode, topdown_frame
 
 ARRAYS = ("numpy", "torch")
@@ -53,13 +53,7 @@ def to_action_tensor(actions, num_envs: int, device: torch.device) -> torch.Tens
     ``device``; an ActionError naming the expected shape for anything else (nothing is stepped)."""
     expected = f"an array of shape ({num_envs}, 2) of real numbers (numpy or torch)"
     if not isinstance(actions, torch.Tensor):
-        try:
-            arr = np.asarray(actions)
-        except (TypeError, ValueError) as exc:
-            raise ActionError(f"actions must be {expected}; got {type(actions).__name__}") from exc
-        if arr.dtype.kind not in "iuf":
-            raise ActionError(f"actions must be {expected}; got dtype {arr.dtype}")
-        actions = torch.from_numpy(arr)
+        actions = torch.from_numpy(real_array(actions, "actions", expected))
     elif actions.dtype == torch.bool or actions.is_complex() or actions.device.type == "meta":
         raise ActionError(f"actions must be {expected}; got dtype {actions.dtype} on {actions.device}")
     if tuple(actions.shape) != (num_envs, 2):
