@@ -250,8 +250,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     storage.dones[step] = done
                     # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
                     if ppo.truncation_bootstrap == "final_obs":
-                        storage.truncation_values[step] = truncation.bootstrap(
-                            step, truncated, info["final_obs"], value_hidden,
+                        truncation.bootstrap(
+                            storage.truncation_values[step], step, truncated, info["final_obs"], value_hidden,
                             lambda obs, hidden: agent.value.step(normalizer(transform(obs)), hidden)[0].squeeze(-1))
                     elif ppo.truncation_bootstrap == "current_value":
                         storage.truncation_values[step] = torch.where(truncated, value, torch.zeros_like(value))

@@ -58,17 +58,17 @@ class TruncationPlan:
         self._covered[steps, envs] = True
         self.missed.zero_()
 
-    def bootstrap(self, step: int, truncated: torch.Tensor, final_obs, hidden, value_of) -> torch.Tensor:
-        """(N,) V(final_obs) where ``truncated``, else 0; ``value_of(obs, hidden)`` is computed only for the envs
-        that may truncate at ``step`` (all of them when the plan is off)."""
+    def bootstrap(self, out: torch.Tensor, step: int, truncated: torch.Tensor, final_obs, hidden, value_of) -> None:
+        """Write into ``out`` (N,) V(final_obs) where ``truncated``, else 0; ``value_of(obs, hidden)`` is computed
+        only for the envs that may truncate at ``step`` (all of them when the plan is off)."""
         ids = self.ids[step]
         if ids is None:
-            return torch.where(truncated, value_of(final_obs, hidden), 0.0)
+            out.copy_(torch.where(truncated, value_of(final_obs, hidden), 0.0))
+            return
         self.watch(step, truncated)
-        values = torch.zeros(truncated.shape[0], device=truncated.device)
+        out.zero_()
         if len(ids):
-            values[ids] = torch.where(truncated[ids], value_of(select_envs(final_obs, ids), select_envs(hidden, ids)), 0.0)
-        return values
+            out[ids] = torch.where(truncated[ids], value_of(select_envs(final_obs, ids), select_envs(hidden, ids)), 0.0)
 
     def watch(self, step: int, truncated: torch.Tensor) -> None:
         """Count (on the device) truncations at ``step`` that the plan did not foresee."""
