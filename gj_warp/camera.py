@@ -145,7 +145,6 @@ def make_params(config: CameraConfig) -> kernels.CameraParams:
     p.wall_yneg_rgb = _shaded(WALL_RGB, (0, 1, 0), light)
     p.hit_cone = config.hit_fraction * 2.0 * th / h
     p.max_steps = config.max_steps
-    p.max_depth = 4.0 * config.room_half_size
     p.relaxation = config.relaxation
     return p
 

@@ -69,7 +69,6 @@ class CameraParams:
     wall_yneg_rgb: wp.vec3
     hit_cone: float  # sphere tracing stops at distance < t * hit_cone (a fraction of a pixel's footprint)
     max_steps: int
-    max_depth: float
     relaxation: float  # sphere tracing's over-relaxation factor omega in [1, 2)
 
 

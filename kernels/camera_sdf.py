@@ -3,6 +3,13 @@
 It marches min(floor, walls, humans) with the same primitives, culled lists and shading as the analytic
 traversal, stops within a fraction of a pixel's footprint of a surface, and shades the primitive nearest to
 where it stopped. Shapes without a closed-form intersection only need an SDF here.
+
+Empty space is skipped with bounding volumes: a ray marches only where it is inside the bounding cylinder
+of a listed human (radius HUMAN_RADIUS, floor to HUMAN_HEIGHT), from where it enters the first to where it
+leaves the last or meets the floor or a wall. Everywhere else the scene is planes, which the march would
+only approach geometrically (a ray grazing the floor of a 49 m room takes hundreds of steps), so a ray that
+meets no human's cylinder, or leaves them without a hit, takes the background's closed-form intersection,
+the one the analytic traversal uses.
 """
 
 import warp as wp
@@ -14,6 +21,7 @@ from .camera import (
     CAMERA_HEIGHT,
     HEAD_RADIUS,
     HEAD_Z,
+    HUMAN_HEIGHT,
     HUMAN_RADIUS,
     PRIM_BODY,
     PRIM_FLOOR,
@@ -25,6 +33,7 @@ from .camera import (
     WALL_HEIGHT,
     CameraParams,
     in_box,
+    intersect_background,
     unravel_pixel,
     shade_hit,
     write_pixel,
@@ -79,6 +88,26 @@ def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, visible_human: w
 
 
 @wp.func
+def cylinder_interval(ox: float, oy: float, d: wp.vec3, t_low: float, t_high: float):
+    """Widen [t_low, t_high] (depths along d, t_low > t_high when empty) by the stretch of the ray from
+    (ox, oy, CAMERA_HEIGHT), relative to a human's floor centre, inside its bounding cylinder."""
+    a = d[0] * d[0] + d[1] * d[1]
+    b = ox * d[0] + oy * d[1]
+    c = ox * ox + oy * oy - HUMAN_RADIUS * HUMAN_RADIUS
+    disc = b * b - a * c
+    if disc < 0.0 or a < 1.0e-12:
+        return t_low, t_high
+    root = wp.sqrt(disc)
+    enter = wp.max((-b - root) / a, 0.0)
+    leave = (-b + root) / a
+    if d[2] > 1.0e-9:
+        leave = wp.min(leave, (HUMAN_HEIGHT - CAMERA_HEIGHT) / d[2])  # the camera is below the cylinder's top
+    if leave <= enter:
+        return t_low, t_high
+    return wp.min(t_low, enter), wp.max(t_high, leave)
+
+
+@wp.func
 def sphere_pixel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
@@ -93,7 +122,8 @@ def sphere_pixel(
     j: int,
     v: float,
 ):
-    """One pixel: sphere tracing of min(floor, walls, listed humans), then shading of the nearest primitive."""
+    """One pixel: sphere tracing of min(floor, walls, listed humans) where the ray is inside a listed human's
+    bounding cylinder, then shading of the nearest primitive; the background in closed form elsewhere."""
     u = float(j) * params.u_scale + params.u_first
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
     inv_len = 1.0 / wp.length(d)
@@ -104,24 +134,32 @@ def sphere_pixel(
             candidates = candidates | (1 << c)
 
     half = params.room_half_size
+    t_background, background = intersect_background(cam[0], cam[1], d, half)
+    t_low = float(BIG)  # depths along d: where the ray is inside a candidate's bounding cylinder
+    t_high = float(-BIG)
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = visible_human[n, c]
+            t_low, t_high = cylinder_interval(cam[0] - h[0], cam[1] - h[1], d, t_low, t_high)
+    t_high = wp.min(t_high, t_background)
+    if t_low >= t_high:
+        write_pixel(frames, n, i, j, shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params))
+        return
+
     origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
     dn = d * inv_len
+    t_end = t_high / inv_len  # metres along the normalised ray
     # Over-relaxed sphere tracing (Keinert et al. 2014): step omega * distance while consecutive unbounding
-    # spheres still overlap, else step back and continue at omega = 1. Grazing rays over the floor converge
+    # spheres still overlap, else step back and continue at omega = 1. Rays grazing a surface converge
     # geometrically at rate (1 - omega * slope), so omega near 2 nearly halves their step count.
-    t = float(0.0)  # metres along the normalised ray
+    t = t_low / inv_len
     omega = params.relaxation
     previous = float(0.0)
     step_length = float(0.0)
-    escaped = bool(False)
+    passed = bool(False)
     for step in range(params.max_steps):
         p = origin + t * dn
-        if p[2] > WALL_HEIGHT and dn[2] >= 0.0:
-            escaped = True  # above everything and rising
-            break
-        dist = wp.min(p[2], sdf_walls(p, half))
-        if candidates != 0:
-            dist = wp.min(dist, sdf_humans(p, candidates, count, n, visible_human))
+        dist = wp.min(wp.min(p[2], sdf_walls(p, half)), sdf_humans(p, candidates, count, n, visible_human))
         if omega > 1.0 and dist + previous < step_length:
             step_length = step_length - omega * step_length  # back into the last safe sphere
             omega = 1.0
@@ -131,11 +169,11 @@ def sphere_pixel(
             step_length = omega * dist
         previous = dist
         t += step_length
-        if t > params.max_depth:
-            escaped = True
+        if t > t_end:
+            passed = True  # out of every cylinder, or at the background: nothing of a human is hit
             break
-    if escaped:
-        write_pixel(frames, n, i, j, params.sky_rgb)
+    if passed:
+        write_pixel(frames, n, i, j, shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params))
         return
 
     # Name the primitive nearest to where the march stopped.

@@ -39,3 +39,18 @@ def test_pixel_and_row_layouts_render_the_same_bytes():
         rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
         pixels = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="pixel").render(*scene)
         assert torch.equal(rows, pixels) and (rows != rows[0, 0, 0]).any()
+
+
+def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
+    """Rays that meet no human's bounding cylinder get the analytic background's exact bytes (no march)."""
+    scene = tensors(*crowded_scenes(16, 3, seed=14))
+    analytic = CameraRenderer(16, 3, width=48, height=32).render(*scene)
+    sphere = CameraRenderer(16, 3, width=48, height=32, traversal="sphere").render(*scene)
+    background = torch.from_numpy(labels(analytic.numpy(), 3) < 0)
+    # Shrink the human silhouettes' complement by a pixel each way: edges may differ by a fraction of a pixel.
+    far = background.clone()
+    for axis in (1, 2):
+        for shift in (1, -1):
+            far &= torch.roll(background, shift, dims=axis)
+    assert far.float().mean() > 0.5
+    assert torch.equal(sphere[far], analytic[far])
