@@ -26,12 +26,14 @@ from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
-Layout = Literal["auto", "pixel", "row"]
+Layout = Literal["auto", "pixel", "quad", "row"]
 
 _PIXEL_KERNELS = {
     ("analytic", "pixel"): kernels.render_analytic_kernel,
+    ("analytic", "quad"): kernels.render_analytic_quad_kernel,
     ("analytic", "row"): kernels.render_analytic_rows_kernel,
     ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
+    ("sphere", "quad"): camera_sdf.render_sphere_quad_kernel,
     ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
 }
 
@@ -162,8 +164,8 @@ class CameraRenderer:
         self.config = CameraConfig(width=width, height=height, fov_deg=fov_deg, traversal=traversal,
                                    room_half_size=room_half_size, max_steps=max_steps, hit_fraction=hit_fraction,
                                    relaxation=relaxation)
-        if layout not in ("auto", "pixel", "row"):
-            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel' or 'row'; got {layout!r}")
+        if layout not in ("auto", "pixel", "quad", "row"):
+            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad' or 'row'; got {layout!r}")
         init_warp()
         self.device = resolve_device(device)
         self.num_envs, self.num_humans = num_envs, num_humans
@@ -185,14 +187,20 @@ class CameraRenderer:
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
         # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
-        # The pixel layout numbers pixels with 32-bit ints; beyond that, rows are the fallback.
+        # The pixel and quad layouts number pixels with 32-bit ints; beyond that, rows are the fallback.
         fits = n * h * w < 2**31
-        if layout == "pixel" and not fits:
-            raise ConfigError(f"CameraRenderer layout 'pixel' needs num_envs * height * width < 2**31; got "
+        if layout in ("pixel", "quad") and not fits:
+            raise ConfigError(f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got "
                               f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
+        if layout == "quad" and w % 4:
+            raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
+                              f"(use layout 'pixel')")
         self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
-        self._pixel_dim = n * h * w if self.layout == "pixel" else (n, h)
+        self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "row": (n, h)}[self.layout]
+        # The quad layout writes the frames as 32-bit words: the same memory, 4 bytes per element.
+        self._pixel_out = (wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
+                           if self.layout == "quad" else self.frames_wp)
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:
@@ -234,7 +242,7 @@ class CameraRenderer:
         wp.launch(kernels.view_setup_kernel, dim=n, inputs=[self._params, *inputs, self._mask_wp, use_mask, *views],
                   device=self._wp_device, stream=self._stream)
         wp.launch(self._pixel_kernel, dim=self._pixel_dim,
-                  inputs=[self._params, self._palette, *views, self.frames_wp],
+                  inputs=[self._params, self._palette, *views, self._pixel_out],
                   device=self._wp_device, stream=self._stream)
         return self.frames
 

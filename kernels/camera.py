@@ -8,8 +8,8 @@ kernels then test only the listed humans whose box holds the pixel.
 
 Two traversals share these primitives, the culled lists and the shading function (``shade_hit``), so they
 can only disagree where a ray passes within a fraction of a pixel of an edge:
-- ``analytic_pixel`` (here) intersects the ray with each primitive in closed form;
-- ``sphere_pixel`` (kernels/camera_sdf.py) sphere-traces the signed distance field of the same scene.
+- ``analytic_rgb`` (here) intersects the ray with each primitive in closed form;
+- ``sphere_rgb`` (kernels/camera_sdf.py) sphere-traces the signed distance field of the same scene.
 
 Ray directions are left unnormalised with forward component 1, so a ray parameter t is a depth in metres.
 """
@@ -279,7 +279,7 @@ def intersect_human(px: float, py: float, d: wp.vec3, t_best: float):
 
 
 @wp.func
-def analytic_pixel(
+def analytic_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     cam: wp.vec4,
@@ -287,13 +287,12 @@ def analytic_pixel(
     visible_box: wp.array2d(dtype=wp.vec4),
     visible_human: wp.array2d(dtype=wp.vec4),
     visible_index: wp.array2d(dtype=wp.int32),
-    frames: wp.array4d(dtype=wp.uint8),
     n: int,
-    i: int,
     j: int,
     v: float,
-):
-    """One pixel: closed-form ray intersection with the background and the listed humans."""
+) -> wp.vec3:
+    """Colour of pixel column j at ray slope v: closed-form ray intersection with the background and the listed
+    humans."""
     u = float(j) * params.u_scale + params.u_first
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
     t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
@@ -307,19 +306,20 @@ def analytic_pixel(
                 prim = p
                 slot = c
     if slot < 0:
-        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
-        return
+        return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
     h = visible_human[n, slot]
     local = wp.vec3(cam[0] - h[0] + t_best * d[0], cam[1] - h[1] + t_best * d[1], CAMERA_HEIGHT + t_best * d[2])
     base = palette[visible_index[n, slot]]
-    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+    return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# The GPU launches one thread per pixel of the (N, H, W) frames: consecutive threads take consecutive pixels
-# of a row, so a warp's byte writes are contiguous and its rays alike. The launch is 1-D and the pixel is
-# unravelled here in 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU
-# about as much as the pixel's ray. Warp runs a CPU launch serially, where a thread per image row over (N, H)
-# does the same work with a fraction of the per-thread overhead.
+# Three thread layouts, the same bytes. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads
+# on consecutive pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread
+# per 4 pixels of a row (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-
+# thread work (unravelling, the env's camera and culled list) and the store instructions are shared by 4
+# pixels. Both launch 1-D and unravel in 32-bit ints, because Warp unravels a 3-D launch with 64-bit
+# divisions, which cost the GPU about as much as the pixel's ray. 'row': Warp runs a CPU launch serially,
+# where a thread per image row over (N, H) does the same work with a fraction of the per-thread overhead.
 
 
 @wp.func
@@ -329,6 +329,21 @@ def unravel_pixel(t: int, params: CameraParams):
     r = t - n * params.pixels_per_env
     i = r // params.width
     return n, i, r - i * params.width
+
+
+@wp.func
+def pack_bytes(a: float, b: float, c: float, d: float) -> wp.uint32:
+    """Four channel values as one little-endian word: a in the lowest byte (CPUs and GPUs alike)."""
+    return (wp.uint32(to_byte(a)) | (wp.uint32(to_byte(b)) << wp.uint32(8)) | (wp.uint32(to_byte(c)) << wp.uint32(16))
+            | (wp.uint32(to_byte(d)) << wp.uint32(24)))
+
+
+@wp.func
+def write_quad(words: wp.array(dtype=wp.uint32), q: int, c0: wp.vec3, c1: wp.vec3, c2: wp.vec3, c3: wp.vec3):
+    """Pixels 4q .. 4q+3 (RGB bytes 12q .. 12q+11 of the frames) as three 32-bit words."""
+    words[3 * q] = pack_bytes(c0[0], c0[1], c0[2], c1[0])
+    words[3 * q + 1] = pack_bytes(c1[1], c1[2], c2[0], c2[1])
+    words[3 * q + 2] = pack_bytes(c2[2], c3[0], c3[1], c3[2])
 
 
 @wp.kernel
@@ -346,7 +361,32 @@ def render_analytic_kernel(
     count = visible_count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        analytic_pixel(params, palette, camera[n], count, visible_box, visible_human, visible_index, frames, n, i, j, v)
+        rgb = analytic_rgb(params, palette, camera[n], count, visible_box, visible_human, visible_index, n, j, v)
+        write_pixel(frames, n, i, j, rgb)
+
+
+@wp.kernel
+def render_analytic_quad_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    words: wp.array(dtype=wp.uint32),
+):
+    q = wp.tid()
+    n, i, j = unravel_pixel(4 * q, params)
+    count = visible_count[n]
+    if count >= 0:
+        cam = camera[n]
+        v = float(i) * params.v_scale + params.v_first
+        c0 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+        c1 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 1, v)
+        c2 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 2, v)
+        c3 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 3, v)
+        write_quad(words, q, c0, c1, c2, c3)
 
 
 @wp.kernel
@@ -366,4 +406,5 @@ def render_analytic_rows_kernel(
         cam = camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            analytic_pixel(params, palette, cam, count, visible_box, visible_human, visible_index, frames, n, i, j, v)
+            rgb = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+            write_pixel(frames, n, i, j, rgb)

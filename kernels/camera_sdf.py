@@ -37,6 +37,7 @@ from .camera import (
     unravel_pixel,
     shade_hit,
     write_pixel,
+    write_quad,
 )
 
 wp.set_module_options({"enable_backward": False})
@@ -108,7 +109,7 @@ def cylinder_interval(ox: float, oy: float, d: wp.vec3, t_low: float, t_high: fl
 
 
 @wp.func
-def sphere_pixel(
+def sphere_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     cam: wp.vec4,
@@ -116,13 +117,11 @@ def sphere_pixel(
     visible_box: wp.array2d(dtype=wp.vec4),
     visible_human: wp.array2d(dtype=wp.vec4),
     visible_index: wp.array2d(dtype=wp.int32),
-    frames: wp.array4d(dtype=wp.uint8),
     n: int,
-    i: int,
     j: int,
     v: float,
-):
-    """One pixel: sphere tracing of min(floor, walls, listed humans) where the ray is inside a listed human's
+) -> wp.vec3:
+    """Colour of pixel column j at ray slope v: sphere tracing of min(floor, walls, listed humans) where the ray is inside a listed human's
     bounding cylinder, then shading of the nearest primitive; the background in closed form elsewhere."""
     u = float(j) * params.u_scale + params.u_first
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
@@ -143,8 +142,7 @@ def sphere_pixel(
             t_low, t_high = cylinder_interval(cam[0] - h[0], cam[1] - h[1], d, t_low, t_high)
     t_high = wp.min(t_high, t_background)
     if t_low >= t_high:
-        write_pixel(frames, n, i, j, shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params))
-        return
+        return shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params)
 
     origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
     dn = d * inv_len
@@ -173,8 +171,7 @@ def sphere_pixel(
             passed = True  # out of every cylinder, or at the background: nothing of a human is hit
             break
     if passed:
-        write_pixel(frames, n, i, j, shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params))
-        return
+        return shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params)
 
     # Name the primitive nearest to where the march stopped.
     p = origin + t * dn
@@ -207,15 +204,15 @@ def sphere_pixel(
                 prim = PRIM_HEAD
                 slot = c
     if slot < 0:
-        write_pixel(frames, n, i, j, shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params))
-        return
+        return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
     h = visible_human[n, slot]
     local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
     base = palette[visible_index[n, slot]]
-    write_pixel(frames, n, i, j, shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params))
+    return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Thread layouts as in kernels/camera.py: a thread per pixel (1-D launch) on the GPU, per row on the CPU.
+# Thread layouts as in kernels/camera.py: a thread per pixel or per 4 pixels (1-D launches) on the GPU, per row
+# on the CPU.
 
 
 @wp.kernel
@@ -233,7 +230,32 @@ def render_sphere_kernel(
     count = visible_count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        sphere_pixel(params, palette, camera[n], count, visible_box, visible_human, visible_index, frames, n, i, j, v)
+        rgb = sphere_rgb(params, palette, camera[n], count, visible_box, visible_human, visible_index, n, j, v)
+        write_pixel(frames, n, i, j, rgb)
+
+
+@wp.kernel
+def render_sphere_quad_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    camera: wp.array(dtype=wp.vec4),
+    visible_count: wp.array(dtype=wp.int32),
+    visible_box: wp.array2d(dtype=wp.vec4),
+    visible_human: wp.array2d(dtype=wp.vec4),
+    visible_index: wp.array2d(dtype=wp.int32),
+    words: wp.array(dtype=wp.uint32),
+):
+    q = wp.tid()
+    n, i, j = unravel_pixel(4 * q, params)
+    count = visible_count[n]
+    if count >= 0:
+        cam = camera[n]
+        v = float(i) * params.v_scale + params.v_first
+        c0 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+        c1 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 1, v)
+        c2 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 2, v)
+        c3 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 3, v)
+        write_quad(words, q, c0, c1, c2, c3)
 
 
 @wp.kernel
@@ -253,4 +275,5 @@ def render_sphere_rows_kernel(
         cam = camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            sphere_pixel(params, palette, cam, count, visible_box, visible_human, visible_index, frames, n, i, j, v)
+            rgb = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+            write_pixel(frames, n, i, j, rgb)

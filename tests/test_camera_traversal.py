@@ -1,9 +1,13 @@
 """Sphere tracing of the scene's SDF against the analytic traversal of the same scene."""
 
+import re
+
 import numpy as np
+import pytest
 import torch
 
 from gj_warp.camera import CameraRenderer
+from gj_warp.errors import ConfigError
 from test_camera import crowded_scenes, labels, tensors
 
 
@@ -32,13 +36,26 @@ def test_sphere_traversal_is_deterministic_and_masked():
     assert torch.equal(r.frames[[0, 3]], first[[0, 3]]) and (r.frames[[1, 2]] == 0).all()
 
 
-def test_pixel_and_row_layouts_render_the_same_bytes():
-    """The per-pixel (GPU) and per-row (CPU) thread layouts give identical frames for both traversals."""
+def test_pixel_quad_and_row_layouts_render_the_same_bytes():
+    """The per-pixel and per-4-pixel (GPU) and per-row (CPU) thread layouts give identical frames, masked too."""
     scene = tensors(*crowded_scenes(8, 3, seed=13))
+    mask = torch.tensor([True, False] * 4)
     for traversal in ("analytic", "sphere"):
         rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
-        pixels = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="pixel").render(*scene)
-        assert torch.equal(rows, pixels) and (rows != rows[0, 0, 0]).any()
+        assert (rows != rows[0, 0, 0]).any()
+        for layout in ("pixel", "quad"):
+            other = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout=layout)
+            assert torch.equal(other.render(*scene), rows), layout
+            other.frames.zero_()
+            other.render(*scene, mask=mask)
+            assert torch.equal(other.frames[mask], rows[mask]) and (other.frames[~mask] == 0).all(), layout
+
+
+def test_quad_layout_needs_a_width_in_fours():
+    """The quad layout refuses a width that is not a multiple of 4, naming the width and the way out."""
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'quad' needs a width that is a multiple "
+                                                    "of 4; got 30 (use layout 'pixel')")):
+        CameraRenderer(2, 2, width=30, height=24, layout="quad")
 
 
 def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():

@@ -9,6 +9,7 @@ CPU-second" divides by the process's CPU time instead of the wall clock: the rat
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import time
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ class Config:
     """Square image sizes in pixels."""
     traversals: tuple[str, ...] = ("analytic", "sphere")
     """Traversals to measure."""
+    layouts: tuple[str, ...] = ("auto",)
+    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad' or 'row')."""
     num_humans: int = 2
     """Humans per group."""
     step_num_envs: Optional[list[int]] = None
@@ -74,11 +77,12 @@ def _defaults(cfg: Config, device: torch.device) -> tuple[list[int], list[int]]:
 
 
 def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: str, min_seconds: float,
-                 barrier=None) -> tuple[float, float, float, float]:
-    """(frames/s, seconds per render, visible humans per env, frames per second of this process's CPU time)."""
+                 barrier=None, layout: str = "auto") -> tuple[float, float, float, float, str]:
+    """(frames/s, seconds per render, visible humans per env, frames per second of this process's CPU time,
+    the layout rendered)."""
     from gj_warp.camera import CameraRenderer
 
-    renderer = CameraRenderer(n, k, width=size, height=size, traversal=traversal, device=device)
+    renderer = CameraRenderer(n, k, width=size, height=size, traversal=traversal, device=device, layout=layout)
     scene = reset_like_scenes(n, k, seed, renderer.device)
     renderer.render(*scene)
     visible = float(torch.from_numpy(renderer._visible_count.numpy()).float().mean())
@@ -87,7 +91,7 @@ def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: s
     cpu_start = time.process_time()
     seconds, reps = timed(lambda: renderer.render(*scene), renderer.device, min_seconds, warmup=WARMUP)
     cpu_seconds = (time.process_time() - cpu_start) / (reps + WARMUP)
-    return n / seconds, seconds, visible, n / cpu_seconds
+    return n / seconds, seconds, visible, n / cpu_seconds, renderer.layout
 
 
 _BARRIER = None  # set in each worker process: the renders start together
@@ -99,20 +103,22 @@ def _init_worker(barrier) -> None:
 
 
 def _worker(job):
-    traversal, size, n, k, seed, min_seconds = job
-    return _render_rate(traversal, size, n, k, seed, "cpu", min_seconds, _BARRIER)
+    traversal, size, n, k, seed, min_seconds, layout = job
+    return _render_rate(traversal, size, n, k, seed, "cpu", min_seconds, _BARRIER, layout)
 
 
-def _render_rate_split(cfg: Config, traversal: str, size: int, n: int) -> tuple[float, float, float, float]:
+def _render_rate_split(cfg: Config, traversal: str, size: int, n: int,
+                       layout: str) -> tuple[float, float, float, float, str]:
     """Summed frames/s of cfg.processes CPU processes, each rendering its share of the n envs at once."""
     ctx = mp.get_context("spawn")
     barrier = ctx.Barrier(cfg.processes)
     share = n // cfg.processes
-    jobs = [(traversal, size, share, cfg.num_humans, cfg.seed + p, cfg.min_seconds) for p in range(cfg.processes)]
+    jobs = [(traversal, size, share, cfg.num_humans, cfg.seed + p, cfg.min_seconds, layout)
+            for p in range(cfg.processes)]
     with ctx.Pool(cfg.processes, initializer=_init_worker, initargs=(barrier,)) as pool:
         results = pool.map(_worker, jobs)
     rate = sum(r[0] for r in results)
-    return rate, n / rate, float(np.mean([r[2] for r in results])), sum(r[3] for r in results)
+    return rate, n / rate, float(np.mean([r[2] for r in results])), sum(r[3] for r in results), results[0][4]
 
 
 def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
@@ -134,22 +140,24 @@ def run(cfg: Config) -> list[dict]:
     num_envs, step_envs = _defaults(cfg, device)
     split = cfg.processes > 1 and device.type == "cpu"
     rows = []
-    for traversal in cfg.traversals:
+    for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
         for size in cfg.sizes:
             for n in num_envs:
                 if split:
-                    rate, seconds, visible, cpu_rate = _render_rate_split(cfg, traversal, size, n)
+                    rate, seconds, visible, cpu_rate, used = _render_rate_split(cfg, traversal, size, n, layout)
                 else:
-                    rate, seconds, visible, cpu_rate = _render_rate(traversal, size, n, cfg.num_humans, cfg.seed,
-                                                                    str(device), cfg.min_seconds)
-                rows.append({"device": str(device), "what": f"render {traversal}", "size": f"{size}x{size}", "N": n,
+                    rate, seconds, visible, cpu_rate, used = _render_rate(traversal, size, n, cfg.num_humans, cfg.seed,
+                                                                          str(device), cfg.min_seconds, layout=layout)
+                rows.append({"device": str(device), "what": f"render {traversal}", "layout": used,
+                             "size": f"{size}x{size}", "N": n,
                              "processes": cfg.processes if split else 1, "frames/s": rate, "env-steps/s": "",
                              "ms/call": 1e3 * seconds, "per CPU-second": cpu_rate if device.type == "cpu" else "",
                              "visible humans/env": visible})
     for n in step_envs:
         rate, seconds, cpu_rate = _step_rate(cfg, n)
         synchronize(device)
-        rows.append({"device": str(device), "what": "step, obs_mode=camera", "size": "96x96", "N": n, "processes": 1,
+        rows.append({"device": str(device), "what": "step, obs_mode=camera", "layout": "auto", "size": "96x96", "N": n,
+                     "processes": 1,
                      "frames/s": "", "env-steps/s": rate, "ms/call": 1e3 * seconds,
                      "per CPU-second": cpu_rate if device.type == "cpu" else "", "visible humans/env": ""})
     return rows
