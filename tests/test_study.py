@@ -16,7 +16,8 @@ from gj_warp.errors import ConfigError
 from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
 from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, study_groups, summarise
 from gj_warp.study.plan import Step, plan, prerequisites
-from gj_warp.study.runner import MARKER, read_marker, run_steps
+from gj_warp.study.markers import MARKER, read_marker
+from gj_warp.study.runner import run_steps
 from gj_warp.study.training import run_training_step, sae_checkpoint, train_config
 
 REPO = Path(__file__).resolve().parent.parent

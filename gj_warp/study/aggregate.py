@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from gj_warp.evaluation import relative_performance
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import BASELINE_POLICIES, Group, baseline_key, eval_key, groups
-from gj_warp.study.runner import read_marker
+from gj_warp.study.markers import read_marker
 
 METRICS = (
     ("mean_return", "return"),

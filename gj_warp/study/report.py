@@ -19,7 +19,7 @@ from gj_warp.study import figures
 from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Group, baseline_key, eval_key, plan, run_key, sae_key
-from gj_warp.study.runner import read_invocations, read_marker
+from gj_warp.study.markers import read_invocations, read_marker
 
 SIZE_LABELS = {
     "full": "full size, one GPU",

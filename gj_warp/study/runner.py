@@ -27,9 +27,9 @@ from pathlib import Path
 from gj_warp.errors import ConfigError
 from gj_warp.results import atomic_write_text
 from gj_warp.study.config import StudyConfig
+from gj_warp.study.markers import INVOCATIONS, json_default, marker_path, read_marker, write_marker
 from gj_warp.study.plan import Step, plan, prerequisites
 
-MARKER = "done.json"
 StepRunner = Callable[[Step, Path, float], "dict | None"]
 """(step, its folder, the deadline) → what it measured, or None when the budget stopped it."""
 
@@ -52,39 +52,9 @@ class RunOutcome:
         return not self.stopped_at
 
 
-def marker_path(out: str | Path, key: str) -> Path:
-    return Path(out) / key / MARKER
-
-
-def read_marker(out: str | Path, key: str) -> dict | None:
-    """The done marker of a step, or None when the step has not finished."""
-    path = marker_path(out, key)
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"the done marker {path} is not valid JSON ({err}); delete it to run the step again") from err
-
-
-def write_marker(out: str | Path, step: Step, fingerprint: dict, result: dict, wall_s: float) -> None:
-    """Mark a step done (temp file + rename: a marker is either whole or absent)."""
-    marker = {"key": step.key, "step": asdict(step), "fingerprint": fingerprint, "wall_s": wall_s,
-              "finished": datetime.datetime.now().isoformat(timespec="seconds"), "result": result}
-    atomic_write_text(marker_path(out, step.key), json.dumps(marker, indent=1, default=_json_default) + "\n")
-
-
-def _json_default(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"cannot store {type(value).__name__} in a done marker")
-
-
 def _normalised(value):
     """The fingerprint as JSON would give it back (tuples → lists), for comparing a marker with a step."""
-    return json.loads(json.dumps(value, default=_json_default))
+    return json.loads(json.dumps(value, default=json_default))
 
 
 def _agree(saved, wanted) -> bool:
@@ -237,9 +207,6 @@ def _executor(cfg: StudyConfig):
     return ProcessPoolExecutor(cfg.workers, mp_context=multiprocessing.get_context("spawn"))
 
 
-INVOCATIONS = "invocations.jsonl"
-
-
 def record_invocation(cfg: StudyConfig, outcome: RunOutcome, command: str) -> None:
     """Append what this invocation did to <out>/invocations.jsonl (the report's record of how the study ran)."""
     from gj_warp.ppo.report import device_name
@@ -252,12 +219,6 @@ def record_invocation(cfg: StudyConfig, outcome: RunOutcome, command: str) -> No
         "ran": len(outcome.ran), "stopped_at": outcome.stopped_at, "command": command or "(not recorded)",
         "device": device_name(cfg.device), "commit": git_commit(), "workers": cfg.workers}))
     atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def read_invocations(out: str | Path) -> list[dict]:
-    """The invocations recorded in <out>/invocations.jsonl, oldest first."""
-    path = Path(out) / INVOCATIONS
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
 def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = print) -> RunOutcome:
