@@ -63,7 +63,10 @@ class SweepArgs:
 def _train(cmd: list[str], deadline: float) -> tuple[int | None, str]:
     """Run scripts/train.py until it ends or the deadline, when it gets a Ctrl-C (it then checkpoints the last
     completed iteration): (exit status, or None when stopped; the end of its stderr)."""
-    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # SIGINT back to its default in the child: a sweep started in the background by a shell runs with SIGINT
+    # ignored, and the child would inherit that and miss the Ctrl-C that makes it checkpoint.
+    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         stderr = process.communicate(timeout=max(1.0, deadline - time.time()))[1]
         return process.returncode, stderr[-600:]

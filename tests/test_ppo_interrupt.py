@@ -138,6 +138,9 @@ def test_a_ctrl_c_inside_the_record_section_waits_for_its_end():
     """SIGINT inside DeferredInterrupt.section(): the section's remaining work runs, then KeyboardInterrupt is raised."""
     from gj_warp.ppo.interrupts import DeferredInterrupt
 
+    # Python's own handler, whatever this process inherited: a shell that starts a job in the background
+    # hands it SIGINT ignored, and then no Ctrl-C reaches it at all.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     done = []
     with pytest.raises(KeyboardInterrupt):
         with DeferredInterrupt().section():
@@ -146,3 +149,4 @@ def test_a_ctrl_c_inside_the_record_section_waits_for_its_end():
             done.append("checkpoint copy")
     assert done == ["row", "checkpoint copy"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    signal.signal(signal.SIGINT, previous)
