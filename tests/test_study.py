@@ -188,6 +188,19 @@ def test_config_checks_and_sizes():
         StudyConfig(configs=("vector-gru",))
 
 
+def test_full_size_runs_the_presets_budgets_and_scores_final_checkpoints_on_1000_episodes(tmp_path):
+    """The full study trains each configuration for its preset's steps (vector 6M, camera 3M) and scores finals."""
+    from gj_warp.ppo.presets import preset
+
+    full = study_size(device="cpu").replace(out=str(tmp_path))
+    assert (full.vector_steps, full.vector_lstm_steps) == (6_000_000, 6_000_000)
+    for config in THESIS_CONFIGS:
+        trained = train_config(full, Step("train", "k", group="main", config=config, seed=0))
+        assert trained.total_steps == preset(config).total_steps, config
+        assert trained.env.episode_steps == preset(config).env.episode_steps == 1200, config
+    assert full.eval_episodes == 1000 and full.evaluate_checkpoint == "final"
+
+
 def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     """Full size keeps the thesis networks; camera runs use the study's encoder; the ablation's lr and minibatch."""
     full = study_size(device="cpu").replace(out=str(tmp_path))
@@ -204,10 +217,11 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     lstm = train_config(full, Step("train", "k", group="main", config="vector-lstm", seed=0))
     assert lstm.ppo.num_minibatches == 2 and lstm.ppo.seq_len == 64  # the preset's: 2 of 128 sequences
     assert camera.env.episode_steps == lstm.env.episode_steps == 1200 and camera.net.encoder_bf16 is False  # cpu
-    assert camera.best_every == 20  # the preset's
+    assert camera.best_every == 0  # the full size scores final checkpoints: no run keeps a best.pt
     step = Step("train", "k", group="main", config="vector-ff", seed=0)
-    assert train_config(full.replace(best_every=5), step).best_every == 5
-    assert train_config(full.replace(best_every=5, evaluate_checkpoint="final"), step).best_every == 0  # unused
+    assert train_config(full.replace(evaluate_checkpoint="best"), step).best_every == 20  # the preset's
+    assert train_config(full.replace(best_every=5, evaluate_checkpoint="best"), step).best_every == 5
+    assert train_config(full.replace(best_every=5), step).best_every == 0  # unused
     vector = train_config(quick_size(), Step("train", "k", group="main", config="vector-ff", seed=0))
     assert vector.net.hidden == (64, 64) and vector.ppo.learning_rate == 1e-3 and vector.env.num_envs == 32
     assert vector.ppo.truncation_bootstrap == camera.ppo.truncation_bootstrap == "final_obs"  # the presets'

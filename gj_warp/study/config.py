@@ -231,21 +231,23 @@ def _number(name: str, value, low, high, integer: bool = False, note: str = "") 
 
 
 def full_size(device: str = "cuda") -> StudyConfig:
-    """The study on one GPU with the presets' shape (256 envs × 64 steps, minibatches of 2048 samples, 2 per
-    epoch when recurrent) and their 20 s episodes (gj_warp.ppo.presets says why not SPEC's 5 s).
+    """The study on one GPU with the learning presets as they are (gj_warp.ppo.presets): their shape (256 envs ×
+    64 steps, minibatches of 2048 samples, 2 per epoch when recurrent), their 20 s episodes and their budgets
+    (vector 6M env steps, camera 3M; issue 15 asks for the study on the presets that learn on every seed).
 
-    Budgets: vector-ff 3M env steps (the thesis'), vector-lstm 2M, camera feed-forward 1M, camera+LSTM 0.5M;
-    each autoencoder at most 2 minutes; 256 evaluation episodes per policy (each may last 1200 steps, and a
-    camera policy's evaluation renders and encodes every one of them: up to 300k frames). Four workers share
-    the GPU: most steps are bound by kernel launches and leave it idle between them. The overview section
-    reports the measured time of every step.
+    Each autoencoder trains at most 2 minutes. Every policy's final checkpoint is scored on 1000 random
+    episodes (the standard of a learning claim; each may last 1200 steps, and a camera policy's evaluation
+    renders and encodes every step). Four workers share the GPU: most steps are bound by kernel launches and
+    leave it idle between them. The overview section reports the measured time of every step.
     """
-    from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS
+    from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS, preset
 
+    budget = {name: preset(name).total_steps for name in ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm")}
     return StudyConfig(size="full", device=device, workers=4, episode_steps=LEARNING_EPISODE_STEPS,
-                       vector_steps=3_000_000, vector_lstm_steps=2_000_000, camera_steps=1_000_000,
-                       camera_lstm_steps=524_288, sae_steps=4000, sae_max_minutes=2.0, sae_patience=8,
-                       eval_episodes=256, eval_num_envs=256)
+                       vector_steps=budget["vector-ff"], vector_lstm_steps=budget["vector-lstm"],
+                       camera_steps=budget["camera-saev-ff"], camera_lstm_steps=budget["camera-saev-lstm"],
+                       sae_steps=4000, sae_max_minutes=2.0, sae_patience=8, eval_episodes=1000, eval_num_envs=1000,
+                       evaluate_checkpoint="final")
 
 
 def quick_size() -> StudyConfig:
