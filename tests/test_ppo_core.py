@@ -166,3 +166,14 @@ def test_storage_sequences_layout():
         for n in range(3):
             assert seq["values"][:, s * 3 + n].tolist() == storage.values[s * 4:(s + 1) * 4, n].tolist()
             assert torch.equal(seq["initial_hidden"][:, s * 3 + n], storage.initial_hidden[s, :, n])
+
+
+def test_schedule_decays_linearly_from_the_first_iteration():
+    """PPOConfig.schedule, hand-worked: iteration 3 of 4 has half the decay left (lr 1.5e-4, ε 0.15, β 5.05e-4)."""
+    from gj_warp.ppo.config import PPOConfig
+
+    ppo = PPOConfig(learning_rate=3e-4, clip_coef=0.2, clip_coef_final=0.1, ent_coef=1e-3, ent_coef_final=1e-5)
+    assert ppo.schedule(1, 4) == (3e-4, 0.2, 1e-3)
+    assert ppo.schedule(3, 4) == pytest.approx((1.5e-4, 0.15, 5.05e-4), rel=1e-12)
+    assert ppo.schedule(4, 4) == pytest.approx((0.75e-4, 0.125, 2.575e-4), rel=1e-12)
+    assert PPOConfig(anneal=False, learning_rate=1e-4).schedule(3, 4) == (1e-4, 0.2, 1e-3)

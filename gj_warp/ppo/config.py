@@ -112,6 +112,15 @@ class PPOConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
 
+    def schedule(self, iteration: int, num_iterations: int) -> tuple[float, float, float]:
+        """(learning rate, clip ε, entropy β) of iteration 1..num_iterations: linear decay over the run when
+        annealing."""
+        if not self.anneal:
+            return self.learning_rate, self.clip_coef, self.ent_coef
+        frac = 1.0 - (iteration - 1.0) / num_iterations
+        return (frac * self.learning_rate, self.clip_coef_final + frac * (self.clip_coef - self.clip_coef_final),
+                self.ent_coef_final + frac * (self.ent_coef - self.ent_coef_final))
+
 
 @dataclass(frozen=True)
 class NetConfig:

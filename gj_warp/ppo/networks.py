@@ -35,6 +35,14 @@ def _mlp(input_dim: int, widths: tuple[int, ...], bias: bool, activation: str) -
     return nn.Sequential(*layers)
 
 
+def reset_where(hidden: Hidden | None, done: torch.Tensor) -> Hidden | None:
+    """Zero the LSTM state of envs whose episode just ended (done (N,) float, 1 where it ended)."""
+    if hidden is None:
+        return None
+    keep = (1.0 - done).unsqueeze(-1)
+    return hidden[0] * keep, hidden[1] * keep
+
+
 class Stream(nn.Module):
     """Input (…, input_dim) → head (…, head_dim); the last ``speed_dim`` inputs go through their own branch."""
 

@@ -33,7 +33,7 @@ from gj_warp.ppo.gae import compute_gae
 from gj_warp.ppo.interrupts import DeferredInterrupt
 from gj_warp.ppo.loss import ppo_loss
 from gj_warp.ppo.nan_guard import NanGuard
-from gj_warp.ppo.networks import Agent
+from gj_warp.ppo.networks import Agent, reset_where
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.outcome import TrainResult, interrupted
@@ -61,24 +61,6 @@ class RolloutCarry:
     value_hidden: tuple | None
     episode_terms: torch.Tensor | None = None
     term_names: tuple[str, ...] = ()
-
-
-def _schedule(cfg: TrainConfig, iteration: int, num_iterations: int) -> tuple[float, float, float]:
-    """(learning rate, clip ε, entropy β) of an iteration: linear decay over the run when annealing."""
-    ppo = cfg.ppo
-    if not ppo.anneal:
-        return ppo.learning_rate, ppo.clip_coef, ppo.ent_coef
-    frac = 1.0 - (iteration - 1.0) / num_iterations
-    return (frac * ppo.learning_rate, ppo.clip_coef_final + frac * (ppo.clip_coef - ppo.clip_coef_final),
-            ppo.ent_coef_final + frac * (ppo.ent_coef - ppo.ent_coef_final))
-
-
-def _reset_where(hidden: tuple | None, done: torch.Tensor) -> tuple | None:
-    """Zero the LSTM state of envs whose episode just ended."""
-    if hidden is None:
-        return None
-    keep = (1.0 - done).unsqueeze(-1)
-    return hidden[0] * keep, hidden[1] * keep
 
 
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
@@ -208,7 +190,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         while iteration < num_iterations:
             iteration += 1
             iteration_start, iteration_cpu = time.perf_counter(), time.process_time()
-            learning_rate, clip_coef, ent_coef = _schedule(cfg, iteration, num_iterations)
+            learning_rate, clip_coef, ent_coef = ppo.schedule(iteration, num_iterations)
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate
 
@@ -259,8 +241,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     episode_stats = add_finished_episodes(episode_stats, carry, done, info)
 
                     carry.raw = transform(obs)
-                    carry.policy_hidden = _reset_where(policy_hidden, done)
-                    carry.value_hidden = _reset_where(value_hidden, done)
+                    carry.policy_hidden = reset_where(policy_hidden, done)
+                    carry.value_hidden = reset_where(value_hidden, done)
                     carry.episode_start = done
                 next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
             global_step += batch_size
