@@ -20,3 +20,17 @@ def test_benchmark_rows_on_the_cpu():
     ]
     assert all(r["images/s"] > 0 and r["device"].startswith("cpu") for r in rows)
     assert rows[-1]["images/s"] == pytest.approx(rows[-1]["triplets/s"] * 3, rel=1e-12)  # 3 frames a triplet
+
+
+def test_explore_rows_time_the_direct_variants_and_check_their_features():
+    """--explore adds the direct uint8-NHWC variants (3, 4, 8 input channels), whose features match the folded bf16 encoder's."""
+    threads = torch.get_num_threads()
+    try:
+        rows = run(Config(batch_sizes=[4], train_batch=0, image_size=24, min_seconds=0.0, num_threads=1, explore=True))
+    finally:
+        torch.set_num_threads(threads)
+    direct = [r for r in rows if r["variant"].startswith("direct")]
+    assert [r["variant"] for r in direct] == [f"direct on uint8 NHWC, {c} input channels" for c in (3, 4, 8)]
+    # bf16 rounding of the inputs and weights only: a wrong layout or padding moves the points by ~0.1-1
+    assert all(r["max abs diff vs folded bf16"] < 5e-3 for r in direct)
+    assert all(r["max abs diff vs folded bf16"] == "" for r in rows if not r["variant"].startswith("direct"))

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import torch
+import torch.nn.functional as F
 
 from gj_warp.benchmarks import synchronize, timed
 
@@ -41,6 +42,76 @@ class Config:
     """Time each row for at least this long."""
     seed: int = 0
     """Seed of the random weights and images."""
+    explore: bool = False
+    """Also time the encoder variants tried for issue 16 (the folded convolutions called directly on uint8
+    NHWC frames: bf16 or fp16 weights, the input padded to 4 or 8 channels, a CUDA graph of the call, and
+    with --compile torch.compile); each row says how far its features are from the folded bf16 encoder's."""
+    cudnn_benchmark: bool = False
+    """CUDA: let cuDNN time its algorithms for each convolution shape (torch.backends.cudnn.benchmark)."""
+    compile: bool = False
+    """With --explore on CUDA: also torch.compile the direct bf16 encoder (minutes of compiling)."""
+
+
+class DirectEncoder(torch.nn.Module):
+    """The folded convolutions of an InferenceEncoder called on uint8 NHWC frames, with their weights cast to
+    ``dtype`` once (no autocast) and the frames zero-padded to ``channels`` (cuDNN's tensor-core kernels want
+    channel counts in multiples of 8); the soft-argmax runs in float32, as in the InferenceEncoder."""
+
+    def __init__(self, folded, dtype: torch.dtype, channels: int = 3):
+        super().__init__()
+        weights = [conv.weight.detach() for conv in folded.convs]
+        if channels > 3:
+            pad = torch.zeros(weights[0].shape[0], channels - 3, *weights[0].shape[2:], device=weights[0].device)
+            weights[0] = torch.cat([weights[0], pad], dim=1)
+        self.weights = [w.to(dtype).contiguous(memory_format=torch.channels_last) for w in weights]
+        self.biases = [conv.bias.detach().to(dtype) for conv in folded.convs]
+        self.dtype, self.channels = dtype, channels
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        from gj_warp.sae.spatial import flatten_keypoints, spatial_keypoints
+
+        x = frames.to(self.dtype) * (1.0 / 255.0)
+        if self.channels > 3:
+            x = F.pad(x, (0, self.channels - 3))
+        h = x.permute(0, 3, 1, 2)  # NCHW view of NHWC memory: channels-last
+        h = F.elu(F.conv2d(h, self.weights[0], self.biases[0]))
+        h = F.elu(F.conv2d(h, self.weights[1], self.biases[1]))
+        h = F.conv2d(h, self.weights[2], self.biases[2])
+        return flatten_keypoints(spatial_keypoints(h.float(), 1.0))
+
+
+def _graphed(fn, device: torch.device):
+    """A CUDA graph of ``fn()`` (its output tensor is overwritten by every replay)."""
+    stream = torch.cuda.Stream(device)
+    stream.wait_stream(torch.cuda.current_stream(device))
+    with torch.cuda.stream(stream):
+        for _ in range(3):
+            fn()
+    torch.cuda.current_stream(device).wait_stream(stream)
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+        fn()
+    return graph.replay
+
+
+def _explore_variants(folded_bf16, frames: torch.Tensor, device: torch.device, cfg: Config) -> list[tuple]:
+    """(variant, precision, fn, features fn) of the issue-16 encoder variants."""
+    cuda = device.type == "cuda"
+    variants = []
+    for dtype, precision in ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),):
+        for channels in (3, 4, 8):
+            direct = DirectEncoder(folded_bf16, dtype, channels)
+            variants.append((f"direct on uint8 NHWC, {channels} input channels", precision,
+                             lambda direct=direct: direct(frames), lambda direct=direct: direct(frames)))
+    if cuda:
+        direct = DirectEncoder(folded_bf16, torch.bfloat16)
+        with torch.no_grad():
+            replay = _graphed(lambda: direct(frames), device)
+        variants.append(("direct, CUDA graph", "bf16", replay, lambda: direct(frames)))
+        if cfg.compile:
+            compiled = torch.compile(DirectEncoder(folded_bf16, torch.bfloat16), dynamic=False)
+            variants.append(("direct, torch.compile", "bf16", lambda: compiled(frames), lambda: compiled(frames)))
+    return variants
 
 
 def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Config) -> list[dict]:
@@ -58,12 +129,19 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last)))
     transform = FrozenEncoder(folded_bf16)
     variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames})))
+    variants = [(v, p, fn, None) for v, p, fn in variants]
+    if cfg.explore and name != "convae":
+        variants += _explore_variants(folded_bf16, frames, device, cfg)
     rows = []
-    for variant, precision, fn in variants:
-        with torch.no_grad():
+    with torch.no_grad():
+        reference = folded_bf16(channels_last)
+        for variant, precision, fn, features in variants:
             seconds, reps = timed(fn, device, cfg.min_seconds, warmup=2, min_reps=3)
-        rows.append({"model": name, "measure": "encode", "variant": variant, "precision": precision, "N": batch,
-                     "images/s": batch / seconds, "ms/batch": 1e3 * seconds, "reps": reps})
+            row = {"model": name, "measure": "encode", "variant": variant, "precision": precision, "N": batch,
+                   "images/s": batch / seconds, "ms/batch": 1e3 * seconds, "reps": reps}
+            if cfg.explore:
+                row["max abs diff vs folded bf16"] = float((features() - reference).abs().max()) if features else ""
+            rows.append(row)
     return rows
 
 
@@ -97,6 +175,7 @@ def run(cfg: Config) -> list[dict]:
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     cuda = device.type == "cuda"
+    torch.backends.cudnn.benchmark = cfg.cudnn_benchmark
     batch_sizes = cfg.batch_sizes if cfg.batch_sizes is not None else ([256, 4096] if cuda else [256])
     train_batch = cfg.train_batch if cfg.train_batch is not None else (128 if cuda else 16)
     rows = []
