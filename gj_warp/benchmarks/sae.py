@@ -101,8 +101,8 @@ def _explore_variants(folded_bf16, frames: torch.Tensor, device: torch.device, c
     for dtype, precision in ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),):
         for channels in (3, 4, 8):
             direct = DirectEncoder(folded_bf16, dtype, channels)
-            variants.append((f"direct on uint8 NHWC, {channels} input channels", precision,
-                             lambda direct=direct: direct(frames), lambda direct=direct: direct(frames)))
+            call = lambda direct=direct: direct(frames)  # noqa: E731
+            variants.append((f"direct on uint8 NHWC, {channels} input channels", precision, call, call))
     if cuda:
         direct = DirectEncoder(folded_bf16, torch.bfloat16)
         with torch.no_grad():
@@ -110,7 +110,8 @@ def _explore_variants(folded_bf16, frames: torch.Tensor, device: torch.device, c
         variants.append(("direct, CUDA graph", "bf16", replay, lambda: direct(frames)))
         if cfg.compile:
             compiled = torch.compile(DirectEncoder(folded_bf16, torch.bfloat16), dynamic=False)
-            variants.append(("direct, torch.compile", "bf16", lambda: compiled(frames), lambda: compiled(frames)))
+            call = lambda: compiled(frames)  # noqa: E731
+            variants.append(("direct, torch.compile", "bf16", call, call))
     return variants
 
 
@@ -122,19 +123,19 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     frames = torch.randint(0, 256, (batch, size, size, 3), dtype=torch.uint8, generator=generator).to(device)
     nchw = (frames.permute(0, 3, 1, 2).float() / 255.0).contiguous()
     channels_last = nchw.contiguous(memory_format=torch.channels_last)
-    variants = [("plain eval", "fp32", lambda: model.encode(nchw))]
+    # (variant, precision, the call timed, the call whose features --explore checks, or None)
+    variants = [("plain eval", "fp32", lambda: model.encode(nchw), None)]
     folded = InferenceEncoder(model)
-    variants.append(("folded channels-last", "fp32", lambda: folded(channels_last)))
+    variants.append(("folded channels-last", "fp32", lambda: folded(channels_last), None))
     folded_bf16 = InferenceEncoder(model, bf16=True)
-    variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last)))
+    variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last), None))
     transform = FrozenEncoder(folded_bf16)
-    variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames})))
-    variants = [(v, p, fn, None) for v, p, fn in variants]
+    variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames}), None))
     if cfg.explore and name != "convae":
         variants += _explore_variants(folded_bf16, frames, device, cfg)
     rows = []
     with torch.no_grad():
-        reference = folded_bf16(channels_last)
+        reference = folded_bf16(channels_last) if cfg.explore else None
         for variant, precision, fn, features in variants:
             seconds, reps = timed(fn, device, cfg.min_seconds, warmup=2, min_reps=3)
             row = {"model": name, "measure": "encode", "variant": variant, "precision": precision, "N": batch,

@@ -82,8 +82,7 @@ class Stream(nn.Module):
         h, c = hidden
         outputs = []
         for t in range(x.shape[0]):
-            keep = (1.0 - episode_starts[t]).unsqueeze(-1)
-            h, c = self.lstm(z[t], (h * keep, c * keep))
+            h, c = self.lstm(z[t], reset_where((h, c), episode_starts[t]))
             outputs.append(h)
         return self.head(torch.stack(outputs))
 
