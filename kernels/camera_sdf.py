@@ -121,8 +121,9 @@ def sphere_rgb(
     j: int,
     v: float,
 ) -> wp.vec3:
-    """Colour of pixel column j at ray slope v: sphere tracing of min(floor, walls, listed humans) where the ray is inside a listed human's
-    bounding cylinder, then shading of the nearest primitive; the background in closed form elsewhere."""
+    """Colour of pixel column j at ray slope v: sphere tracing of min(floor, walls, listed humans) where the ray
+    is inside a listed human's bounding cylinder, then shading of the nearest primitive; the background in
+    closed form elsewhere."""
     u = float(j) * params.u_scale + params.u_first
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
     inv_len = 1.0 / wp.length(d)
