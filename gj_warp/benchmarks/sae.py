@@ -98,7 +98,8 @@ def _explore_variants(folded_bf16, frames: torch.Tensor, device: torch.device, c
     """(variant, precision, fn, features fn) of the issue-16 encoder variants."""
     cuda = device.type == "cuda"
     variants = []
-    for dtype, precision in ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),):
+    precisions = ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),)
+    for dtype, precision in precisions:
         for channels in (3, 4, 8):
             direct = DirectEncoder(folded_bf16, dtype, channels)
             call = lambda direct=direct: direct(frames)  # noqa: E731

@@ -242,7 +242,8 @@ def full_size(device: str = "cuda") -> StudyConfig:
     """
     from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS, preset
 
-    budget = {name: preset(name).total_steps for name in ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm")}
+    budget = {name: preset(name).total_steps
+              for name in ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm")}
     return StudyConfig(size="full", device=device, workers=4, episode_steps=LEARNING_EPISODE_STEPS,
                        vector_steps=budget["vector-ff"], vector_lstm_steps=budget["vector-lstm"],
                        camera_steps=budget["camera-saev-ff"], camera_lstm_steps=budget["camera-saev-lstm"],
