@@ -37,7 +37,6 @@ from gj_warp.episodes.schema import (
     END_METADATA,
     LOG_METADATA,
     START_METADATA,
-    STATE_FIELDS,
     episode_messages,
     metadata_crc,
     topic,
