@@ -1,5 +1,6 @@
 """scripts/sweep.py's stop at the budget."""
 
+import json
 import signal
 import sys
 import time
@@ -28,3 +29,89 @@ def test_the_budget_ctrl_c_reaches_a_run_started_with_sigint_ignored(tmp_path):
     finally:
         signal.signal(signal.SIGINT, previous)
     assert status is None and flag.read_text() == "interrupted"
+
+
+def _sweep_into(tmp_path, monkeypatch, *flags):
+    """scripts/sweep.py's main() on two jobs into tmp_path, with run_one replaced by a recorder: (calls, exit)."""
+    sweep = load_script("sweep")
+    jobs = tmp_path / "jobs.txt"
+    jobs.write_text("# a comment\nquick-s0 quick --seed 0\nquick-s1 quick --seed 1\n")
+    calls = []
+    monkeypatch.setattr(sweep, "run_one", lambda job, args, deadline, done: calls.append((job[0], args, done)) or "")
+    monkeypatch.setattr(sys, "argv", ["sweep.py", str(jobs), "--out", str(tmp_path / "out"),
+                                      "--runs", str(tmp_path / "runs"), *flags])
+    try:
+        sweep.main()
+    except SystemExit as stop:
+        return calls, str(stop.code)
+    return calls, None
+
+
+def _earlier_sweep(tmp_path):
+    """What an earlier sweep left: quick-s0's run folder with a checkpoint and its row in results.jsonl."""
+    run = tmp_path / "runs" / "quick-s0"
+    run.mkdir(parents=True)
+    (run / "checkpoint.pt").write_bytes(b"weights")
+    (tmp_path / "out").mkdir()
+    rows = [{"name": "quick-s0", "learned": {}}, {"name": "other-s0", "learned": {}}]
+    (tmp_path / "out" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return run
+
+
+def test_a_sweep_refuses_to_start_over_runs_an_earlier_sweep_left(tmp_path, monkeypatch):
+    """Without --resume-runs or --overwrite a sweep onto earlier runs trains nothing and names them."""
+    run = _earlier_sweep(tmp_path)
+    calls, error = _sweep_into(tmp_path, monkeypatch)
+    assert calls == []
+    assert error == (f"error: jobs whose folder in {tmp_path / 'runs'} already holds a run: quick-s0\n"
+                     f"       jobs already in {tmp_path / 'out'}/results.jsonl: quick-s0\n"
+                     "       pass --resume-runs to continue them (and keep the rows), or --overwrite to start them over "
+                     "(and drop their rows); nothing was trained")
+    assert (run / "checkpoint.pt").read_bytes() == b"weights"
+    assert len((tmp_path / "out" / "results.jsonl").read_text().splitlines()) == 2
+
+
+def test_overwrite_drops_only_the_rows_of_the_jobs_it_starts_over(tmp_path, monkeypatch):
+    """--overwrite runs every job and removes their earlier rows, keeping other runs' rows."""
+    _earlier_sweep(tmp_path)
+    calls, error = _sweep_into(tmp_path, monkeypatch, "--overwrite")
+    assert error is None and [name for name, *_ in calls] == ["quick-s0", "quick-s1"]
+    assert all(args.overwrite for _, args, _ in calls)
+    rows = [json.loads(line) for line in (tmp_path / "out" / "results.jsonl").read_text().splitlines()]
+    assert [row["name"] for row in rows] == ["other-s0"]
+
+
+def test_resume_runs_skips_the_runs_already_evaluated(tmp_path, monkeypatch):
+    """--resume-runs goes on without an error and hands run_one the names already in results.jsonl."""
+    _earlier_sweep(tmp_path)
+    calls, error = _sweep_into(tmp_path, monkeypatch, "--resume-runs")
+    assert error is None and {name for name, *_ in calls} == {"quick-s0", "quick-s1"}
+    assert calls[0][2] == {"quick-s0", "other-s0"}
+
+
+def test_a_sweep_refuses_repeated_names_and_both_resume_and_overwrite(tmp_path, monkeypatch):
+    """Two jobs of one NAME, or --resume-runs with --overwrite, stop the sweep with a pinned message."""
+    calls, error = _sweep_into(tmp_path, monkeypatch, "--resume-runs", "--overwrite")
+    assert calls == [] and error == ("error: --resume-runs continues earlier runs and --overwrite starts them over: "
+                                     "pass one of them")
+    (tmp_path / "jobs.txt").write_text("a quick\na quick --seed 1\n")
+    sweep = load_script("sweep")
+    args = sweep.SweepArgs(jobs=str(tmp_path / "jobs.txt"))
+    jobs = [line.split() for line in (tmp_path / "jobs.txt").read_text().splitlines()]
+    assert sweep.check_jobs(jobs, args) == [f"{tmp_path / 'jobs.txt'} names a more than once; each job needs its own "
+                                            "NAME (its run folder)"]
+
+
+def test_rows_appended_from_several_threads_all_land_whole(tmp_path):
+    """append_row from 8 threads at once leaves 8 whole JSON lines in results.jsonl."""
+    import threading
+
+    sweep = load_script("sweep")
+    results = tmp_path / "results.jsonl"
+    threads = [threading.Thread(target=sweep.append_row, args=(results, {"name": f"r{i}", "pad": "x" * 5000}))
+               for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(row["name"] for row in sweep.read_rows(results)) == [f"r{i}" for i in range(8)]
