@@ -1,5 +1,6 @@
 """The autoencoder training loop: checkpoints, early stopping, the time budget, NaN guard, the full run."""
 
+import dataclasses
 import re
 
 import pytest
@@ -126,3 +127,18 @@ def test_full_run_writes_checkpoint_figures_heldout_and_results(tmp_path):
     text = (tmp_path / "RESULTS.md").read_text()
     assert "<!-- BEGIN sae-saev -->" in text and "held-out reconstruction MSE" in text and "nearest point" in text
     assert [row["human"] for row in summary["tracking"]] == [0, 1]
+
+
+def test_a_run_onto_an_existing_checkpoint_is_refused_unless_overwrite(tmp_path):
+    """run_training refuses, before training, a checkpoint path that already holds one; --overwrite replaces it."""
+    existing = tmp_path / "saev.pt"
+    existing.write_bytes(b"an earlier run's weights")
+    cfg = SAETrainConfig(image_size=24, steps=1, batch_size=4, eval_every=1, heldout_triplets=4, num_envs=4, stride=2,
+                         device="cpu", output_dir=str(tmp_path / "run"), checkpoint_path=str(existing))
+    with pytest.raises(ConfigError) as err:
+        run_training(cfg, results_path=None, progress=False)
+    assert str(err.value) == (f"{existing} already holds a checkpoint; pass --overwrite to replace it "
+                              "(SAETrainConfig.overwrite), or another --checkpoint-path or --output-dir")
+    assert existing.read_bytes() == b"an earlier run's weights" and not (tmp_path / "run").exists()
+    summary = run_training(dataclasses.replace(cfg, overwrite=True), results_path=None, progress=False)
+    assert isinstance(load_checkpoint(summary["checkpoint"])[0], SAEV)

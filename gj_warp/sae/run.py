@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from gj_warp.errors import ConfigError
 from gj_warp.results import REPO_ROOT, git_commit, markdown_table, update_section
 from gj_warp.sae.data import SimulatorTriplets, SyntheticBlobs, TripletBatch, collect_frames, save_frames
 from gj_warp.sae.figures import plot_loss_curves, plot_reconstructions
@@ -111,8 +112,11 @@ def run_training(cfg: SAETrainConfig, command: str = "", results_path: str | Pat
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     output = Path(cfg.output_dir)
-    output.mkdir(parents=True, exist_ok=True)
     checkpoint = Path(cfg.checkpoint_path) if cfg.checkpoint_path else output / f"{cfg.model}.pt"
+    if checkpoint.exists() and not cfg.overwrite:  # the first improvement would replace it
+        raise ConfigError(f"{checkpoint} already holds a checkpoint; pass --overwrite to replace it "
+                          "(SAETrainConfig.overwrite), or another --checkpoint-path or --output-dir")
+    output.mkdir(parents=True, exist_ok=True)
     train_source, heldout = make_sources(cfg)
     if cfg.export_heldout:
         save_frames(output / "heldout.npz", heldout)

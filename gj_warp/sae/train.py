@@ -79,6 +79,8 @@ class SAETrainConfig:
     """Folder for the checkpoint, figures and the exported held-out set."""
     checkpoint_path: str = ""
     """Where the best model is saved (atomically, at every improvement); '' means output_dir/<model>.pt."""
+    overwrite: bool = False
+    """Replace a checkpoint already at that path (without it a run onto one is refused before it trains)."""
     export_heldout: bool = False
     """Also write the held-out triplets to output_dir/heldout.npz, for reproducibility."""
     results_section: str = ""

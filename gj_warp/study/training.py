@@ -35,7 +35,8 @@ def sae_train_config(cfg: StudyConfig, model: str):
         heldout_triplets=cfg.sae_heldout_triplets, num_envs=cfg.sae_num_envs, eval_every=cfg.sae_eval_every,
         patience=cfg.sae_patience, episode_steps=cfg.episode_steps, device=cfg.device,
         max_minutes=cfg.sae_max_minutes, output_dir=str(Path(cfg.out) / sae_key(model)),
-        checkpoint_path=str(sae_checkpoint(cfg, model)), num_threads=1 if cfg.device == "cpu" else 0,
+        # overwrite: the study owns this file; a step re-run after an interruption replaces its partial best
+        checkpoint_path=str(sae_checkpoint(cfg, model)), overwrite=True, num_threads=1 if cfg.device == "cpu" else 0,
         warmup_steps=min(100, max(1, cfg.sae_steps // 5)),
     )
 
