@@ -49,6 +49,8 @@ class RolloutArgs:
     """Output directory for --log-envs."""
     log_frames: bool = False
     """Also log each logged env's first-person frame (JPEG) every step."""
+    overwrite: bool = False
+    """Replace the OUT/episodes.mcap an earlier rollout left (without it such a log is refused before anything runs)."""
 
 
 def check_args(args: RolloutArgs) -> None:
@@ -70,6 +72,9 @@ def check_args(args: RolloutArgs) -> None:
         if blocker is not None and not blocker.is_dir():
             raise ConfigError(f"--out {args.out!r} must be a directory (or a new path); {str(blocker)!r} is a "
                               "file")
+        log = out / "episodes.mcap"
+        if args.log_envs > 0 and log.exists() and not args.overwrite:
+            raise ConfigError(f"{log} already holds an episode log; pass --overwrite to replace it, or another --out")
 
 
 def open_recorder(args: RolloutArgs, env):

@@ -1,5 +1,6 @@
 """run_episodes' counting and scripts/rollout.py, logging included."""
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -42,6 +43,19 @@ def test_rollout_script_logs_episodes(tmp_path, capsys):
     assert sorted({e.env_id for e in episodes}) == [0, 1]
     first = [e for e in episodes if e.episode == 0]
     assert len(first) == 2 and all(e.summary.finished and e.summary.success for e in first)
+
+
+def test_rollout_script_refuses_to_replace_an_earlier_log_unless_overwrite(tmp_path, capsys):
+    """A second --log-envs rollout into one --out is refused before it runs; --overwrite replaces the log."""
+    args = rollout_script.RolloutArgs(policy="straight", demo=True, log_envs=1, out=str(tmp_path))
+    (tmp_path / "episodes.mcap").write_bytes(b"an earlier log")
+    with pytest.raises(ConfigError) as err:
+        rollout_script.main(args)
+    assert str(err.value) == (f"{tmp_path / 'episodes.mcap'} already holds an episode log; pass --overwrite to "
+                              "replace it, or another --out")
+    assert (tmp_path / "episodes.mcap").read_bytes() == b"an earlier log" and capsys.readouterr().out == ""
+    rollout_script.main(dataclasses.replace(args, overwrite=True))
+    assert {e.env_id for e in read_episodes(tmp_path / "episodes.mcap")} == {0}
 
 
 def test_rollout_script_log_needs_out():
