@@ -114,3 +114,26 @@ def test_encoder_on_the_cpu_for_a_cuda_env(saev):
     a, b = on_cpu(obs), on_gpu(obs)
     assert a.device == b.device == env.device
     torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4)
+
+
+def test_a_compiled_encoder_gives_the_eager_features():
+    """NetConfig.encoder_compile runs saev-24 through torch.compile with the eager features, float32 and bf16,
+    at the rollout's batch size and a smaller one (a truncation bootstrap's)."""
+    from torch._dynamo.eval_frame import OptimizedModule
+
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.observations import make_observation_transform
+
+    env = GroupJoinEnv(EnvConfig(num_envs=5, obs_mode="camera_speed", episode_steps=20, camera_width=24,
+                                 camera_height=24), device="cpu")
+    env.reset(seed=1)
+    obs, *_ = env.step(torch.full((5, 2), 0.5))
+    for bf16, atol in ((False, 1e-5), (True, 2e-2)):
+        eager = make_observation_transform(env, NetConfig(encoder="saev-24", encoder_bf16=bf16))
+        compiled = make_observation_transform(env, NetConfig(encoder="saev-24", encoder_bf16=bf16,
+                                                             encoder_compile=True))
+        assert isinstance(compiled._encode._forward, OptimizedModule) and not eager._encode.compiled
+        assert compiled.description.endswith("(bf16, compiled)" if bf16 else "(compiled)")
+        for n in (5, 2):
+            part = {key: value[:n] for key, value in obs.items()}
+            torch.testing.assert_close(compiled(part), eager(part), rtol=0.0, atol=atol)

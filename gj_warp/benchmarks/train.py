@@ -16,6 +16,7 @@ from gj_warp.ppo.presets import preset
 from gj_warp.ppo.trainer import train
 
 SECTION = "train"
+ENCODER_FORMS = ("eager", "compiled")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -37,18 +38,25 @@ class Config:
     """Iterations run before timing (kernel loading, allocator warm-up)."""
     encoder: str = ""
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
+    encoder_forms: list[str] = field(default_factory=lambda: ["eager"])
+    """Camera presets: run each once per form of the frozen encoder, 'eager' and/or 'compiled' (torch.compile,
+    NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
 
     def __post_init__(self) -> None:
         check_counts(self)
 
 
 def check_counts(cfg) -> None:
-    """ConfigError unless a benchmark's iteration and env counts can be timed: iterations ≥ 1, the rest ≥ 0."""
+    """ConfigError unless a benchmark's counts can be timed (iterations ≥ 1, the rest ≥ 0) and its encoder forms
+    are known."""
     from gj_warp.config import checks_are_deferred
     from gj_warp.errors import ConfigError
 
     if checks_are_deferred():
         return
+    forms = getattr(cfg, "encoder_forms", ["eager"])
+    if not forms or any(form not in ENCODER_FORMS for form in forms):
+        raise ConfigError(f"--encoder-forms = {forms!r}; allowed: one or both of {', '.join(ENCODER_FORMS)}")
     lows = {"iterations": 1, "warmup": 0, "num_envs": 0, "camera_num_envs": 0}
     for name, low in lows.items():
         value = getattr(cfg, name)
@@ -67,7 +75,7 @@ def fitting_minibatches(run, num_envs: int) -> int:
     return minibatches
 
 
-def _configure(cfg: Config, name: str, out: str):
+def _configure(cfg: Config, name: str, out: str, compiled: bool = False):
     name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
@@ -78,7 +86,8 @@ def _configure(cfg: Config, name: str, out: str):
             raise ConfigError(f"preset {name}@{envs}: expected NAME@N with N a positive number of envs")
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
-    net = dataclasses.replace(run.net, encoder=cfg.encoder) if cfg.encoder else run.net
+    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder,
+                              encoder_compile=compiled and run.env.obs_mode != "vector")
     ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
     run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
     return dataclasses.replace(run,
@@ -87,11 +96,18 @@ def _configure(cfg: Config, name: str, out: str):
                                best_every=0)  # best.pt's evaluations are not training throughput
 
 
+def _encoder_form(net) -> str:
+    """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager."""
+    return ("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
+
+
 def run(cfg: Config) -> list[dict]:
     rows = []
-    for name in cfg.presets:
+    runs = [(name, form == "compiled") for name in cfg.presets
+            for form in (cfg.encoder_forms if preset(name.partition("@")[0]).env.obs_mode != "vector" else ["eager"])]
+    for name, compiled in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out)
+            run_cfg = _configure(cfg, name, out, compiled)
             try:
                 result = train(run_cfg)
             except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
@@ -106,6 +122,7 @@ def run(cfg: Config) -> list[dict]:
         rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
         rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
                      "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
+                     "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
                      "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
                      "rollout share": rollout / (rollout + update), "iterations timed": len(timed)})
     return rows

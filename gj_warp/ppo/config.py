@@ -143,6 +143,11 @@ class NetConfig:
     encoder_bf16: bool = False
     """Camera modes: run the frozen encoder's convolutions under bf16 autocast (its soft-argmax stays float32);
     on an H200 1.7x the float32 encoder's images/s (BENCHMARKS.md sae-cuda). The camera presets turn it on for CUDA."""
+    encoder_compile: bool = False
+    """Camera modes: run the frozen encoder through torch.compile (each process compiles it on its first calls,
+    about 20 s on this 2-core CPU; needs a C++ compiler on the CPU, Triton on CUDA). On this CPU saev-24 on 16
+    frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
+    at 98k images/s compiled against 69k. Off in every preset until training with it is measured."""
 
     def __post_init__(self) -> None:
         if checks_are_deferred():
@@ -153,7 +158,7 @@ class NetConfig:
         _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
-        for name in ("bias", "encoder_bf16"):
+        for name in ("bias", "encoder_bf16", "encoder_compile"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.encoder, str) or not self.encoder:

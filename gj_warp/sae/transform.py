@@ -52,6 +52,7 @@ class FrozenEncoder:
         *,
         obs_mode: str = "camera",
         bf16: bool = False,
+        compile: bool = False,
     ):
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
@@ -64,18 +65,23 @@ class FrozenEncoder:
         if device is not None:
             encoder = encoder.to(torch.device(device))
         self.encoder = encoder
+        # torch.compile fuses the pointwise work between the convolutions (ELUs, the soft-argmax); the first call
+        # of each batch size compiles, later calls with another size get one graph with a dynamic batch
+        self._forward = torch.compile(encoder) if compile else encoder
+        self.compiled = bool(compile)
         self.obs_mode = obs_mode
         self.image_size = encoder.image_size
         self.feature_dim = encoder.feature_dim
         self.speed_dim = SPEED_DIM if obs_mode == "camera_speed" else 0
 
     @classmethod
-    def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False) -> "FrozenEncoder":
+    def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
+                compile: bool = False) -> "FrozenEncoder":
         """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder needs a camera env; env.config.obs_mode = {obs_mode!r}")
-        return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16)
+        return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16, compile=compile)
 
     @property
     def device(self) -> torch.device:
@@ -118,7 +124,7 @@ class FrozenEncoder:
         images, speed = self._check(obs)
         source = images.device
         with torch.no_grad():
-            features = self.encoder(images_to_network(images.to(self.device)))
+            features = self._forward(images_to_network(images.to(self.device)))
         features = features.to(source)
         if speed is not None:
             features = torch.cat((features, speed.to(device=source, dtype=features.dtype)), dim=1)
