@@ -137,3 +137,14 @@ def test_a_compiled_encoder_gives_the_eager_features():
         for n in (5, 2):
             part = {key: value[:n] for key, value in obs.items()}
             torch.testing.assert_close(compiled(part), eager(part), rtol=0.0, atol=atol)
+
+
+def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(monkeypatch, saev):
+    """encoder_compile on a CPU with no C++ compiler is refused when the transform is built, naming what is missing."""
+    import torch._inductor.config as inductor_config
+
+    monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/g++",))
+    with pytest.raises(ConfigError) as err:
+        FrozenEncoder(saev, "cpu", compile=True)
+    assert str(err.value) == ("NetConfig.encoder_compile needs a C++ compiler (g++ or clang++ on the PATH, or CXX) for "
+                              "torch.compile on cpu, and none was found; install it or pass --net.no-encoder-compile")

@@ -42,6 +42,27 @@ def images_to_network(images: torch.Tensor) -> torch.Tensor:
     return to_network(images)
 
 
+def check_compile_backend(device: torch.device) -> None:
+    """ConfigError unless torch.compile can build code for ``device``: a C++ compiler on the CPU, Triton on CUDA
+    (asked before the first call, which would otherwise fail deep inside the compiler)."""
+    if device.type == "cuda":
+        from torch.utils._triton import has_triton
+
+        found, needs = has_triton(), "Triton (the triton package)"
+    else:
+        from torch._inductor.cpp_builder import get_cpp_compiler
+
+        needs = "a C++ compiler (g++ or clang++ on the PATH, or CXX)"
+        try:
+            get_cpp_compiler()
+            found = True
+        except Exception:  # torch raises its own InvalidCxxCompiler, whose home moves between releases
+            found = False
+    if not found:
+        raise ConfigError(f"NetConfig.encoder_compile needs {needs} for torch.compile on {device}, and none was found; "
+                          "install it or pass --net.no-encoder-compile")
+
+
 class FrozenEncoder:
     """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients."""
 
@@ -65,8 +86,10 @@ class FrozenEncoder:
         if device is not None:
             encoder = encoder.to(torch.device(device))
         self.encoder = encoder
-        # torch.compile fuses the pointwise work between the convolutions (ELUs, the soft-argmax); the first call
-        # of each batch size compiles, later calls with another size get one graph with a dynamic batch
+        if compile:
+            check_compile_backend(encoder.device)
+        # torch.compile can fuse the pointwise work around the convolutions (ELUs, the soft-argmax). The first call
+        # compiles for its batch size; the first with another size compiles once more, with a dynamic batch.
         self._forward = torch.compile(encoder) if compile else encoder
         self.compiled = bool(compile)
         self.obs_mode = obs_mode
