@@ -84,7 +84,8 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
 
 
 def test_quick_camera_has_its_documented_shape():
-    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, through a shipped saev-24 that beats the mean frame."""
+    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, through a shipped saev-24 (compiled) that
+    beats the mean frame; no other preset compiles its encoder."""
     from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
     from gj_warp.sae.train import evaluate, mean_image_mse
@@ -94,6 +95,7 @@ def test_quick_camera_has_its_documented_shape():
     assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
     assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
     assert cfg.net.encoder == "saev-24" and cfg.net.encoder_bf16 and cfg.ppo.truncation_bootstrap == "current_value"
+    assert cfg.net.encoder_compile and not any(preset(name).net.encoder_compile for name in PRESETS if name != "quick-camera")
     assert (CHECKPOINT_DIR / "saev-24.pt").stat().st_size < 1_000_000
     model = load_pretrained("saev-24")
     assert isinstance(model, SAEV) and model.image_size == 24 and model.feature_dim == 48

@@ -146,11 +146,12 @@ QUICK_CAMERA_IMAGE = 24
 
 
 def quick_camera() -> TrainConfig:
-    """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 4 minutes): 24×24 frames
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 2.5 minutes): 24×24 frames
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
-    RESULTS.md sae-saev-24) in bf16, 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs
-    × 32 steps. On this CPU it joins in at least 99.8 % of 1000 episodes on every seed measured, training in
-    209-279 s two runs at a time (RESULTS.md seeds-cpu-quick-camera).
+    RESULTS.md sae-saev-24) in bf16 under torch.compile, 64×64 networks beside a 32×32 branch for the two
+    speeds, lr 1e-3, 64 envs × 32 steps. On this CPU it joins in 100 % of 1000 episodes on each of seeds 0-4,
+    training in 139-160 s two runs at a time (RESULTS.md seeds-cpu-quick-camera; a machine without a C++
+    compiler gets a ConfigError naming --net.no-encoder-compile).
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b):
     - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
@@ -160,6 +161,11 @@ def quick_camera() -> TrainConfig:
       every env's final observation on every step), 5.8k with 'current_value' (no second encoding; a
       truncation is rare once the policy joins), 1.4k with the encoder in float32; 128 envs gave 3.8k against
       3.6k, so 64.
+    - The compiled encoder (NetConfig.encoder_compile): training at 8.7k env-steps/s against 5.6-6.0k eager
+      (bench.py train --presets quick-camera --encoder-forms eager compiled; BENCHMARKS.md train-cpu); the
+      first calls of each process compile it (~20 s with an empty inductor cache). Seeds 0-4 compiled: 100 %
+      success each, return 0.66-0.86, 10.4-11.1 intrusion steps; eager (a72f49b): 99.8-100 %, 0.76-0.85,
+      10.6-10.8 (RESULTS.md seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
     - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
       return flat after ~300k steps, so 1M (RESULTS.md learning-quick-camera). What 1M steps do not learn is to
       round the humans: the policies pass about as close as straight (10.6-10.8 intrusion steps against its
@@ -176,7 +182,8 @@ def quick_camera() -> TrainConfig:
                       camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
                       truncation_bootstrap="current_value"),
-        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=True),
+        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=True,
+                      encoder_compile=True),
         preset="quick-camera", total_steps=1_000_000, device="cpu",
         best_every=122,  # 4 evaluations for best.pt in its 488 iterations (each renders and encodes up to 154k frames)
     )
