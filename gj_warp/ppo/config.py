@@ -147,8 +147,8 @@ class NetConfig:
     """Camera modes: run the frozen encoder through torch.compile (each process compiles it on its first calls,
     about 20 s on this 2-core CPU; needs a C++ compiler on the CPU, Triton on CUDA). On this CPU saev-24 on 16
     frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
-    at 98k images/s compiled against 69k. On in quick-camera (its training 1.5x faster on this CPU, the presets'
-    docstring says what it measured); off in the thesis presets until training with it is measured on a GPU."""
+    at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
+    docstring says what was measured); off in the thesis presets until training with it is measured on a GPU."""
 
     def __post_init__(self) -> None:
         if checks_are_deferred():

@@ -161,9 +161,10 @@ def quick_camera() -> TrainConfig:
       every env's final observation on every step), 5.8k with 'current_value' (no second encoding; a
       truncation is rare once the policy joins), 1.4k with the encoder in float32; 128 envs gave 3.8k against
       3.6k, so 64.
-    - The compiled encoder (NetConfig.encoder_compile): training at 8.7k env-steps/s against 5.6-6.0k eager
-      (bench.py train --presets quick-camera --encoder-forms eager compiled; BENCHMARKS.md train-cpu); the
-      first calls of each process compile it (~20 s with an empty inductor cache). Seeds 0-4 compiled: 100 %
+    - The compiled encoder (NetConfig.encoder_compile): training at 8.9k env-steps/s against 6.6k eager
+      (BENCHMARKS.md train-cpu, bench.py train --encoder-forms eager compiled; two earlier pairs of 25
+      iterations: 8.7k against 5.6-6.0k); the first calls of each process compile it (~20 s with an empty
+      inductor cache). The 96×96 fp32 encoder gains nothing from it on this CPU (62 env-steps/s either way). Seeds 0-4 compiled: 100 %
       success each, return 0.66-0.86, 10.4-11.1 intrusion steps; eager (a72f49b): 99.8-100 %, 0.76-0.85,
       10.6-10.8 (RESULTS.md seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
     - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
