@@ -150,7 +150,7 @@ def quick_camera() -> TrainConfig:
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
     RESULTS.md sae-saev-24) in bf16 under torch.compile, 64×64 networks beside a 32×32 branch for the two
     speeds, lr 1e-3, 64 envs × 32 steps. On this CPU it joins in 100 % of 1000 episodes on each of seeds 0-4,
-    training in 139-160 s two runs at a time (RESULTS.md seeds-cpu-quick-camera; a machine without a C++
+    training in 128-148 s two runs at a time (RESULTS.md seeds-cpu-quick-camera; a machine without a C++
     compiler gets a ConfigError naming --net.no-encoder-compile).
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b):
@@ -165,8 +165,9 @@ def quick_camera() -> TrainConfig:
       (BENCHMARKS.md train-cpu, bench.py train --encoder-forms eager compiled; two earlier pairs of 25
       iterations: 8.7k against 5.6-6.0k); the first calls of each process compile it (~20 s with an empty
       inductor cache). The 96×96 fp32 encoder gains nothing from it on this CPU (62 env-steps/s either way). Seeds 0-4 compiled: 100 %
-      success each, return 0.66-0.86, 10.4-11.1 intrusion steps; eager (a72f49b): 99.8-100 %, 0.76-0.85,
-      10.6-10.8 (RESULTS.md seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
+      success each, return 0.66-0.86, 10.4-11.1 intrusion steps (2 seeds a little above straight's 10.9),
+      128-148 s; eager (a72f49b, under more load): 99.8-100 %, 0.76-0.85, 10.6-10.8, 209-279 s (RESULTS.md
+      seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
     - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
       return flat after ~300k steps, so 1M (RESULTS.md learning-quick-camera). What 1M steps do not learn is to
       round the humans: the policies pass about as close as straight (10.6-10.8 intrusion steps against its
