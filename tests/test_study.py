@@ -79,6 +79,8 @@ def test_plan_is_seed_major_with_baselines_per_group_size():
             assert steps[i + 1].kind == "evaluate" and steps[i + 1].key == step.key.replace("train/", "eval/", 1)
     assert sum(s.kind == "baseline" for s in steps) == 9  # K = 2, 3, 4
     assert {s.group for s in steps if s.kind == "train"} == {"main", "humans3", "humans4", "ablation"}
+    assert {(s.group, s.config) for s in steps if s.kind == "train" and s.group.startswith("humans")} == {
+        (f"humans{k}", c) for k in (3, 4) for c in ("vector-lstm", "camera_speed-saev-ff")}
     # 2 autoencoders + 9 baselines + 2 seeds × (8 main + 2 + 2 humans + 1 ablation) × (train + evaluate)
     assert len(steps) == 2 + 9 + 2 * 13 * 2
     vector_only = plan(cfg.replace(configs=("vector-ff",), humans=(), ablation_config=""))

@@ -142,8 +142,9 @@ class StudyConfig:
     that did not train it fall back to vector-ff."""
     humans: tuple[int, ...] = (3, 4)
     """Beyond the thesis: the group sizes K of the extra studies (empty = none)."""
-    humans_configs: tuple[str, ...] = ("vector-ff", "camera_speed-saev-ff")
-    """Configurations trained again with K humans."""
+    humans_configs: tuple[str, ...] = ("vector-lstm", "camera_speed-saev-ff")
+    """Configurations trained again with K humans: issue 15 asks for at least these two, and vector-lstm is SPEC
+    §9's reference, so each group's relative performance is against its own Vector+LSTM runs."""
     ablation_config: str = "camera_speed-saev-ff"
     """Beyond the thesis: the configuration trained again with the original's camera learning rate and batch
     ('' = no ablation); it is compared with the same configuration of the main study."""
