@@ -24,16 +24,18 @@ def test_bad_env_override_names_the_expected_form():
 
 
 def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
-    """'compiled' sets NetConfig.encoder_compile on camera presets (and says so in the row), never on vector ones;
-    a form other than eager / compiled is refused with the allowed ones named."""
+    """'compiled' / 'eager' set NetConfig.encoder_compile on camera presets (the row says which), never on vector
+    ones; 'preset' keeps each preset's own; a form not in preset / eager / compiled is refused with them named."""
     from gj_warp.benchmarks.train import _configure, _encoder_form
 
     cfg = Config(presets=["quick", "quick-camera@4"], iterations=1, warmup=0, encoder_forms=["eager", "compiled"])
-    assert not _configure(cfg, "quick", str(tmp_path), compiled=True).net.encoder_compile
-    camera = _configure(cfg, "quick-camera@4", str(tmp_path), compiled=True)
+    assert not _configure(cfg, "quick", str(tmp_path), "compiled").net.encoder_compile
+    camera = _configure(cfg, "quick-camera@4", str(tmp_path), "compiled")
     assert camera.net.encoder_compile and camera.env.num_envs == 4
     assert _encoder_form(camera.net) == ("bf16, compiled" if camera.net.encoder_bf16 else "fp32, compiled")
-    assert not _configure(cfg, "quick-camera", str(tmp_path)).net.encoder_compile
-    refused = "--encoder-forms = ['jit']; allowed: one or both of eager, compiled"
+    assert not _configure(cfg, "quick-camera", str(tmp_path), "eager").net.encoder_compile
+    assert _configure(Config(), "quick-camera", str(tmp_path)).net.encoder_compile  # the preset compiles
+    assert not _configure(Config(), "camera_speed-saev-ff", str(tmp_path)).net.encoder_compile
+    refused = "--encoder-forms = ['jit']; allowed: one or more of preset, eager, compiled"
     with pytest.raises(ConfigError, match=re.escape(refused)):
         Config(encoder_forms=["jit"])

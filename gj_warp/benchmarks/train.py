@@ -16,7 +16,7 @@ from gj_warp.ppo.presets import preset
 from gj_warp.ppo.trainer import train
 
 SECTION = "train"
-ENCODER_FORMS = ("eager", "compiled")
+ENCODER_FORMS = ("preset", "eager", "compiled")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -38,9 +38,9 @@ class Config:
     """Iterations run before timing (kernel loading, allocator warm-up)."""
     encoder: str = ""
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
-    encoder_forms: list[str] = field(default_factory=lambda: ["eager"])
-    """Camera presets: run each once per form of the frozen encoder, 'eager' and/or 'compiled' (torch.compile,
-    NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
+    encoder_forms: list[str] = field(default_factory=lambda: ["preset"])
+    """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager',
+    'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
 
     def __post_init__(self) -> None:
         check_counts(self)
@@ -54,9 +54,9 @@ def check_counts(cfg) -> None:
 
     if checks_are_deferred():
         return
-    forms = getattr(cfg, "encoder_forms", ["eager"])
+    forms = getattr(cfg, "encoder_forms", ["preset"])
     if not forms or any(form not in ENCODER_FORMS for form in forms):
-        raise ConfigError(f"--encoder-forms = {forms!r}; allowed: one or both of {', '.join(ENCODER_FORMS)}")
+        raise ConfigError(f"--encoder-forms = {forms!r}; allowed: one or more of {', '.join(ENCODER_FORMS)}")
     lows = {"iterations": 1, "warmup": 0, "num_envs": 0, "camera_num_envs": 0}
     for name, low in lows.items():
         value = getattr(cfg, name)
@@ -75,7 +75,7 @@ def fitting_minibatches(run, num_envs: int) -> int:
     return minibatches
 
 
-def _configure(cfg: Config, name: str, out: str, compiled: bool = False):
+def _configure(cfg: Config, name: str, out: str, form: str = "preset"):
     name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
@@ -86,8 +86,8 @@ def _configure(cfg: Config, name: str, out: str, compiled: bool = False):
             raise ConfigError(f"preset {name}@{envs}: expected NAME@N with N a positive number of envs")
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
-    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder,
-                              encoder_compile=compiled and run.env.obs_mode != "vector")
+    compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
+    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled)
     ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
     run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
     return dataclasses.replace(run,
@@ -103,11 +103,11 @@ def _encoder_form(net) -> str:
 
 def run(cfg: Config) -> list[dict]:
     rows = []
-    runs = [(name, form == "compiled") for name in cfg.presets
-            for form in (cfg.encoder_forms if preset(name.partition("@")[0]).env.obs_mode != "vector" else ["eager"])]
-    for name, compiled in runs:
+    runs = [(name, form) for name in cfg.presets
+            for form in (cfg.encoder_forms if preset(name.partition("@")[0]).env.obs_mode != "vector" else ["preset"])]
+    for name, form in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, compiled)
+            run_cfg = _configure(cfg, name, out, form)
             try:
                 result = train(run_cfg)
             except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
