@@ -53,6 +53,11 @@ class RolloutArgs:
     """Replace the OUT/episodes.mcap an earlier rollout left (without it such a log is refused before anything runs)."""
 
 
+def log_path(args: RolloutArgs) -> Path:
+    """Where --log-envs writes its episodes: OUT/episodes.mcap."""
+    return Path(args.out) / "episodes.mcap"
+
+
 def check_args(args: RolloutArgs) -> None:
     """Refuse bad flags before anything is built (tyro would wrap an error raised while parsing in a box)."""
     if Path(args.policy).exists():
@@ -72,7 +77,7 @@ def check_args(args: RolloutArgs) -> None:
         if blocker is not None and not blocker.is_dir():
             raise ConfigError(f"--out {args.out!r} must be a directory (or a new path); {str(blocker)!r} is a "
                               "file")
-        log = out / "episodes.mcap"
+        log = log_path(args)
         if args.log_envs > 0 and log.exists() and not args.overwrite:
             raise ConfigError(f"{log} already holds an episode log; pass --overwrite to replace it, or another --out")
 
@@ -92,7 +97,7 @@ def open_recorder(args: RolloutArgs, env):
     except OSError as exc:
         raise ConfigError(f"--out {args.out!r} must be a directory gj_warp can create or write to: "
                           f"{exc.strerror or exc}") from exc
-    recorder = EpisodeRecorder(Path(args.out) / "episodes.mcap", env, env_ids=list(range(args.log_envs)),
+    recorder = EpisodeRecorder(log_path(args), env, env_ids=list(range(args.log_envs)),
                                frames=args.log_frames, metadata={"policy": args.policy, "source": "scripts/rollout.py"})
     recorder.start()
     return recorder
@@ -114,7 +119,7 @@ def main(args: RolloutArgs | None = None) -> None:
     if recorder is not None:
         recorder.close()
         c = recorder.counts
-        print(f"episode log {Path(args.out) / 'episodes.mcap'}: produced {c['produced']:,}, written {c['written']:,}, "
+        print(f"episode log {log_path(args)}: produced {c['produced']:,}, written {c['written']:,}, "
               f"dropped {c['dropped']:,} env-steps")
     where = "the 8 demo starts" if args.demo else f"{num_envs} envs, seed {args.seed}"
     print(f"policy {args.policy} on {where} ({args.device}), {summary.env_steps:,} env-steps in {wall:.1f} s")

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import tyro
 
+from gj_warp import seed_table
 from gj_warp.atomic import atomic_path
 from gj_warp.ppo.run_dir import RUN_FILES
 
@@ -129,8 +130,8 @@ _RESULTS_LOCK = threading.Lock()
 
 
 def read_rows(results: Path) -> list[dict]:
-    """The rows of a results.jsonl (none when it does not exist)."""
-    return [json.loads(line) for line in results.read_text().splitlines() if line.strip()] if results.exists() else []
+    """The rows of a results.jsonl (none when it does not exist), read as scripts/seed_table.py reads them."""
+    return seed_table.read_rows([results]) if results.exists() else []
 
 
 def write_rows(results: Path, rows: list[dict]) -> None:
