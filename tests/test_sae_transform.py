@@ -148,3 +148,31 @@ def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(monkeypatch,
         FrozenEncoder(saev, "cpu", compile=True)
     assert str(err.value) == ("NetConfig.encoder_compile needs a C++ compiler (g++ or clang++ on the PATH, or CXX) for "
                               "torch.compile on cpu, and none was found; install it or pass --net.no-encoder-compile")
+
+
+def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypatch, tmp_path):
+    """Without torch's private helpers (a torch release that moved them) the compile check falls back to public
+    answers: a C++ compiler named by CXX or found on the PATH, and an importable triton package."""
+    import sys
+
+    from gj_warp.sae import transform
+
+    monkeypatch.setitem(sys.modules, "torch._inductor.cpp_builder", None)  # None in sys.modules: ImportError
+    monkeypatch.setitem(sys.modules, "torch.utils._triton", None)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.delenv("CXX", raising=False)
+    assert not transform._has_cpp_compiler()
+    with pytest.raises(ConfigError, match=r"^NetConfig.encoder_compile needs a C\+\+ compiler "):
+        transform.check_compile_backend(torch.device("cpu"))
+    compiler = tmp_path / "g++"
+    compiler.write_text("#!/bin/sh\n")
+    compiler.chmod(0o755)
+    assert transform._has_cpp_compiler()
+    transform.check_compile_backend(torch.device("cpu"))
+
+    monkeypatch.setattr(transform.importlib.util, "find_spec", lambda name: None)
+    assert not transform._has_triton()
+    with pytest.raises(ConfigError, match=r"^NetConfig.encoder_compile needs Triton \(the triton package\) "):
+        transform.check_compile_backend(torch.device("cuda"))
+    monkeypatch.setattr(transform.importlib.util, "find_spec", lambda name: object() if name == "triton" else None)
+    assert transform._has_triton()

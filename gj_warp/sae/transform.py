@@ -18,6 +18,10 @@ under load by gj_warp/benchmarks/sae.py) costs far more than the copies.
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import shutil
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -46,21 +50,34 @@ def check_compile_backend(device: torch.device) -> None:
     """ConfigError unless torch.compile can build code for ``device``: a C++ compiler on the CPU, Triton on CUDA
     (asked before the first call, which would otherwise fail deep inside the compiler)."""
     if device.type == "cuda":
-        from torch.utils._triton import has_triton
-
-        found, needs = has_triton(), "Triton (the triton package)"
+        found, needs = _has_triton(), "Triton (the triton package)"
     else:
-        from torch._inductor.cpp_builder import get_cpp_compiler
-
-        needs = "a C++ compiler (g++ or clang++ on the PATH, or CXX)"
-        try:
-            get_cpp_compiler()
-            found = True
-        except Exception:  # torch raises its own InvalidCxxCompiler, whose home moves between releases
-            found = False
+        found, needs = _has_cpp_compiler(), "a C++ compiler (g++ or clang++ on the PATH, or CXX)"
     if not found:
         raise ConfigError(f"NetConfig.encoder_compile needs {needs} for torch.compile on {device}, and none was found; "
                           "install it or pass --net.no-encoder-compile")
+
+
+# torch answers both questions with private helpers, the same its compiler asks. pyproject lets users keep their
+# own torch, so where a release has moved a helper the public approximation answers instead of an ImportError.
+def _has_triton() -> bool:
+    try:
+        from torch.utils._triton import has_triton
+    except ImportError:
+        return importlib.util.find_spec("triton") is not None
+    return bool(has_triton())
+
+
+def _has_cpp_compiler() -> bool:
+    try:
+        from torch._inductor.cpp_builder import get_cpp_compiler
+    except ImportError:
+        return any(name and shutil.which(name) for name in (os.environ.get("CXX"), "g++", "clang++", "c++"))
+    try:
+        get_cpp_compiler()
+    except Exception:  # torch raises its own InvalidCxxCompiler, whose home moves between releases
+        return False
+    return True
 
 
 class FrozenEncoder:
