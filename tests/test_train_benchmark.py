@@ -39,3 +39,14 @@ def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     refused = "--encoder-forms = ['jit']; allowed: one or more of preset, eager, compiled"
     with pytest.raises(ConfigError, match=re.escape(refused)):
         Config(encoder_forms=["jit"])
+
+
+def test_profile_writes_what_took_the_time(tmp_path):
+    """--profile DIR runs each row once more under torch.profiler and writes its operator tables to DIR/PRESET-FORM.txt
+    (the timed row is the unprofiled run's)."""
+    rows = run(Config(presets=["quick@8"], iterations=1, warmup=0, profile=str(tmp_path)))
+    assert rows[0]["N"] == 8 and rows[0]["env-steps/s"] > 0
+    text = (tmp_path / "quick-8-preset.txt").read_text()
+    assert text.startswith("quick, 8 envs, on cpu: 256 env-steps in ")
+    assert "by cpu_time_total:" in text and "by self_cpu_time_total (host work):" in text
+    assert "aten::addmm" in text  # the networks' layers are among the operators

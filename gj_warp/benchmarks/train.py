@@ -11,9 +11,11 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.trainer import train
+from gj_warp.results import atomic_write_text
 
 SECTION = "train"
 ENCODER_FORMS = ("preset", "eager", "compiled")
@@ -41,6 +43,9 @@ class Config:
     encoder_forms: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager',
     'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
+    profile: str = ""
+    """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
+    the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
 
     def __post_init__(self) -> None:
         check_counts(self)
@@ -101,6 +106,29 @@ def _encoder_form(net) -> str:
     return ("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
 
 
+def profile_run(run_cfg, path: Path) -> None:
+    """Train ``run_cfg`` again under torch.profiler (same process, so kernels, cuDNN's choices and the allocator are
+    warm; torch.compile builds a new encoder from its cache) and write its operator tables to ``path``."""
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if run_cfg.device.startswith("cuda") else [])
+    with profile(activities=activities) as prof:
+        result = train(run_cfg)
+        if run_cfg.device.startswith("cuda"):
+            torch.cuda.synchronize()
+    table = prof.key_averages()
+    device_sort = "device_time_total" if len(activities) > 1 else "cpu_time_total"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, "\n".join([
+        f"{run_cfg.preset}, {run_cfg.env.num_envs} envs"
+        + (f", encoder {_encoder_form(run_cfg.net)}" if run_cfg.env.obs_mode != "vector" else "") + f", on {run_cfg.device}: "
+        f"{result.global_step} env-steps in {result.wall_s:.2f} s under the profiler (all iterations of the run)",
+        f"by {device_sort}:", table.table(sort_by=device_sort, row_limit=40, max_name_column_width=70),
+        "by self_cpu_time_total (host work):", table.table(sort_by="self_cpu_time_total", row_limit=25,
+                                                           max_name_column_width=70), ""]))
+
+
 def run(cfg: Config) -> list[dict]:
     rows = []
     runs = [(name, form) for name in cfg.presets
@@ -117,6 +145,9 @@ def run(cfg: Config) -> list[dict]:
             from gj_warp.ppo.run_log import read_metrics
 
             timed = read_metrics(result.run_dir)[cfg.warmup:]
+            if cfg.profile:
+                profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
+                            Path(cfg.profile) / f"{name.replace('@', '-')}-{form}.txt")
         wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
         steps = run_cfg.batch_size * len(timed)
         rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
