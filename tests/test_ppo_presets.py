@@ -88,13 +88,15 @@ def test_quick_camera_has_its_documented_shape():
     beats the mean frame; no other preset compiles its encoder."""
     from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
+    from gj_warp.sae.fold import cpu_bf16_is_fast
     from gj_warp.sae.train import evaluate, mean_image_mse
 
     cfg = preset("quick-camera")
     assert (cfg.env.obs_mode, cfg.env.camera_width, cfg.env.camera_height) == ("camera_speed", 24, 24)
     assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
     assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
-    assert cfg.net.encoder == "saev-24" and cfg.net.encoder_bf16 and cfg.ppo.truncation_bootstrap == "current_value"
+    assert cfg.net.encoder == "saev-24" and cfg.ppo.truncation_bootstrap == "current_value"
+    assert cfg.net.encoder_bf16 == cpu_bf16_is_fast()  # bf16 only where oneDNN has bf16 convolutions for this CPU
     assert cfg.net.encoder_compile and not any(preset(name).net.encoder_compile for name in PRESETS if name != "quick-camera")
     assert (CHECKPOINT_DIR / "saev-24.pt").stat().st_size < 1_000_000
     model = load_pretrained("saev-24")
@@ -135,3 +137,19 @@ def test_training_logs_whole_episodes_to_mcap(tmp_path):
     complete = [e for e in episodes if e.summary.finished and e.first_step == 0]
     assert {e.env_id for e in complete} == {0, 1}
     assert all(e.length == 10 or e.summary.success for e in complete)
+
+
+def test_quick_camera_runs_its_encoder_in_bf16_only_where_the_cpu_has_bf16_convolutions(monkeypatch):
+    """quick-camera asks for the bf16 encoder exactly when oneDNN reports bf16 support (else torch's generic bf16
+    convolution is several times slower than float32), and a torch without the op counts as no support."""
+    from gj_warp.sae import fold
+
+    for supported in (True, False):
+        monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda supported=supported: supported)
+        assert fold.cpu_bf16_is_fast() is supported and preset("quick-camera").net.encoder_bf16 is supported
+
+    def missing():
+        raise RuntimeError("No such operator mkldnn::_is_mkldnn_bf16_supported")
+
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", missing)
+    assert fold.cpu_bf16_is_fast() is False and preset("quick-camera").net.encoder_bf16 is False

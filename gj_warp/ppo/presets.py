@@ -46,6 +46,7 @@ import torch
 
 from gj_warp.config import EnvConfig
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
+from gj_warp.sae.fold import cpu_bf16_is_fast
 
 THESIS_VECTOR_HIDDEN = (512, 512, 512)
 THESIS_CAMERA_HIDDEN = (2048, 2048, 2048)
@@ -148,12 +149,12 @@ QUICK_CAMERA_IMAGE = 24
 def quick_camera() -> TrainConfig:
     """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 2.5 minutes): 24×24 frames
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
-    RESULTS.md sae-saev-24) in bf16 under torch.compile, 64×64 networks beside a 32×32 branch for the two
-    speeds, lr 1e-3, 64 envs × 32 steps. On this CPU it joins in 100 % of 1000 episodes on each of seeds 0-4,
+    RESULTS.md sae-saev-24) under torch.compile, in bf16 where oneDNN has bf16 convolutions for the CPU and in
+    float32 elsewhere (below), 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32 steps. On this CPU it joins in 100 % of 1000 episodes on each of seeds 0-4,
     training in 128-148 s two runs at a time (RESULTS.md seeds-cpu-quick-camera; a machine without a C++
     compiler gets a ConfigError naming --net.no-encoder-compile).
 
-    Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b):
+    Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b; a Xeon with AVX512-BF16):
     - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
       10.0k / 11.2k env-steps/s at 16 / 64 / 256 envs, in float32 3.1-3.2k; 32×32 in bf16 4.0k / 4.8k / 3.6k.
       So 24×24 and bf16; the humans stay visible there (several pixels wide within a few metres).
@@ -168,6 +169,11 @@ def quick_camera() -> TrainConfig:
       success each, return 0.66-0.86, 10.4-11.1 intrusion steps (2 seeds a little above straight's 10.9),
       128-148 s; eager (a72f49b, under more load): 99.8-100 %, 0.76-0.85, 10.6-10.8, 209-279 s (RESULTS.md
       seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
+    - The encoder's precision follows the CPU (gj_warp.sae.fold.cpu_bf16_is_fast). On 2026-12-18 the project's
+      2 cores were an AVX2-only AMD EPYC, where torch runs bf16 convolutions through a generic fallback: training
+      at 230 env-steps/s in bf16 (compiled; 248 eager) against 2,063 in float32 (compiled; 1,728 eager), so a
+      1M-step run would have taken 72 minutes. There the preset runs float32 (RESULTS.md
+      seeds-cpu-quick-camera-avx2).
     - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
       return flat after ~300k steps, so 1M (RESULTS.md learning-quick-camera). What 1M steps do not learn is to
       round the humans: the policies pass about as close as straight (10.6-10.8 intrusion steps against its
@@ -184,7 +190,7 @@ def quick_camera() -> TrainConfig:
                       camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
                       truncation_bootstrap="current_value"),
-        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=True,
+        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=cpu_bf16_is_fast(),
                       encoder_compile=True),
         preset="quick-camera", total_steps=1_000_000, device="cpu",
         best_every=122,  # 4 evaluations for best.pt in its 488 iterations (each renders and encodes up to 154k frames)

@@ -10,9 +10,11 @@ convolutions, two ELUs and the soft-argmax.
 
 The folded encoder runs channels-last (the memory order of the env's NHWC uint8 images, and the
 faster layout for oneDNN on the CPU and for cuDNN on tensor cores), and optionally runs its
-convolutions under bf16 autocast: on CUDA, and on the CPU through oneDNN (fast where the CPU has
-AMX or AVX512-BF16, as this project's 2-core Xeon does: 2.5-4x the float32 rate). The soft-argmax
-always runs in float32. Nothing in it needs CUDA.
+convolutions under bf16 autocast: on CUDA, and on the CPU through oneDNN where it has bf16 kernels for the CPU
+(AVX512 or AMX: on the 2-core Xeon of the earlier sessions 2.5-4x the float32 rate). Elsewhere torch runs bf16
+convolutions through its generic fallback: on an AVX2-only AMD EPYC (this project's 2 cores on 2026-12-18) the
+saev-24 encoder did 255 images/s in bf16 against 1,800 in float32 (batch 64, one thread), so
+``cpu_bf16_is_fast()`` says which a CPU is. The soft-argmax always runs in float32. Nothing in it needs CUDA.
 """
 
 from __future__ import annotations
@@ -27,6 +29,15 @@ from torch import nn
 from gj_warp.errors import ConfigError
 from gj_warp.sae.models import ConvAE, EncoderConvs, Finn, SAEV
 from gj_warp.sae.spatial import flatten_keypoints, spatial_keypoints
+
+
+def cpu_bf16_is_fast() -> bool:
+    """Whether oneDNN has bf16 convolutions for this CPU (torch's own test: AVX512 or AMX). Without them torch falls
+    back to a generic convolution several times slower than float32 (module docstring)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a torch built without oneDNN, or one that renamed the op
+        return False
 
 
 def batchnorm_affine(bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
