@@ -153,7 +153,7 @@ def one_cpu_thread():
 
 
 def test_tiny_saev_overfits_eight_frames(one_cpu_thread):
-    """A 24×24 SAEV fitted to 8 blob triplets: reconstruction MSE falls ≥ 10× and beats the mean image."""
+    """A 24×24 SAEV fitted to 8 blob triplets: reconstruction MSE falls ≥ 10× and halves the mean image's."""
     from gj_warp.sae.data import SyntheticBlobs
 
     torch.manual_seed(0)
@@ -161,15 +161,18 @@ def test_tiny_saev_overfits_eight_frames(one_cpu_thread):
     model = SAEV(image_size=24, dropout=0.0)
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     mse = []
-    for _ in range(300):
+    for _ in range(500):
         loss, metrics = model.loss(triplet)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
         mse.append(metrics["mse"].item())
     mean_image_mse = (triplet[1] - triplet[1].mean(0)).pow(2).mean().item()  # the best the output bias alone can do
-    assert mse[-1] < mse[0] / 10
-    assert mse[-1] < 0.8 * mean_image_mse  # the points carry where the blobs are
+    # Adam at 3e-3 oscillates: the best of the last 50 steps is the fitted model. On an AVX2 EPYC (seeds 0-2) it was
+    # 0.17-0.27 of the mean image's MSE at step 500, while at step 300 it ranged 0.36-0.89 across the three.
+    fitted = min(mse[-50:])
+    assert fitted < mse[0] / 10
+    assert fitted < 0.5 * mean_image_mse  # the points carry where the blobs are
 
 
 def test_fresh_saev_decodes_to_its_output_bias():
