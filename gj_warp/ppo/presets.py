@@ -147,12 +147,14 @@ QUICK_CAMERA_IMAGE = 24
 
 
 def quick_camera() -> TrainConfig:
-    """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 2.5 minutes): 24×24 frames
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 2.5-9 minutes): 24×24 frames
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
     RESULTS.md sae-saev-24) under torch.compile, in bf16 where oneDNN has bf16 convolutions for the CPU and in
-    float32 elsewhere (below), 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32 steps. On this CPU it joins in 100 % of 1000 episodes on each of seeds 0-4,
-    training in 128-148 s two runs at a time (RESULTS.md seeds-cpu-quick-camera; a machine without a C++
-    compiler gets a ConfigError naming --net.no-encoder-compile).
+    float32 elsewhere (below), 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32
+    steps. On the project's AVX512 Xeon it joins in 100 % of 1000 episodes on each of seeds 0-4, training in
+    128-148 s two runs at a time (RESULTS.md seeds-cpu-quick-camera), and on an AVX2 EPYC in 100 % too, in
+    485-537 s (seeds-cpu-quick-camera-avx2); a machine without a C++ compiler gets a ConfigError naming
+    --net.no-encoder-compile.
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b; a Xeon with AVX512-BF16):
     - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
@@ -172,8 +174,9 @@ def quick_camera() -> TrainConfig:
     - The encoder's precision follows the CPU (gj_warp.sae.fold.cpu_bf16_is_fast). On 2026-12-18 the project's
       2 cores were an AVX2-only AMD EPYC, where torch runs bf16 convolutions through a generic fallback: training
       at 230 env-steps/s in bf16 (compiled; 248 eager) against 2,063 in float32 (compiled; 1,728 eager), so a
-      1M-step run would have taken 72 minutes. There the preset runs float32 (RESULTS.md
-      seeds-cpu-quick-camera-avx2).
+      1M-step run would have taken 72 minutes. There the preset runs float32: seeds 0-4 joined in 100 % of 1000
+      episodes each, return 0.74-0.93, 10.2-11.5 intrusion steps (seeds 1 and 3 at or above straight's 10.87),
+      training in 485-537 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-avx2).
     - Budget: 2M steps (seeds 0 and 1, 9.4 minutes side by side under load) joined as often, their training
       return flat after ~300k steps, so 1M (RESULTS.md learning-quick-camera). What 1M steps do not learn is to
       round the humans: the policies pass about as close as straight (10.6-10.8 intrusion steps against its
