@@ -1,5 +1,6 @@
 """Benchmarks: ``python scripts/bench.py AREA [--options]`` prints a markdown table; ``--record`` also writes
-it into ./BENCHMARKS.md (run from the repo root; a section per area and device, with date, commit, command).
+it into ./BENCHMARKS.md (run from the repo root; a section per area and device, with date, commit, command);
+``--record-as SECTION`` writes it into that section instead (another machine of the same kind beside the first).
 
 Areas are the modules of gj_warp/benchmarks (env, camera, sae, train, logging, ...).
 """
@@ -41,12 +42,20 @@ def device_name(device: str) -> str:
 def main() -> None:
     modules = areas()
     if len(sys.argv) < 2 or sys.argv[1] not in modules:
-        print(f"usage: python scripts/bench.py {{{','.join(sorted(modules))}}} [--record] [--options]")
+        print(f"usage: python scripts/bench.py {{{','.join(sorted(modules))}}} [--record | --record-as SECTION] [--options]")
         sys.exit(2)
     area = sys.argv[1]
     module = modules[area]
-    record = "--record" in sys.argv[2:]
-    argv = [a for a in sys.argv[2:] if a != "--record"]
+    argv = sys.argv[2:]
+    record = "--record" in argv
+    section = None
+    if "--record-as" in argv:  # a section of its own, e.g. for a second CPU beside the one AREA-cpu describes
+        at = argv.index("--record-as")
+        if at + 1 >= len(argv) or argv[at + 1].startswith("-"):
+            sys.exit("error: ConfigError: --record-as needs a section name, e.g. --record-as train-cpu-avx2")
+        record, section = True, argv[at + 1]
+        argv = argv[:at] + argv[at + 2:]
+    argv = [a for a in argv if a != "--record"]
     cfg = parse_checked(tyro.cli, module.Config, args=argv, prog=f"bench.py {area}")  # one-line ConfigErrors
     rows = module.run(cfg)
     table = markdown_table(rows)
@@ -57,8 +66,9 @@ def main() -> None:
         command = "python scripts/bench.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         header = (f"### {getattr(module, 'TITLE', area)} — {device_name(device)}\n\n"
                   f"{datetime.date.today().isoformat()}, commit `{git_commit()}`, `{command}`\n\n")
-        update_section("BENCHMARKS.md", f"{area}-{kind}", header + table, title="Benchmarks")
-        print(f"recorded in BENCHMARKS.md, section {area}-{kind}")
+        section = section or f"{area}-{kind}"
+        update_section("BENCHMARKS.md", section, header + table, title="Benchmarks")
+        print(f"recorded in BENCHMARKS.md, section {section}")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import pytest
 
 from gj_warp.benchmarks.train import Config, run
 from gj_warp.errors import ConfigError
+from gj_warp.ppo.presets import preset
 
 
 def test_rows_per_preset_and_env_override():
@@ -50,3 +51,18 @@ def test_profile_writes_what_took_the_time(tmp_path):
     assert text.startswith("quick, 8 envs, on cpu: 256 env-steps in ")
     assert "by cpu_time_total:" in text and "by self_cpu_time_total (host work):" in text
     assert "aten::addmm" in text  # the networks' layers are among the operators
+
+
+def test_encoder_precisions_set_bf16_on_camera_presets_only(tmp_path):
+    """'bf16' / 'fp32' set NetConfig.encoder_bf16 on camera presets, never on vector ones; 'preset' keeps the preset's
+    choice; a precision not in preset / bf16 / fp32 is refused with them named."""
+    from gj_warp.benchmarks.train import _configure
+
+    cfg = Config(presets=["quick", "quick-camera@4"], iterations=1, warmup=0, encoder_precisions=["bf16", "fp32"])
+    assert not _configure(cfg, "quick", str(tmp_path), "preset", "bf16").net.encoder_bf16
+    assert _configure(cfg, "quick-camera@4", str(tmp_path), "preset", "bf16").net.encoder_bf16
+    assert not _configure(cfg, "quick-camera@4", str(tmp_path), "preset", "fp32").net.encoder_bf16
+    own = preset("quick-camera").net.encoder_bf16
+    assert _configure(cfg, "quick-camera@4", str(tmp_path), "preset", "preset").net.encoder_bf16 == own
+    with pytest.raises(ConfigError, match=re.escape("--encoder-precisions = ['fp8']; allowed: one or more of preset, bf16, fp32")):
+        Config(encoder_precisions=["fp8"])

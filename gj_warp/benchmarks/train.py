@@ -19,6 +19,7 @@ from gj_warp.results import atomic_write_text
 
 SECTION = "train"
 ENCODER_FORMS = ("preset", "eager", "compiled")
+ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -43,6 +44,9 @@ class Config:
     encoder_forms: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager',
     'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
+    encoder_precisions: list[str] = field(default_factory=lambda: ["preset"])
+    """Camera presets: run each once per precision of the frozen encoder: 'preset' (the preset's choice on this
+    machine), 'bf16', 'fp32' (NetConfig.encoder_bf16)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -62,6 +66,9 @@ def check_counts(cfg) -> None:
     forms = getattr(cfg, "encoder_forms", ["preset"])
     if not forms or any(form not in ENCODER_FORMS for form in forms):
         raise ConfigError(f"--encoder-forms = {forms!r}; allowed: one or more of {', '.join(ENCODER_FORMS)}")
+    precisions = getattr(cfg, "encoder_precisions", ["preset"])
+    if not precisions or any(p not in ENCODER_PRECISIONS for p in precisions):
+        raise ConfigError(f"--encoder-precisions = {precisions!r}; allowed: one or more of {', '.join(ENCODER_PRECISIONS)}")
     lows = {"iterations": 1, "warmup": 0, "num_envs": 0, "camera_num_envs": 0}
     for name, low in lows.items():
         value = getattr(cfg, name)
@@ -80,7 +87,7 @@ def fitting_minibatches(run, num_envs: int) -> int:
     return minibatches
 
 
-def _configure(cfg: Config, name: str, out: str, form: str = "preset"):
+def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset"):
     name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
@@ -92,7 +99,8 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset"):
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
-    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled)
+    bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
+    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16)
     ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
     run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
     return dataclasses.replace(run,
@@ -131,11 +139,15 @@ def profile_run(run_cfg, path: Path) -> None:
 
 def run(cfg: Config) -> list[dict]:
     rows = []
-    runs = [(name, form) for name in cfg.presets
-            for form in (cfg.encoder_forms if preset(name.partition("@")[0]).env.obs_mode != "vector" else ["preset"])]
-    for name, form in runs:
+    def camera(name: str) -> bool:
+        return preset(name.partition("@")[0]).env.obs_mode != "vector"
+
+    runs = [(name, form, precision) for name in cfg.presets
+            for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
+            for form in (cfg.encoder_forms if camera(name) else ["preset"])]
+    for name, form, precision in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form)
+            run_cfg = _configure(cfg, name, out, form, precision)
             try:
                 result = train(run_cfg)
             except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
@@ -147,7 +159,8 @@ def run(cfg: Config) -> list[dict]:
             timed = read_metrics(result.run_dir)[cfg.warmup:]
             if cfg.profile:
                 profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
-                            Path(cfg.profile) / f"{name.replace('@', '-')}-{form}.txt")
+                            Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
+                            f"{'' if precision == 'preset' else '-' + precision}.txt")
         wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
         steps = run_cfg.batch_size * len(timed)
         rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
