@@ -63,12 +63,10 @@ def check_counts(cfg) -> None:
 
     if checks_are_deferred():
         return
-    forms = getattr(cfg, "encoder_forms", ["preset"])
-    if not forms or any(form not in ENCODER_FORMS for form in forms):
-        raise ConfigError(f"--encoder-forms = {forms!r}; allowed: one or more of {', '.join(ENCODER_FORMS)}")
-    precisions = getattr(cfg, "encoder_precisions", ["preset"])
-    if not precisions or any(p not in ENCODER_PRECISIONS for p in precisions):
-        raise ConfigError(f"--encoder-precisions = {precisions!r}; allowed: one or more of {', '.join(ENCODER_PRECISIONS)}")
+    for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS)):
+        chosen = getattr(cfg, name, ["preset"])
+        if not chosen or any(value not in allowed for value in chosen):
+            raise ConfigError(f"--{name.replace('_', '-')} = {chosen!r}; allowed: one or more of {', '.join(allowed)}")
     lows = {"iterations": 1, "warmup": 0, "num_envs": 0, "camera_num_envs": 0}
     for name, low in lows.items():
         value = getattr(cfg, name)
@@ -120,13 +118,13 @@ def profile_run(run_cfg, path: Path) -> None:
     import torch
     from torch.profiler import ProfilerActivity, profile
 
-    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if run_cfg.device.startswith("cuda") else [])
-    with profile(activities=activities) as prof:
+    on_cuda = torch.device(run_cfg.device).type == "cuda"
+    with profile(activities=[ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if on_cuda else [])) as prof:
         result = train(run_cfg)
-        if run_cfg.device.startswith("cuda"):
+        if on_cuda:
             torch.cuda.synchronize()
     table = prof.key_averages()
-    device_sort = "device_time_total" if len(activities) > 1 else "cpu_time_total"
+    device_sort = "device_time_total" if on_cuda else "cpu_time_total"
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, "\n".join([
         f"{run_cfg.preset}, {run_cfg.env.num_envs} envs"
