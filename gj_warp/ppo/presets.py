@@ -173,7 +173,8 @@ def quick_camera() -> TrainConfig:
       seeds-cpu-quick-camera-eager). Neither rounds the humans (below).
     - The encoder's precision follows the CPU (gj_warp.sae.fold.cpu_bf16_is_fast). On 2026-12-18 the project's
       2 cores were an AVX2-only AMD EPYC, where torch runs bf16 convolutions through a generic fallback: training
-      at 230 env-steps/s in bf16 (compiled; 248 eager) against 2,063 in float32 (compiled; 1,728 eager), so a
+      at 230 env-steps/s in bf16 (compiled; 248 eager) against 2,063 in float32 (compiled; 1,728 eager; BENCHMARKS.md
+      train-cpu-avx2, measured again by bench.py: 249-251 against 1,846-2,111), so a
       1M-step run would have taken 72 minutes. There the preset runs float32: seeds 0-4 joined in 100 % of 1000
       episodes each, return 0.74-0.93, 10.2-11.5 intrusion steps (seeds 1 and 3 at or above straight's 10.87),
       training in 485-537 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-avx2).
