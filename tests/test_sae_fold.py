@@ -1,5 +1,6 @@
 """The folded inference encoder equals the unfolded eval model, runs channels-last, and needs no CUDA."""
 
+import copy
 import os
 import subprocess
 import sys
@@ -8,6 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from gj_warp.errors import ConfigError
 from gj_warp.sae import SAEV, ConvAE, Finn, InferenceEncoder
 from gj_warp.sae.fold import batchnorm_affine, fold_affine_into_next_conv
 
@@ -58,6 +60,33 @@ def test_folded_encoder_equals_the_eval_model(make):
         expected = model.encode(images)
         got = InferenceEncoder(model)(images)
     torch.testing.assert_close(got, expected, rtol=1e-4, atol=2e-5)
+
+
+@pytest.mark.parametrize("make", [SAEV, Finn], ids=["saev", "finn"])
+def test_a_temperature_scale_folds_as_the_model_with_that_temperature(make):
+    """InferenceEncoder(model, temperature_scale=k) == the eval model whose temperature is k times its own."""
+    torch.manual_seed(2)
+    model = randomise_batchnorms(make())
+    with torch.no_grad():
+        model.temperature.fill_(0.2)
+    images = torch.rand(3, 3, model.image_size, model.image_size)
+    scaled = copy.deepcopy(model)
+    with torch.no_grad():
+        scaled.temperature.fill_(1.6)
+        expected = scaled.encode(images)
+        got = InferenceEncoder(model, temperature_scale=8.0)(images)
+        plain = InferenceEncoder(model)(images)
+    torch.testing.assert_close(got, expected, rtol=1e-4, atol=2e-5)
+    assert not torch.allclose(got, plain, atol=1e-3)  # the scale changed the points, and the model kept its own α
+    assert float(model.temperature) == pytest.approx(0.2)
+
+
+def test_a_temperature_scale_on_a_convae_is_refused():
+    """ConvAE has no soft-argmax, so a temperature scale other than 1 is a clear error."""
+    with pytest.raises(ConfigError) as err:
+        InferenceEncoder(ConvAE(image_size=24), temperature_scale=4.0)
+    assert str(err.value) == ("temperature_scale = 4.0 scales a soft-argmax, which SAEV and Finn have and ConvAE "
+                              "does not; leave it at 1 for a ConvAE")
 
 
 def test_folded_encoder_is_channels_last_and_frozen():

@@ -103,6 +103,29 @@ def test_ppo_transform_runs_the_encoder_in_bf16_when_asked(saev, tmp_path):
     torch.testing.assert_close(b, a, rtol=0.0, atol=0.05)  # x, y in [-1, 1]: bf16 keeps them within a few %
 
 
+def test_ppo_transform_scales_the_encoder_temperature_when_asked(saev, tmp_path):
+    """NetConfig.encoder_temperature_scale reaches the frozen encoder: the features of the model with k·α."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.observations import make_observation_transform
+    from gj_warp.sae import save_checkpoint
+
+    path = tmp_path / "saev.pt"
+    save_checkpoint(path, saev)
+    env = camera_env("camera_speed")
+    obs, _ = env.reset(seed=2)
+    scaled = make_observation_transform(env, NetConfig(encoder=str(path), encoder_temperature_scale=8.0))
+    assert scaled.description.endswith("(temperature x8)")
+    reference = SAEV()
+    reference.load_state_dict(saev.state_dict())
+    with torch.no_grad():
+        reference.temperature.mul_(8.0)
+    expected = FrozenEncoder.for_env(reference.eval(), env)(obs)
+    torch.testing.assert_close(scaled(obs), expected, rtol=1e-4, atol=2e-5)
+    with pytest.raises(ConfigError) as err:
+        NetConfig(encoder_temperature_scale=0.0)
+    assert str(err.value) == "NetConfig.encoder_temperature_scale = 0.0 is out of range; allowed: (0, 1000]"
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_encoder_on_the_cpu_for_a_cuda_env(saev):
     """A CPU encoder on a CUDA env copies explicitly and returns features on the env's device."""

@@ -149,6 +149,11 @@ class NetConfig:
     frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
     docstring says what was measured); off in the thesis presets until training with it is measured on a GPU."""
+    encoder_temperature_scale: float = 1.0
+    """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
+    by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
+    instead of jumping between pixels: saev-24's 10×10 maps trained nearly one-hot (α 0.18), and quick-camera
+    learns better with them spread (the presets' docstring says what was measured)."""
 
     def __post_init__(self) -> None:
         if checks_are_deferred():
@@ -159,6 +164,7 @@ class NetConfig:
         _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
+        _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)
         for name in ("bias", "encoder_bf16", "encoder_compile"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")

@@ -43,7 +43,9 @@ def make_observation_transform(env, net: NetConfig) -> ObservationTransform:
     # a name of a shipped checkpoint, or a path to one written by scripts/train_sae.py
     is_path = net.encoder.endswith(".pt") or Path(net.encoder).is_file()
     model = load_checkpoint(net.encoder, env.device)[0] if is_path else load_pretrained(net.encoder, env.device)
-    encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile)
-    how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile)) if on]
+    scale = net.encoder_temperature_scale
+    encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale)
+    how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile),
+                                 (f"temperature x{scale:g}", scale != 1.0)) if on]
     return ObservationTransform(encoder.output_dim, encoder.speed_dim, encoder,
                                 f"{mode} via frozen encoder {net.encoder!r}" + (f" ({', '.join(how)})" if how else ""))

@@ -83,20 +83,26 @@ class InferenceEncoder(nn.Module):
     """The eval-mode ``encode`` of a SAEV, ConvAE or Finn, folded, channels-last, frozen.
 
     ``InferenceEncoder(model)(images)`` equals ``model.eval().encode(images)`` up to float rounding.
+    ``temperature_scale`` multiplies a spatial model's soft-argmax temperature α (softmax(h/α)), for a frozen
+    encoder whose trained maps are too peaked (NetConfig.encoder_temperature_scale says why); 1 keeps it as trained.
     ``bf16=True`` runs the convolutions (and ConvAE's dense layer) under bf16 autocast on the input's
     device, CUDA or CPU; the soft-argmax and the returned features stay float32.
     """
 
-    def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False):
+    def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False, temperature_scale: float = 1.0):
         super().__init__()
         if not isinstance(model, (SAEV, ConvAE, Finn)):
             raise ConfigError(f"InferenceEncoder needs a SAEV, ConvAE or Finn model; got {type(model).__name__}")
+        if isinstance(model, ConvAE) and temperature_scale != 1.0:
+            raise ConfigError(f"temperature_scale = {temperature_scale!r} scales a soft-argmax, which SAEV and Finn "
+                              "have and ConvAE does not; leave it at 1 for a ConvAE")
         self.model_name = model.name
         self.image_size = model.image_size
         self.feature_dim = model.feature_dim
         self.bf16 = bool(bf16)
         self.spatial = not isinstance(model, ConvAE)
-        temperature = model.temperature.detach() if self.spatial else None
+        self.temperature_scale = float(temperature_scale)
+        temperature = model.temperature.detach() * self.temperature_scale if self.spatial else None
         self.convs = fold_encoder_convs(model.encoder, temperature)
         self.dense = None
         if not self.spatial:
