@@ -96,6 +96,8 @@ def test_quick_camera_has_its_documented_shape():
     assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
     assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
     assert cfg.net.encoder == "saev-24" and cfg.ppo.truncation_bootstrap == "current_value"
+    assert cfg.net.encoder_temperature_scale == 8.0  # saev-24's maps spread (the only preset that changes α)
+    assert all(preset(name).net.encoder_temperature_scale == 1.0 for name in PRESETS if name != "quick-camera")
     assert cfg.net.encoder_bf16 == cpu_bf16_is_fast()  # bf16 only where oneDNN has bf16 convolutions for this CPU
     assert cfg.net.encoder_compile and not any(preset(name).net.encoder_compile for name in PRESETS if name != "quick-camera")
     assert (CHECKPOINT_DIR / "saev-24.pt").stat().st_size < 1_000_000

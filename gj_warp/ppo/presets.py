@@ -146,6 +146,10 @@ QUICK_CAMERA_IMAGE = 24
 """Image side of quick-camera: 24×24 frames, whose encoder does 1/37 of the multiply-adds of the thesis' 96×96."""
 
 
+QUICK_CAMERA_TEMPERATURE_SCALE = 8.0
+"""quick-camera spreads saev-24's soft-argmax maps by running its temperature at 8x the trained 0.18 (the docstring says why)."""
+
+
 def quick_camera() -> TrainConfig:
     """A small camera_speed run for a 2-core CPU on the default task (1M steps, 2.5-9 minutes): 24×24 frames
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
@@ -195,7 +199,7 @@ def quick_camera() -> TrainConfig:
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
                       truncation_bootstrap="current_value"),
         net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=cpu_bf16_is_fast(),
-                      encoder_compile=True),
+                      encoder_compile=True, encoder_temperature_scale=QUICK_CAMERA_TEMPERATURE_SCALE),
         preset="quick-camera", total_steps=1_000_000, device="cpu",
         best_every=122,  # 4 evaluations for best.pt in its 488 iterations (each renders and encodes up to 154k frames)
     )
