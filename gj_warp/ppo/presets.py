@@ -151,14 +151,15 @@ QUICK_CAMERA_TEMPERATURE_SCALE = 8.0
 
 
 def quick_camera() -> TrainConfig:
-    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 2.5-9 minutes): 24×24 frames
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 2.5-10 minutes): 24×24 frames
     through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
-    RESULTS.md sae-saev-24) under torch.compile, in bf16 where oneDNN has bf16 convolutions for the CPU and in
-    float32 elsewhere (below), 64×64 networks beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32
-    steps. On the project's AVX512 Xeon it joins in 100 % of 1000 episodes on each of seeds 0-4, training in
-    128-148 s two runs at a time (RESULTS.md seeds-cpu-quick-camera), and on an AVX2 EPYC in 100 % too, in
-    485-537 s (seeds-cpu-quick-camera-avx2); a machine without a C++ compiler gets a ConfigError naming
-    --net.no-encoder-compile.
+    RESULTS.md sae-saev-24) with its soft-argmax temperature at 8x the trained one (below), under torch.compile,
+    in bf16 where oneDNN has bf16 convolutions for the CPU and in float32 elsewhere (below), 64×64 networks
+    beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of
+    1000 episodes on each of seeds 0-4 and passes wider than straight on each (9.0-10.2 intrusion steps against
+    its 10.9), training in 585-598 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-t8); before the
+    temperature scale, on the project's AVX512 Xeon it joined in 100 % on each seed in 128-148 s
+    (seeds-cpu-quick-camera). A machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b; a Xeon with AVX512-BF16):
     - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
@@ -190,8 +191,17 @@ def quick_camera() -> TrainConfig:
       saev-24's 0.76-0.85, 9.1-9.3 intrusion steps): its near-uniform maps barely move its points, which the
       observation normaliser turns into smooth image features, while saev-24's peaked maps make its points jump
       across the image: SPEC §7's presence term 0.1·(ρ − 1)² pulls ρ to 1, which a 10×10 map reaches by going
-      one-hot (held-out ρ 0.81; the 96×96 encoders' 82×82 maps stay near 0.002). The preset keeps the
-      pretrained encoder of the thesis' method; a pretrained encoder with smoother points is the open step.
+      one-hot (held-out ρ 0.81; the 96×96 encoders' 82×82 maps stay near 0.002).
+    - So the preset spreads saev-24's maps (NetConfig.encoder_temperature_scale = 8: softmax(h / 8α), α = 0.18
+      as trained), keeping its pretrained convolutions. Before training, scripts/probe_encoder.py measures the
+      features on sfm and random episodes (RESULTS.md probe-saev-24): as trained, a jump ratio of 0.015 and
+      probe R² 0.80 / 0.79 for the centre's and the nearest human's distance ahead; at 8x 0.003 and 0.93 / 0.92,
+      mean presence 0.30 (16x: 0.002, 0.95 / 0.95, presence 0.03). Trained (AVX2 EPYC, float32, seeds 0 and 1,
+      RESULTS.md learning-quick-camera-temperature): return 1.05-1.21 at 8x and 1.09-1.10 at 16x against
+      0.82-0.85 as trained, 9.1-9.6 intrusion steps against 10.6-10.9; on seeds 0-4 at 8x return 0.94-1.21
+      (mean 1.11, as trained 0.74-0.93, mean 0.83) and 9.0-10.2 intrusion steps (as trained 10.2-11.5, two seeds
+      at or above straight's 10.87), displacement 0.21-0.23 m (sfm 0.54; seeds-cpu-quick-camera-t8 against
+      seeds-cpu-quick-camera-avx2). It still does not round the humans as the vector quick does (1.1-2.6).
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
