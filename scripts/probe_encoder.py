@@ -13,6 +13,7 @@ import datetime
 import shlex
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 import tyro
@@ -44,7 +45,8 @@ class ProbeArgs:
 
 
 def load(name: str):
-    is_path = name.endswith(".pt")
+    """A shipped encoder by name, or the one saved at a path (the rule NetConfig.encoder follows)."""
+    is_path = name.endswith(".pt") or Path(name).is_file()
     return load_checkpoint(name, "cpu")[0] if is_path else load_pretrained(name, "cpu")
 
 
