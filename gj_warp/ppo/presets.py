@@ -156,8 +156,8 @@ def quick_camera() -> TrainConfig:
     RESULTS.md sae-saev-24) with its soft-argmax temperature at 8x the trained one (below), under torch.compile,
     in bf16 where oneDNN has bf16 convolutions for the CPU and in float32 elsewhere (below), 64×64 networks
     beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of
-    1000 episodes on each of seeds 0-4 and passes wider than straight on each (9.0-10.2 intrusion steps against
-    its 10.9), training in 585-598 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-t8); before the
+    1000 episodes on each of seeds 0-4 and passes wider than straight on each (9.0-10.1 intrusion steps against
+    its 10.9), training in 584-598 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-t8); before the
     temperature scale, on the project's AVX512 Xeon it joined in 100 % on each seed in 128-148 s
     (seeds-cpu-quick-camera). A machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
 
@@ -199,7 +199,7 @@ def quick_camera() -> TrainConfig:
       mean presence 0.30 (16x: 0.002, 0.95 / 0.95, presence 0.03). Trained (AVX2 EPYC, float32, seeds 0 and 1,
       RESULTS.md learning-quick-camera-temperature): return 1.05-1.21 at 8x and 1.09-1.10 at 16x against
       0.82-0.85 as trained, 9.1-9.6 intrusion steps against 10.6-10.9; on seeds 0-4 at 8x return 0.94-1.21
-      (mean 1.11, as trained 0.74-0.93, mean 0.83) and 9.0-10.2 intrusion steps (as trained 10.2-11.5, two seeds
+      (mean 1.11, as trained 0.74-0.93, mean 0.83) and 9.0-10.1 intrusion steps (as trained 10.2-11.5, two seeds
       at or above straight's 10.87), displacement 0.21-0.23 m (sfm 0.54; seeds-cpu-quick-camera-t8 against
       seeds-cpu-quick-camera-avx2). It still does not round the humans as the vector quick does (1.1-2.6).
     """
