@@ -13,14 +13,13 @@ import datetime
 import shlex
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 import tyro
 
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
-from gj_warp.sae import load_checkpoint, load_pretrained
+from gj_warp.sae import load_encoder
 from gj_warp.sae.models import SAEV
 from gj_warp.sae.probe import collect_frames, probe_encoder
 from gj_warp.sae.transform import FrozenEncoder
@@ -44,19 +43,13 @@ class ProbeArgs:
     """Write the table into this section of RESULTS.md."""
 
 
-def load(name: str):
-    """A shipped encoder by name, or the one saved at a path (the rule NetConfig.encoder follows)."""
-    is_path = name.endswith(".pt") or Path(name).is_file()
-    return load_checkpoint(name, "cpu")[0] if is_path else load_pretrained(name, "cpu")
-
-
 def main() -> None:
     args = tyro.cli(ProbeArgs)
     torch.set_num_threads(args.threads)
     frames = collect_frames(args.num_envs, args.steps, args.image_size, args.seed)
     rows = []
     for name in args.encoders:
-        model = load(name)
+        model = load_encoder(name, "cpu")
         if model.image_size != args.image_size:
             raise ConfigError(f"encoder {name!r} takes {model.image_size}x{model.image_size} frames; pass "
                               f"--image-size {model.image_size}")

@@ -7,8 +7,6 @@ camera_speed its output ends with the two speeds, which the networks route throu
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 
 from gj_warp.errors import ConfigError
@@ -36,13 +34,11 @@ def make_observation_transform(env, net: NetConfig) -> ObservationTransform:
     if mode == "vector":
         return ObservationTransform(int(env.single_observation_space.shape[0]), 0)
     try:
-        from gj_warp.sae import load_checkpoint, load_pretrained
+        from gj_warp.sae import load_encoder
         from gj_warp.sae.transform import FrozenEncoder
     except ImportError as err:
         raise ConfigError(f"obs_mode = {mode!r} needs the frozen encoder of gj_warp.sae, which failed to import: {err}") from err
-    # a name of a shipped checkpoint, or a path to one written by scripts/train_sae.py
-    is_path = net.encoder.endswith(".pt") or Path(net.encoder).is_file()
-    model = load_checkpoint(net.encoder, env.device)[0] if is_path else load_pretrained(net.encoder, env.device)
+    model = load_encoder(net.encoder, env.device)  # a shipped checkpoint's name, or a path to one
     scale = net.encoder_temperature_scale
     encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale)
     how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile),

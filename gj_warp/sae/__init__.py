@@ -39,6 +39,13 @@ def load_pretrained(name: str, device: str | torch.device = "cpu") -> SAEV | Con
     return model
 
 
+def load_encoder(name: str, device: str | torch.device = "cpu") -> SAEV | ConvAE | Finn:
+    """A shipped checkpoint by name, or the one at a path written by scripts/train_sae.py (a name ending in .pt,
+    or an existing file): what NetConfig.encoder names."""
+    is_path = name.endswith(".pt") or Path(name).is_file()
+    return load_checkpoint(name, device)[0] if is_path else load_pretrained(name, device)
+
+
 __all__ = [
     "CHECKPOINT_DIR",
     "MODELS",
@@ -49,6 +56,7 @@ __all__ = [
     "InferenceEncoder",
     "build_model",
     "load_checkpoint",
+    "load_encoder",
     "load_pretrained",
     "pretrained_names",
     "save_checkpoint",

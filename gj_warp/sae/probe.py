@@ -59,9 +59,10 @@ def collect_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, s
 
 def scene_facts(env) -> torch.Tensor:
     """(N, 3): the centre's distance ahead, the nearest human's offsets ahead and aside, in metres / 5."""
+    from gj_warp.policies import robot_frame
+
     s = env.state
-    forward = s.robot_forward
-    right = torch.stack([forward[:, 1], -forward[:, 0]], dim=1)
+    forward, right = robot_frame(env)
     offsets = s.human_pos - s.robot_pos[:, None]
     nearest = offsets[torch.arange(offsets.shape[0]), offsets.norm(dim=2).argmin(dim=1)]
     centre = s.center - s.robot_pos
