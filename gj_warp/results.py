@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import platform
 import re
 import subprocess
 from pathlib import Path
@@ -38,6 +39,31 @@ def git_commit(short: bool = True) -> str:
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo), else the platform's word for it: CPU rows differ by CPU."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return f"{platform.processor() or platform.machine()} CPU"
+
+
+def device_name(device) -> str:
+    """The readable name of the device a number was measured on, for every result and benchmark row.
+
+    CUDA: the card's name. CPU: the model, the instruction set torch dispatches to and torch's thread count,
+    since CPU rows differ by all three.
+    """
+    import torch  # here, not at the top: writing markdown sections needs no torch
+
+    dev = torch.device(device)
+    if dev.type == "cuda" and torch.cuda.is_available():
+        return torch.cuda.get_device_name(dev)
+    return f"{cpu_model()} ({torch.backends.cpu.get_cpu_capability()}), {torch.get_num_threads()} torch threads"
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

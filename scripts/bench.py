@@ -10,10 +10,8 @@ from __future__ import annotations
 import datetime
 import importlib
 import pkgutil
-import platform
 import shlex
 import sys
-from pathlib import Path
 
 import torch
 import tyro
@@ -21,7 +19,7 @@ import tyro
 import gj_warp.benchmarks as benchmarks
 from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
-from gj_warp.results import git_commit, markdown_table, update_section
+from gj_warp.results import device_name, git_commit, markdown_table, update_section
 
 
 def areas() -> dict:
@@ -31,24 +29,6 @@ def areas() -> dict:
         if hasattr(module, "Config") and hasattr(module, "run"):
             found[info.name] = module
     return found
-
-
-def device_name(device: str) -> str:
-    dev = torch.device(device)
-    if dev.type == "cuda":
-        return torch.cuda.get_device_name(dev)
-    return f"{cpu_model()} ({torch.backends.cpu.get_cpu_capability()}), {torch.get_num_threads()} torch threads"
-
-
-def cpu_model() -> str:
-    """The CPU's model name (Linux /proc/cpuinfo), else the platform's word for it: CPU rows differ by CPU."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return f"{platform.processor() or platform.machine()} CPU"
 
 
 def main() -> None:

@@ -1,6 +1,7 @@
 """Generated markdown sections: replaced in place, appended when new, and never lost to a concurrent writer."""
 
 import multiprocessing
+from pathlib import Path
 
 import pytest
 
@@ -43,3 +44,23 @@ def test_markdown_table_formats_numbers():
     """Floats to 4 significant digits (thousands separated when large), ints with separators."""
     table = markdown_table([{"a": 1234567, "b": 0.123456, "c": 123456.7}])
     assert table.splitlines()[2] == "| 1,234,567 | 0.1235 | 123,457 |"
+
+
+def test_device_name_of_the_cpu_names_model_instruction_set_and_threads():
+    """A CPU row names the CPU's model (/proc/cpuinfo's first 'model name'), torch's instruction set and its threads."""
+    import torch
+
+    from gj_warp.results import device_name
+
+    cpuinfo = Path("/proc/cpuinfo")
+    models = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+              if line.startswith("model name")] if cpuinfo.exists() else []
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        name = device_name("cpu")
+    finally:
+        torch.set_num_threads(threads)
+    assert name.endswith(f" ({torch.backends.cpu.get_cpu_capability()}), 1 torch threads")
+    if models:
+        assert name.startswith(models[0] + " (")

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from gj_warp.benchmarks.sae import Config, run
+from gj_warp.results import cpu_model
 
 
 def test_benchmark_rows_on_the_cpu():
@@ -11,6 +12,7 @@ def test_benchmark_rows_on_the_cpu():
     threads = torch.get_num_threads()
     try:
         rows = run(Config(batch_sizes=[4], train_batch=2, image_size=24, min_seconds=0.0, num_threads=1))
+        capability = torch.backends.cpu.get_cpu_capability()
     finally:
         torch.set_num_threads(threads)
     assert [(r["measure"], r["variant"]) for r in rows] == [
@@ -18,7 +20,7 @@ def test_benchmark_rows_on_the_cpu():
         ("encode", "transform (uint8 obs)"),
         ("train", "Adam step, SPEC §7 loss"),
     ]
-    assert all(r["images/s"] > 0 and r["device"].startswith("cpu") for r in rows)
+    assert all(r["images/s"] > 0 and r["device"] == f"{cpu_model()} ({capability}), 1 torch threads" for r in rows)
     assert rows[-1]["images/s"] == pytest.approx(rows[-1]["triplets/s"] * 3, rel=1e-12)  # 3 frames a triplet
 
 

@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from gj_warp.benchmarks import synchronize, timed
+from gj_warp.results import device_name
 
 SECTION = "sae"
 TITLE = "State representation: encoder images/s at 96×96 and training throughput"
@@ -189,7 +190,6 @@ def run(cfg: Config) -> list[dict]:
         if train_batch:
             rows.append(_training_row(name, train_batch, device, cfg))
         synchronize(device)
-    threads = torch.get_num_threads()
     for row in rows:
-        row["device"] = torch.cuda.get_device_name(device) if cuda else f"cpu ({threads} threads)"
+        row["device"] = device_name(device)
     return rows

@@ -6,28 +6,18 @@ from __future__ import annotations
 
 import datetime
 import math
-import platform
 from pathlib import Path
-
-import torch
 
 from gj_warp.evaluation import describe_configs, evaluate_policies, evaluate_suite, results_table
 from gj_warp.ppo.best import BEST_NAME
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import TrainConfig
 from gj_warp.ppo.policy import CheckpointSource, policy_source
-from gj_warp.results import git_commit, markdown_table, update_section
+from gj_warp.results import device_name, git_commit, markdown_table, update_section
 
 BASELINES = ("sfm", "straight", "random")
 FINAL_COLUMNS = ("policy", "episodes", "success_rate", "mean_return", "intrusion_steps", "time_to_join_s",
                  "human_displacement_m")
-
-
-def device_name(device: str) -> str:
-    """A readable name of the device a run used."""
-    if device.startswith("cuda") and torch.cuda.is_available():
-        return torch.cuda.get_device_name(torch.device(device))
-    return f"CPU ({platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s))"
 
 
 def training_summary(cfg: TrainConfig, result, command: str) -> str:

@@ -12,14 +12,13 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import math
-import platform
 from pathlib import Path
 
 import torch
 from tqdm import tqdm
 
 from gj_warp.errors import ConfigError
-from gj_warp.results import REPO_ROOT, git_commit, markdown_table, update_section
+from gj_warp.results import REPO_ROOT, device_name, git_commit, markdown_table, update_section
 from gj_warp.sae.data import SimulatorTriplets, SyntheticBlobs, TripletBatch, collect_frames, save_frames
 from gj_warp.sae.figures import plot_loss_curves, plot_reconstructions
 from gj_warp.sae.models import ConvAE
@@ -72,7 +71,7 @@ def results_markdown(cfg: SAETrainConfig, result: TrainResult, heldout: TripletB
                      figures: dict[str, Path], command: str, baseline_mse: float) -> str:
     """The RESULTS.md section of a run: how it was made, held-out errors, the tracking table."""
     device = cfg.torch_device
-    where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+    where = device_name(device)
     best = result.best_heldout
     lines = [
         f"### Autoencoder `{cfg.model}` trained on {cfg.source} frames",

@@ -209,8 +209,7 @@ def _executor(cfg: StudyConfig):
 
 def record_invocation(cfg: StudyConfig, outcome: RunOutcome, command: str) -> None:
     """Append what this invocation did to <out>/invocations.jsonl (the report's record of how the study ran)."""
-    from gj_warp.ppo.report import device_name
-    from gj_warp.results import git_commit
+    from gj_warp.results import device_name, git_commit
 
     path = Path(cfg.out) / INVOCATIONS
     lines = path.read_text().splitlines() if path.is_file() else []
