@@ -58,7 +58,9 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
         assert full.net.hidden == (2048, 2048, 2048) and not full.net.bias
         assert full.env.obs_mode == ("camera_speed" if name.startswith("camera_speed") else "camera")
         assert full.net.speed_hidden == (512, 512, 512)
-    assert full.net.lstm_size == (64 if name.endswith("lstm") else 0) and full.ppo.seq_len == 64
+    recurrent = name.endswith("lstm") or name == "quick-camera"
+    assert full.net.lstm_size == (64 if recurrent else 0)
+    assert full.ppo.seq_len == (32 if name == "quick-camera" else 64)  # quick-camera: one 32-step rollout
     if not name.startswith("quick"):  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
         assert full.env.num_envs == 256 and full.env.episode_steps == 1200
         assert full.ppo.num_minibatches == (2 if full.net.lstm_size else 8)
@@ -77,15 +79,15 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
     assert ("policy.speed_body.0.weight" in weights) == (full.env.obs_mode == "camera_speed")
     if full.env.obs_mode == "camera_speed":
         assert tuple(weights["value.speed_body.0.weight"].shape) == (32, 2)  # the two speeds have their own branch
-    assert ("policy.lstm.weight_hh" in weights) == name.endswith("lstm")
-    if name.endswith("lstm"):
+    assert ("policy.lstm.weight_hh" in weights) == recurrent
+    if recurrent:
         assert tuple(weights["value.lstm.weight_hh"].shape) == (4 * 64, 64)
         assert weights["policy.head.weight"].shape[1] == 64
 
 
 def test_quick_camera_has_its_documented_shape():
-    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, through a shipped saev-24 (compiled) that
-    beats the mean frame; no other preset compiles its encoder."""
+    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, an LSTM of 64 on sequences of 32, through a
+    shipped saev-24 (compiled) that beats the mean frame; no other preset compiles its encoder."""
     from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
     from gj_warp.sae.fold import cpu_bf16_is_fast
@@ -96,6 +98,7 @@ def test_quick_camera_has_its_documented_shape():
     assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
     assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
     assert cfg.net.encoder == "saev-24" and cfg.ppo.truncation_bootstrap == "current_value"
+    assert (cfg.net.lstm_size, cfg.ppo.seq_len, cfg.num_sequences) == (64, 32, 64)  # one sequence per env a rollout
     assert cfg.net.encoder_temperature_scale == 8.0  # saev-24's maps spread (the only preset that changes α)
     assert all(preset(name).net.encoder_temperature_scale == 1.0 for name in PRESETS if name != "quick-camera")
     assert cfg.net.encoder_bf16 == cpu_bf16_is_fast()  # bf16 only where oneDNN has bf16 convolutions for this CPU

@@ -150,15 +150,24 @@ QUICK_CAMERA_TEMPERATURE_SCALE = 8.0
 """quick-camera spreads saev-24's soft-argmax maps by running its temperature at 8x the trained 0.18 (the docstring says why)."""
 
 
+QUICK_CAMERA_LSTM = THESIS_LSTM
+"""quick-camera's policy and value networks end in an LSTM of 64, the thesis' recurrent size (the docstring says why)."""
+
+
+QUICK_CAMERA_SEQUENCE = 32
+"""Its sequences are one 32-step rollout long."""
+
+
 def quick_camera() -> TrainConfig:
-    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 2.5-10 minutes): 24×24 frames
-    through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 10-15 minutes on 2 AVX2 cores): 24×24
+    frames through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
     RESULTS.md sae-saev-24) with its soft-argmax temperature at 8x the trained one (below), under torch.compile,
     in bf16 where oneDNN has bf16 convolutions for the CPU and in float32 elsewhere (below), 64×64 networks
-    beside a 32×32 branch for the two speeds, lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of
-    1000 episodes on each of seeds 0-4 and passes wider than straight on each (9.0-10.1 intrusion steps against
-    its 10.9), training in 584-598 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-t8); before the
-    temperature scale, on the project's AVX512 Xeon it joined in 100 % on each seed in 128-148 s
+    beside a 32×32 branch for the two speeds, each ending in an LSTM of 64 trained on sequences of one 32-step
+    rollout (below), lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of 1000 episodes on each of
+    seeds 0-4 and passes wider than straight on each (5.0-8.9 intrusion steps, mean 7.0, against straight's 10.9;
+    return 1.24-1.73), training in 740-899 s (RESULTS.md seeds-cpu-quick-camera-lstm). Before the LSTM, on the
+    project's AVX512 Xeon the feed-forward preset joined in 100 % on each seed in 128-148 s
     (seeds-cpu-quick-camera). A machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b; a Xeon with AVX512-BF16):
@@ -201,15 +210,27 @@ def quick_camera() -> TrainConfig:
       0.82-0.85 as trained, 9.1-9.6 intrusion steps against 10.6-10.9; on seeds 0-4 at 8x return 0.94-1.21
       (mean 1.11, as trained 0.74-0.93, mean 0.83) and 9.0-10.1 intrusion steps (as trained 10.2-11.5, two seeds
       at or above straight's 10.87), displacement 0.21-0.23 m (sfm 0.54; seeds-cpu-quick-camera-t8 against
-      seeds-cpu-quick-camera-avx2). It still does not round the humans as the vector quick does (1.1-2.6).
+      seeds-cpu-quick-camera-avx2). It still did not round the humans as the vector quick does (1.1-2.6).
+    - Memory (NetConfig.lstm_size = 64, PPOConfig.seq_len = 32): the camera sees 26.5° ahead, so a human the robot
+      is passing is out of view, and a feed-forward policy cannot steer round what it no longer sees. Tried on
+      seeds 0 and 1 (AVX2 EPYC, float32, two at a time, RESULTS.md learning-quick-camera-memory): 3M steps
+      instead of 1M gave return 1.18 / 0.86 and 9.2 / 10.1 intrusion steps (1M: 1.21 / 1.05, 9.1 / 9.6); 4x
+      wider networks (256×256 beside 64×64) 1.17 / 0.90 and 8.4 / 10.3; the LSTM 1.44 / 1.73 and 7.6 / 5.0, in
+      812-816 s of training against 584-598 s (the recurrent update replays each minibatch's sequences step by
+      step). On seeds 0-4: return 1.24-1.73 (mean 1.51) against the feed-forward preset's 0.94-1.21 (mean 1.11),
+      5.0-8.9 intrusion steps (mean 7.0) against 9.0-10.1 (mean 9.4), displacement 0.13-0.21 m against 0.21-0.23,
+      better on every seed (seeds-cpu-quick-camera-lstm against seeds-cpu-quick-camera-t8); 740-899 s of
+      training (seed 4 alone; 2 and 3 partly beside a test run), within the 15 minutes it is meant for. Still
+      not the vector quick's 1.1-2.6: seed 4 (8.9) passes barely wider than its feed-forward run (9.05).
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
                       camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
-                      truncation_bootstrap="current_value"),
-        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), encoder="saev-24", encoder_bf16=cpu_bf16_is_fast(),
-                      encoder_compile=True, encoder_temperature_scale=QUICK_CAMERA_TEMPERATURE_SCALE),
+                      truncation_bootstrap="current_value", seq_len=QUICK_CAMERA_SEQUENCE),
+        net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), lstm_size=QUICK_CAMERA_LSTM, encoder="saev-24",
+                      encoder_bf16=cpu_bf16_is_fast(), encoder_compile=True,
+                      encoder_temperature_scale=QUICK_CAMERA_TEMPERATURE_SCALE),
         preset="quick-camera", total_steps=1_000_000, device="cpu",
         best_every=122,  # 4 evaluations for best.pt in its 488 iterations (each renders and encodes up to 154k frames)
     )
