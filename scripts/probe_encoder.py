@@ -21,7 +21,7 @@ from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
 from gj_warp.sae import load_encoder
 from gj_warp.sae.models import SAEV
-from gj_warp.sae.probe import collect_frames, probe_encoder
+from gj_warp.sae.probe import probe_encoder, render_probe_frames
 from gj_warp.sae.transform import FrozenEncoder
 
 
@@ -46,7 +46,7 @@ class ProbeArgs:
 def main() -> None:
     args = tyro.cli(ProbeArgs)
     torch.set_num_threads(args.threads)
-    frames = collect_frames(args.num_envs, args.steps, args.image_size, args.seed)
+    frames = render_probe_frames(args.num_envs, args.steps, args.image_size, args.seed)
     rows = []
     for name in args.encoders:
         model = load_encoder(name, "cpu")

@@ -9,7 +9,7 @@ import torch
 
 from gj_warp.errors import ConfigError
 from gj_warp.sae import SAEV, FrozenEncoder
-from gj_warp.sae.probe import TARGETS, collect_frames, jump_ratio, probe_encoder, probe_r2
+from gj_warp.sae.probe import TARGETS, jump_ratio, probe_encoder, probe_r2, render_probe_frames
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -38,8 +38,8 @@ def test_the_probe_finds_planted_targets_and_not_noise():
 
 
 def test_a_tiny_probe_of_an_untrained_saev():
-    """collect_frames renders (T, N) frames with their facts; probe_encoder returns one finite row per encoder."""
-    frames = collect_frames(num_envs=4, steps=6, image_size=24, seed=1)
+    """render_probe_frames renders (T, N) frames with their facts; probe_encoder returns one finite row per encoder."""
+    frames = render_probe_frames(num_envs=4, steps=6, image_size=24, seed=1)
     assert frames.images.shape == (6, 4, 24, 24, 3) and frames.images.dtype == torch.uint8
     assert frames.targets.shape == (6, 4, 3) and frames.done.shape == (6, 4)
     assert (frames.targets[..., 0] > 0).all()  # the robot faces the group centre, so it is always ahead
@@ -48,7 +48,7 @@ def test_a_tiny_probe_of_an_untrained_saev():
     assert list(row) == ["jump ratio", "mean presence", *(f"R² {t}" for t in TARGETS)]
     assert all(torch.isfinite(torch.tensor(v)) for v in row.values()) and row["jump ratio"] >= 0.0
     with pytest.raises(ConfigError) as err:
-        collect_frames(num_envs=2, steps=6)
+        render_probe_frames(num_envs=2, steps=6)
     assert str(err.value) == "the probe needs at least 4 envs (some to fit, some to test) and 2 steps; got 2 and 6"
 
 

@@ -34,7 +34,7 @@ class ProbeFrames:
     done: torch.Tensor  # (T, N) bool: the step after t begins a new episode
 
 
-def collect_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7) -> ProbeFrames:
+def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7) -> ProbeFrames:
     """Render ``steps`` frames of ``num_envs`` camera_speed envs on the CPU, with the robot-frame facts of each."""
     # imported here, as in gj_warp.sae.transform, so that the SAE modules import without Warp
     from gj_warp.config import EnvConfig
