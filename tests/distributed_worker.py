@@ -13,6 +13,7 @@ the 1-process reference in its own process.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import runpy
 import sys
@@ -191,6 +192,7 @@ def run_cli(fault: str, args: list[str]) -> None:
 
 
 if __name__ == "__main__":
+    faulthandler.enable()  # a rank that dies by a signal (SIGABRT, SIGSEGV) prints every thread's Python stack
     if sys.argv[1] == "train":
         run_training(Path(sys.argv[2]))
     elif sys.argv[1] == "cli":

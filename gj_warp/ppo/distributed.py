@@ -258,8 +258,12 @@ class DistributedSync(LocalSync):
         self._collective("waiting for every rank at the end", dist.barrier)
 
     def close(self) -> None:
-        """Leave the process group (after a successful run)."""
+        """Leave the process group (after a successful run), every rank at the same moment."""
         if dist.is_initialized():
+            # A rank that tears its connections down while another still works (rank 0 writing its last
+            # checkpoint) leaves that rank's gloo pairs closing under it; once, in CI, such a job ended with
+            # one rank's SIGABRT ("terminate called without an active exception"). Leave together.
+            self._collective("waiting for every rank before leaving the job", dist.barrier)
             dist.destroy_process_group()
 
 
