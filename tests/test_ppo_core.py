@@ -153,6 +153,44 @@ def test_lstm_sequence_replay_equals_stepping_with_resets():
     assert not torch.allclose(no_reset[2:, 0], replay[2:, 0])
 
 
+def test_lstm_replay_matches_stepping_in_value_and_gradient(device):
+    """replay_lstm (one fused call over sequences cut at episode starts) gives the step loop's states and the
+    same gradients for the cell's weights, the inputs and the initial state, with several starts per column,
+    starts at the first and the last step, and a column that never resets."""
+    from gj_warp.ppo.networks import replay_lstm
+
+    torch.manual_seed(1)
+    cell = torch.nn.LSTMCell(5, 4).to(device)
+    length, batch = 7, 4
+    starts = torch.zeros(length, batch, device=device)
+    starts[0, 0] = starts[3, 0] = starts[4, 0] = 1.0  # three pieces, one of them a single step
+    starts[6, 1] = 1.0  # a start at the last step
+    starts[2, 2] = starts[5, 2] = 1.0  # column 3 never resets
+    inputs = [torch.randn(length, batch, 5), torch.randn(batch, 4), torch.randn(batch, 4)]
+
+    def run(replay: bool):
+        x, h0, c0 = (t.to(device).requires_grad_(True) for t in inputs)
+        cell.zero_grad()
+        if replay:
+            h = replay_lstm(cell, x, starts, (h0, c0))
+        else:
+            hidden, steps = (h0, c0), []
+            for t in range(length):
+                keep = (1.0 - starts[t])[:, None]
+                hidden = cell(x[t], (hidden[0] * keep, hidden[1] * keep))
+                steps.append(hidden[0])
+            h = torch.stack(steps)
+        (h * torch.linspace(-1, 2, 4, device=device)).sum().backward()
+        return h.detach(), [x.grad, h0.grad, c0.grad] + [p.grad.clone() for p in cell.parameters()]
+
+    (h_replay, grads_replay), (h_step, grads_step) = run(True), run(False)
+    torch.testing.assert_close(h_replay, h_step, rtol=1e-5, atol=1e-6)
+    for a, b in zip(grads_replay, grads_step):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    assert grads_step[1][0].abs().sum() == 0  # column 0 opens an episode at t = 0: its h0 is never used
+    assert grads_step[1][1].abs().sum() > 0
+
+
 def test_storage_sequences_layout():
     """sequences() cuts [T, N] into seq_len chunks: column s·N + n is env n's steps s·L … s·L + L − 1."""
     from gj_warp.ppo.storage import RolloutStorage

@@ -6,8 +6,8 @@ linear head. The thesis' shapes are presets (vector 3×512 tanh; camera 3×2048 
 3×512 tanh; LSTM 64 per stream); NetConfig's defaults are smaller and faster.
 
 Recurrent state is a pair ``(h, c)`` of (N, lstm_size) tensors per stream. ``sequence`` replays stored
-sequences step by step from their initial states, zeroing the state where a new episode starts, which is
-what the rollout did.
+sequences from their initial states, zeroing the state where a new episode starts, which is what the
+rollout did step by step; the replay is one fused LSTM call (``replay_lstm``).
 """
 
 from __future__ import annotations
@@ -41,6 +41,37 @@ def reset_where(hidden: Hidden | None, done: torch.Tensor) -> Hidden | None:
         return None
     keep = (1.0 - done).unsqueeze(-1)
     return hidden[0] * keep, hidden[1] * keep
+
+
+def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor, hidden: Hidden) -> torch.Tensor:
+    """The hidden states h [L, B, H] that ``cell`` steps through over inputs z [L, B, D] from ``hidden``, its
+    state zeroed before each step t where episode_starts[t] is 1, in one fused torch.lstm call.
+
+    Stepping the cell once per step costs a Python call and a dozen autograd nodes per step, a third of
+    quick-camera's CPU training time. The fused LSTM cannot zero its state mid-sequence, so the sequences are
+    cut where episodes start and each piece becomes its own column, starting from zero (the first piece of a
+    column from ``hidden``), shifted to t = 0 and padded at its end. Padding after a piece cannot change its
+    outputs, so this is the same recurrence; only the summation order of the matmuls may differ (~1e-7).
+    """
+    length, batch = episode_starts.shape
+    starts = episode_starts > 0
+    opens = starts.clone()
+    opens[0] = True  # every column opens a piece at t = 0
+    pieces_per_column = opens.sum(0)
+    first_piece = torch.cumsum(pieces_per_column, 0) - pieces_per_column
+    piece = first_piece + torch.cumsum(opens.long(), 0) - 1  # [L, B]: which piece step t of column b is in
+    steps = torch.arange(length, device=z.device).unsqueeze(1).expand(length, batch)
+    opened_at = torch.cummax(torch.where(opens, steps, torch.zeros_like(steps)), 0).values
+    at = steps - opened_at  # its step within that piece
+    num_pieces = int(pieces_per_column.sum())
+    packed = z.new_zeros(length, num_pieces, z.shape[-1]).index_put((at, piece), z)
+    keep = (~starts[0]).to(z.dtype).unsqueeze(-1)  # a column that opens an episode at t = 0 starts from zero
+    h0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), hidden[0] * keep)
+    c0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), hidden[1] * keep)
+    out = torch.lstm(packed, (h0.unsqueeze(0), c0.unsqueeze(0)),
+                     [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
+                     True, 1, 0.0, cell.training, False, False)[0]
+    return out[at, piece]
 
 
 class Stream(nn.Module):
@@ -79,12 +110,7 @@ class Stream(nn.Module):
         z = self.encode(x)
         if self.lstm is None:
             return self.head(z)
-        h, c = hidden
-        outputs = []
-        for t in range(x.shape[0]):
-            h, c = self.lstm(z[t], reset_where((h, c), episode_starts[t]))
-            outputs.append(h)
-        return self.head(torch.stack(outputs))
+        return self.head(replay_lstm(self.lstm, z, episode_starts, hidden))
 
     def initial_state(self, batch: int, device: torch.device) -> Hidden | None:
         """Zero LSTM state for ``batch`` envs (None when feed-forward)."""
