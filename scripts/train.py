@@ -1,7 +1,7 @@
 """Train PPO from a named preset; every field can be overridden.
 
     python scripts/train.py quick                          # a small vector run for a CPU (minutes)
-    python scripts/train.py quick-camera                   # a small camera_speed run for a CPU (10-15 minutes)
+    python scripts/train.py quick-camera                   # a small camera_speed run for a CPU (about 10 minutes)
     python scripts/train.py vector-ff --device cuda --seed 1 --out runs/vff-1
     python scripts/train.py quick --total-steps 200000 --num-envs 64 --ppo.learning-rate 3e-4
     python scripts/train.py quick --resume runs/quick-seed0    # continue exactly where it stopped

@@ -159,14 +159,15 @@ QUICK_CAMERA_SEQUENCE = 32
 
 
 def quick_camera() -> TrainConfig:
-    """A small camera_speed run for a 2-core CPU on the default task (1M steps, 10-15 minutes on 2 AVX2 cores): 24×24
+    """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 10 minutes on 2 AVX2 cores): 24×24
     frames through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
     RESULTS.md sae-saev-24) with its soft-argmax temperature at 8x the trained one (below), under torch.compile,
     in bf16 where oneDNN has bf16 convolutions for the CPU and in float32 elsewhere (below), 64×64 networks
     beside a 32×32 branch for the two speeds, each ending in an LSTM of 64 trained on sequences of one 32-step
     rollout (below), lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of 1000 episodes on each of
-    seeds 0-4 and passes wider than straight on each (5.0-8.9 intrusion steps, mean 7.0, against straight's 10.9;
-    return 1.24-1.73), training in 740-899 s (RESULTS.md seeds-cpu-quick-camera-lstm). Before the LSTM, on the
+    seeds 0-4 and passes wider than straight on each (7.2-8.0 intrusion steps, mean 7.6, against straight's 10.9;
+    return 1.30-1.49), training in 542-589 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-fused; before
+    the fused recurrent update, 5.0-8.9, 1.24-1.73, 740-899 s: seeds-cpu-quick-camera-lstm). Before the LSTM, on the
     project's AVX512 Xeon the feed-forward preset joined in 100 % on each seed in 128-148 s
     (seeds-cpu-quick-camera). A machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
 
@@ -222,6 +223,11 @@ def quick_camera() -> TrainConfig:
       better on every seed (seeds-cpu-quick-camera-lstm against seeds-cpu-quick-camera-t8); 740-899 s of
       training (seed 4 alone; 2 and 3 partly beside a test run), within the 15 minutes it is meant for. Still
       not the vector quick's 1.1-2.6: seed 4 (8.9) passes barely wider than its feed-forward run (9.05).
+    - The recurrent update replays a minibatch's sequences in one fused LSTM call (networks.replay_lstm), not
+      one LSTMCell call per step: 2,028 against 1,494 env-steps/s (BENCHMARKS.md train-cpu-avx2-lstm-fused),
+      542-589 s of training. The same recurrence up to summation order, but each seed takes another path: on
+      seeds 0-4 return 1.30-1.49 (mean 1.38), 7.2-8.0 intrusion steps (mean 7.6), displacement 0.18-0.22 m,
+      a narrower spread with a better worst seed than before (RESULTS.md seeds-cpu-quick-camera-fused).
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
