@@ -260,9 +260,10 @@ class DistributedSync(LocalSync):
     def close(self) -> None:
         """Leave the process group (after a successful run), every rank at the same moment."""
         if dist.is_initialized():
-            # A rank that tears its connections down while another still works (rank 0 writing its last
-            # checkpoint) leaves that rank's gloo pairs closing under it; once, in CI, such a job ended with
-            # one rank's SIGABRT ("terminate called without an active exception"). Leave together.
+            # Without this a rank tore its connections down while another still worked (rank 0 writing its
+            # last checkpoint), closing that rank's gloo pairs under it. Once in CI such a job (the 2-rank test
+            # worker, whose ranks left at different moments) ended with one rank's SIGABRT, "terminate called
+            # without an active exception"; not reproduced in 33 runs here. Leaving together closes the window.
             self._collective("waiting for every rank before leaving the job", dist.barrier)
             dist.destroy_process_group()
 
