@@ -228,6 +228,8 @@ def quick_camera() -> TrainConfig:
       542-589 s of training. The same recurrence up to summation order, but each seed takes another path: on
       seeds 0-4 return 1.30-1.49 (mean 1.38), 7.2-8.0 intrusion steps (mean 7.6), displacement 0.18-0.22 m,
       a narrower spread with a better worst seed than before (RESULTS.md seeds-cpu-quick-camera-fused).
+      Its training return still rose at 1M, but 1.4M (seeds 0 and 1, 828-836 s) gave 1.14 / 1.68 and 8.6 / 5.8
+      against 1M's 1.31 / 1.32 and 8.0 / 8.0 (RESULTS.md learning-quick-camera-budget-lstm), so 1M stays.
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
