@@ -264,7 +264,7 @@ class DistributedSync(LocalSync):
             # last checkpoint), closing that rank's gloo pairs under it. Once in CI such a job (the 2-rank test
             # worker, whose ranks left at different moments) ended with one rank's SIGABRT, "terminate called
             # without an active exception"; not reproduced in 33 runs here. Leaving together closes the window.
-            self._collective("waiting for every rank before leaving the job", dist.barrier)
+            self.barrier()
             dist.destroy_process_group()
 
 
@@ -282,11 +282,10 @@ def train_distributed(cfg: TrainConfig, env=None, exit_on_failure: bool = True) 
                               f"{sync.world_size} processes (num_envs·num_steps·processes = {per_iteration}); "
                               f"allowed: >= {per_iteration}")
         result = train(cfg, env=env, sync=sync)
-        sync.barrier()
+        sync.close()  # after a barrier: rank 0's last checkpoint is on disk when any rank leaves
     except BaseException as err:
         sync.report_failure(err)
         if exit_on_failure:
             os._exit(1)
         raise
-    sync.close()
     return result

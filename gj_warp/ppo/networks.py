@@ -65,9 +65,9 @@ def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor
     at = steps - opened_at  # its step within that piece
     num_pieces = int(pieces_per_column.sum())
     packed = z.new_zeros(length, num_pieces, z.shape[-1]).index_put((at, piece), z)
-    keep = (~starts[0]).to(z.dtype).unsqueeze(-1)  # a column that opens an episode at t = 0 starts from zero
-    h0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), hidden[0] * keep)
-    c0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), hidden[1] * keep)
+    first_h, first_c = reset_where(hidden, episode_starts[0])  # a column that opens an episode at t = 0 starts from zero
+    h0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), first_h)
+    c0 = z.new_zeros(num_pieces, cell.hidden_size).index_put((first_piece,), first_c)
     out = torch.lstm(packed, (h0.unsqueeze(0), c0.unsqueeze(0)),
                      [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh],
                      True, 1, 0.0, cell.training, False, False)[0]
