@@ -179,11 +179,12 @@ class CameraRenderer:
         self.frames_wp = wp.from_torch(self.frames)
         self._mask = torch.zeros(n, dtype=torch.uint8, device=self.device)
         self._mask_wp = wp.from_torch(self._mask)
-        self._camera = wp.zeros(n, dtype=wp.vec4, device=self._wp_device)
-        self._visible_count = wp.zeros(n, dtype=wp.int32, device=self._wp_device)
-        self._visible_box = wp.zeros((n, k), dtype=wp.vec4, device=self._wp_device)
-        self._visible_human = wp.zeros((n, k), dtype=wp.vec4, device=self._wp_device)
-        self._visible_index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
+        self._views = kernels.ViewLists()
+        self._views.camera = wp.zeros(n, dtype=wp.vec4, device=self._wp_device)
+        self._views.count = wp.zeros(n, dtype=wp.int32, device=self._wp_device)
+        self._views.box = wp.zeros((n, k), dtype=wp.vec4, device=self._wp_device)
+        self._views.human = wp.zeros((n, k), dtype=wp.vec4, device=self._wp_device)
+        self._views.index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
         # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
@@ -238,11 +239,11 @@ class CameraRenderer:
                                  f"{describe(mask)}")
             self._mask.copy_(mask)
             use_mask = 1
-        views = (self._camera, self._visible_count, self._visible_box, self._visible_human, self._visible_index)
-        wp.launch(kernels.view_setup_kernel, dim=n, inputs=[self._params, *inputs, self._mask_wp, use_mask, *views],
+        wp.launch(kernels.view_setup_kernel, dim=n,
+                  inputs=[self._params, *inputs, self._mask_wp, use_mask, self._views],
                   device=self._wp_device, stream=self._stream)
         wp.launch(self._pixel_kernel, dim=self._pixel_dim,
-                  inputs=[self._params, self._palette, *views, self._pixel_out],
+                  inputs=[self._params, self._palette, self._views, self._pixel_out],
                   device=self._wp_device, stream=self._stream)
         return self.frames
 

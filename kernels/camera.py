@@ -72,6 +72,17 @@ class CameraParams:
     relaxation: float  # sphere tracing's over-relaxation factor omega in [1, 2)
 
 
+@wp.struct
+class ViewLists:
+    """What view_setup_kernel writes per env and every pixel kernel reads: the camera and the culled humans."""
+
+    camera: wp.array(dtype=wp.vec4)  # (N,) eye_x, eye_y, f_x, f_y
+    count: wp.array(dtype=wp.int32)  # (N,) listed humans; -1: leave this env's frame untouched
+    box: wp.array2d(dtype=wp.vec4)  # (N, K) screen box u_low, u_high, v_low, v_high of each listed human
+    human: wp.array2d(dtype=wp.vec4)  # (N, K) its x, y, cos(heading), sin(heading)
+    index: wp.array2d(dtype=wp.int32)  # (N, K) its index k among the env's humans (its palette colour)
+
+
 # ---- per-env view setup and frustum culling ------------------------------------------------------
 
 
@@ -94,17 +105,13 @@ def view_setup_kernel(
     human_heading: wp.array2d(dtype=wp.float32),
     mask: wp.array(dtype=wp.uint8),
     use_mask: int,
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
 ):
     """Per env: camera (eye_x, eye_y, f_x, f_y) and the humans whose bounding cylinder meets the frustum."""
     n = wp.tid()
     if use_mask != 0:
         if mask[n] == wp.uint8(0):
-            visible_count[n] = -1  # the pixel kernels leave this env's frame untouched
+            views.count[n] = -1  # the pixel kernels leave this env's frame untouched
             return
     f = robot_forward[n]
     length = wp.length(f)
@@ -113,7 +120,7 @@ def view_setup_kernel(
     else:
         f = wp.vec2(1.0, 0.0)
     eye = robot_pos[n] + CAMERA_AHEAD * f
-    camera[n] = wp.vec4(eye[0], eye[1], f[0], f[1])
+    views.camera[n] = wp.vec4(eye[0], eye[1], f[0], f[1])
 
     count = int(0)
     for k in range(human_pos.shape[1]):
@@ -137,12 +144,12 @@ def view_setup_kernel(
                 v_high = (HUMAN_HEIGHT - CAMERA_HEIGHT) / nearest
         if depth > -HUMAN_RADIUS and u_high >= -params.tan_half_width and u_low <= params.tan_half_width:
             m = params.pixel_margin
-            visible_box[n, count] = wp.vec4(u_low - m, u_high + m, v_low - m, v_high + m)
+            views.box[n, count] = wp.vec4(u_low - m, u_high + m, v_low - m, v_high + m)
             h = human_heading[n, k]
-            visible_human[n, count] = wp.vec4(human_pos[n, k][0], human_pos[n, k][1], wp.cos(h), wp.sin(h))
-            visible_index[n, count] = k
+            views.human[n, count] = wp.vec4(human_pos[n, k][0], human_pos[n, k][1], wp.cos(h), wp.sin(h))
+            views.index[n, count] = k
             count += 1
-    visible_count[n] = count
+    views.count[n] = count
 
 
 # ---- shared shading ------------------------------------------------------------------------------
@@ -282,11 +289,9 @@ def intersect_human(px: float, py: float, d: wp.vec3, t_best: float):
 def analytic_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
     cam: wp.vec4,
     count: int,
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
     n: int,
     j: int,
     v: float,
@@ -298,8 +303,8 @@ def analytic_rgb(
     t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
     slot = int(-1)
     for c in range(count):
-        if in_box(visible_box[n, c], u, v):
-            h = visible_human[n, c]
+        if in_box(views.box[n, c], u, v):
+            h = views.human[n, c]
             t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
             if p != PRIM_SKY:
                 t_best = t
@@ -307,9 +312,9 @@ def analytic_rgb(
                 slot = c
     if slot < 0:
         return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
-    h = visible_human[n, slot]
+    h = views.human[n, slot]
     local = wp.vec3(cam[0] - h[0] + t_best * d[0], cam[1] - h[1] + t_best * d[1], CAMERA_HEIGHT + t_best * d[2])
-    base = palette[visible_index[n, slot]]
+    base = palette[views.index[n, slot]]
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
@@ -350,18 +355,14 @@ def write_quad(words: wp.array(dtype=wp.uint32), q: int, c0: wp.vec3, c1: wp.vec
 def render_analytic_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     frames: wp.array4d(dtype=wp.uint8),
 ):
     n, i, j = unravel_pixel(wp.tid(), params)
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        rgb = analytic_rgb(params, palette, camera[n], count, visible_box, visible_human, visible_index, n, j, v)
+        rgb = analytic_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -369,23 +370,19 @@ def render_analytic_kernel(
 def render_analytic_quad_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     words: wp.array(dtype=wp.uint32),
 ):
     q = wp.tid()
     n, i, j = unravel_pixel(4 * q, params)
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
-        cam = camera[n]
+        cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
-        c0 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
-        c1 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 1, v)
-        c2 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 2, v)
-        c3 = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 3, v)
+        c0 = analytic_rgb(params, palette, views, cam, count, n, j, v)
+        c1 = analytic_rgb(params, palette, views, cam, count, n, j + 1, v)
+        c2 = analytic_rgb(params, palette, views, cam, count, n, j + 2, v)
+        c3 = analytic_rgb(params, palette, views, cam, count, n, j + 3, v)
         write_quad(words, q, c0, c1, c2, c3)
 
 
@@ -393,18 +390,14 @@ def render_analytic_quad_kernel(
 def render_analytic_rows_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     frames: wp.array4d(dtype=wp.uint8),
 ):
     n, i = wp.tid()
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
-        cam = camera[n]
+        cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            rgb = analytic_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+            rgb = analytic_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)

@@ -32,6 +32,7 @@ from .camera import (
     PRIM_WALL_YPOS,
     WALL_HEIGHT,
     CameraParams,
+    ViewLists,
     in_box,
     intersect_background,
     unravel_pixel,
@@ -78,11 +79,11 @@ def sdf_walls(p: wp.vec3, half: float) -> float:
 
 
 @wp.func
-def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, visible_human: wp.array2d(dtype=wp.vec4)) -> float:
+def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, views: ViewLists) -> float:
     d = BIG
     for c in range(count):
         if (candidates >> c) & 1 != 0:
-            h = visible_human[n, c]
+            h = views.human[n, c]
             local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
             d = wp.min(d, wp.min(sdf_body(local), sdf_head(local)))
     return d
@@ -112,11 +113,9 @@ def cylinder_interval(ox: float, oy: float, d: wp.vec3, t_low: float, t_high: fl
 def sphere_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
     cam: wp.vec4,
     count: int,
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
     n: int,
     j: int,
     v: float,
@@ -130,7 +129,7 @@ def sphere_rgb(
     # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
     candidates = int(0)
     for c in range(count):
-        if in_box(visible_box[n, c], u, v):
+        if in_box(views.box[n, c], u, v):
             candidates = candidates | (1 << c)
 
     half = params.room_half_size
@@ -139,7 +138,7 @@ def sphere_rgb(
     t_high = float(-BIG)
     for c in range(count):
         if (candidates >> c) & 1 != 0:
-            h = visible_human[n, c]
+            h = views.human[n, c]
             t_low, t_high = cylinder_interval(cam[0] - h[0], cam[1] - h[1], d, t_low, t_high)
     t_high = wp.min(t_high, t_background)
     if t_low >= t_high:
@@ -158,7 +157,7 @@ def sphere_rgb(
     passed = bool(False)
     for step in range(params.max_steps):
         p = origin + t * dn
-        dist = wp.min(wp.min(p[2], sdf_walls(p, half)), sdf_humans(p, candidates, count, n, visible_human))
+        dist = wp.min(wp.min(p[2], sdf_walls(p, half)), sdf_humans(p, candidates, count, n, views))
         if omega > 1.0 and dist + previous < step_length:
             step_length = step_length - omega * step_length  # back into the last safe sphere
             omega = 1.0
@@ -192,7 +191,7 @@ def sphere_rgb(
     slot = int(-1)
     for c in range(count):
         if (candidates >> c) & 1 != 0:
-            h = visible_human[n, c]
+            h = views.human[n, c]
             local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
             db = sdf_body(local)
             dh = sdf_head(local)
@@ -206,9 +205,9 @@ def sphere_rgb(
                 slot = c
     if slot < 0:
         return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
-    h = visible_human[n, slot]
+    h = views.human[n, slot]
     local = wp.vec3(p[0] - h[0], p[1] - h[1], p[2])
-    base = palette[visible_index[n, slot]]
+    base = palette[views.index[n, slot]]
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
@@ -220,18 +219,14 @@ def sphere_rgb(
 def render_sphere_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     frames: wp.array4d(dtype=wp.uint8),
 ):
     n, i, j = unravel_pixel(wp.tid(), params)
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        rgb = sphere_rgb(params, palette, camera[n], count, visible_box, visible_human, visible_index, n, j, v)
+        rgb = sphere_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -239,23 +234,19 @@ def render_sphere_kernel(
 def render_sphere_quad_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     words: wp.array(dtype=wp.uint32),
 ):
     q = wp.tid()
     n, i, j = unravel_pixel(4 * q, params)
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
-        cam = camera[n]
+        cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
-        c0 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
-        c1 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 1, v)
-        c2 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 2, v)
-        c3 = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j + 3, v)
+        c0 = sphere_rgb(params, palette, views, cam, count, n, j, v)
+        c1 = sphere_rgb(params, palette, views, cam, count, n, j + 1, v)
+        c2 = sphere_rgb(params, palette, views, cam, count, n, j + 2, v)
+        c3 = sphere_rgb(params, palette, views, cam, count, n, j + 3, v)
         write_quad(words, q, c0, c1, c2, c3)
 
 
@@ -263,18 +254,14 @@ def render_sphere_quad_kernel(
 def render_sphere_rows_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
-    camera: wp.array(dtype=wp.vec4),
-    visible_count: wp.array(dtype=wp.int32),
-    visible_box: wp.array2d(dtype=wp.vec4),
-    visible_human: wp.array2d(dtype=wp.vec4),
-    visible_index: wp.array2d(dtype=wp.int32),
+    views: ViewLists,
     frames: wp.array4d(dtype=wp.uint8),
 ):
     n, i = wp.tid()
-    count = visible_count[n]
+    count = views.count[n]
     if count >= 0:
-        cam = camera[n]
+        cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            rgb = sphere_rgb(params, palette, cam, count, visible_box, visible_human, visible_index, n, j, v)
+            rgb = sphere_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)
