@@ -1,0 +1,45 @@
+"""The camera benchmark at a tiny size: a row per traversal, size and batch, the step row, and the culled counts."""
+
+import numpy as np
+import pytest
+
+from gj_warp.benchmarks.camera import Config, reset_like_scenes, run
+from gj_warp.camera import CameraRenderer
+
+HUMAN_RADIUS = 0.28
+CAMERA_AHEAD = 0.1
+
+
+def listed_humans(robot, forward, humans, tan_half_width):
+    """NumPy reference of view_setup_kernel's culling: humans whose bounding circle meets the horizontal view."""
+    counts = []
+    for r, f, hs in zip(robot, forward, humans):
+        f = f / np.linalg.norm(f)
+        eye = r + CAMERA_AHEAD * f
+        count = 0
+        for h in hs:
+            rel = h - eye
+            depth, side, dist = rel @ f, rel[0] * f[1] - rel[1] * f[0], np.linalg.norm(rel)
+            low, high = -np.inf, np.inf
+            if dist > HUMAN_RADIUS + 1e-4:
+                centre, half = np.arctan2(side, depth), np.arcsin(HUMAN_RADIUS / dist)
+                low = -np.inf if centre - half <= -np.pi / 2 + 1e-4 else np.tan(centre - half)
+                high = np.inf if centre + half >= np.pi / 2 - 1e-4 else np.tan(centre + half)
+            count += depth > -HUMAN_RADIUS and high >= -tan_half_width and low <= tan_half_width
+        counts.append(count)
+    return np.array(counts)
+
+
+def test_rows_per_traversal_and_size_and_the_step_row():
+    """Both traversals at two sizes give timed rows whose visible-humans column is the NumPy culling reference's mean."""
+    rows = run(Config(num_envs=[6], sizes=(16, 24), step_num_envs=[4], min_seconds=0.0, num_humans=3, seed=2))
+    assert [(r["what"], r["size"]) for r in rows] == [
+        ("render analytic", "16x16"), ("render analytic", "24x24"), ("render sphere", "16x16"),
+        ("render sphere", "24x24"), ("step, obs_mode=camera", "96x96")]
+    assert all(r["N"] == 6 and r["frames/s"] > 0 and r["layout"] == "row" for r in rows[:4])
+    assert rows[4]["N"] == 4 and rows[4]["env-steps/s"] > 0 and rows[4]["frames/s"] == ""
+    robot, forward, humans, _ = (t.numpy().astype(np.float64) for t in reset_like_scenes(6, 3, 2, "cpu"))
+    tan_half_width = CameraRenderer(1, 3, width=16, height=16)._params.tan_half_width
+    expected = listed_humans(robot, forward, humans, tan_half_width).mean()
+    assert 0 < expected < 3  # the seed's scenes cull some humans, so a count of all or none would fail
+    assert all(r["visible humans/env"] == pytest.approx(expected, abs=1e-6) for r in rows[:4])
