@@ -162,6 +162,39 @@ def test_a_compiled_encoder_gives_the_eager_features():
             torch.testing.assert_close(compiled(part), eager(part), rtol=0.0, atol=atol)
 
 
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs CUDA"))])
+def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
+    """quick-camera's recurrent policy acting through the compiled encoder takes the eager path's actions at every
+    step of a rollout from env frames (float32; on CUDA within TF32 rounding of cuDNN against Triton)."""
+    import dataclasses
+
+    from gj_warp.ppo.networks import Agent
+    from gj_warp.ppo.normalizer import IdentityNormalizer
+    from gj_warp.ppo.observations import make_observation_transform
+    from gj_warp.ppo.policy import LearnedPolicy
+    from gj_warp.ppo.presets import preset
+
+    net = dataclasses.replace(preset("quick-camera").net, encoder_bf16=False, encoder_compile=False)
+    env = GroupJoinEnv(EnvConfig(num_envs=4, obs_mode="camera_speed", episode_steps=40, camera_width=24,
+                                 camera_height=24), device=device)
+    paths = [make_observation_transform(env, dataclasses.replace(net, encoder_compile=c)) for c in (False, True)]
+    torch.manual_seed(0)
+    agent = Agent(paths[0].input_dim, 2, net, speed_dim=paths[0].speed_dim).to(env.device)
+    # the trained policy's head starts at gain 0.01, under which any features would give near-zero actions
+    torch.nn.init.orthogonal_(agent.policy.head.weight, 3.0)
+    policies = [LearnedPolicy(agent, IdentityNormalizer(p.input_dim, env.device), p, 4, env.device) for p in paths]
+    atol = 1e-4 if device == "cpu" else 1e-2
+    obs, _ = env.reset(seed=2)
+    spread = 0.0
+    for _ in range(12):
+        eager, compiled = (policy(obs) for policy in policies)
+        torch.testing.assert_close(compiled, eager, rtol=0.0, atol=atol)
+        spread = max(spread, float(eager.std(0).max()))
+        obs, *_ = env.step(eager)
+    assert spread > 0.05  # the actions depend on what each env sees, so wrong features would move them
+
+
 def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(monkeypatch, saev):
     """encoder_compile on a CPU with no C++ compiler is refused when the transform is built, naming what is missing."""
     import torch._inductor.config as inductor_config
