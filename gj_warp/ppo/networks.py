@@ -54,8 +54,7 @@ def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor
     outputs, so this is the same recurrence; only the summation order of the matmuls may differ (~1e-7).
     """
     length, batch = episode_starts.shape
-    starts = episode_starts > 0
-    opens = starts.clone()
+    opens = episode_starts > 0
     opens[0] = True  # every column opens a piece at t = 0
     pieces_per_column = opens.sum(0)
     first_piece = torch.cumsum(pieces_per_column, 0) - pieces_per_column
