@@ -1,6 +1,7 @@
 """How smooth and how informative frozen-encoder features are, per encoder and soft-argmax temperature scale.
 
     python scripts/probe_encoder.py --encoders saev-24 --temperature-scales 1 2 4 8 16 --untrained
+    python scripts/probe_encoder.py --encoders saev-24 --temperature-scales 4 8 16 --fov-deg 53
     python scripts/probe_encoder.py --encoders saev-small --image-size 96 --num-envs 16 --steps 200
 
 One row per (encoder, scale): the jump ratio, the mean presence and the probe R² of gj_warp/sae/probe.py (its
@@ -34,6 +35,8 @@ class ProbeArgs:
     untrained: bool = False
     """Add a row for an untrained SAEV of the frames' size (torch.manual_seed(0))."""
     image_size: int = 24
+    fov_deg: float = 26.5
+    """The camera's field of view in degrees (EnvConfig.camera_fov_deg; the quick-camera preset's is 53)."""
     num_envs: int = 64
     steps: int = 400
     seed: int = 7
@@ -46,7 +49,7 @@ class ProbeArgs:
 def main() -> None:
     args = tyro.cli(ProbeArgs)
     torch.set_num_threads(args.threads)
-    frames = render_probe_frames(args.num_envs, args.steps, args.image_size, args.seed)
+    frames = render_probe_frames(args.num_envs, args.steps, args.image_size, args.seed, args.fov_deg)
     rows = []
     for name in args.encoders:
         model = load_encoder(name, "cpu")
@@ -67,7 +70,7 @@ def main() -> None:
     if args.record:
         command = "python scripts/probe_encoder.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         note = (f"### Frozen-encoder probe: {', '.join(args.encoders)}\n\n{args.num_envs} envs x {args.steps} steps of "
-                f"{args.image_size}x{args.image_size} frames (seed {args.seed}), half driven by sfm, half by random "
+                f"{args.image_size}x{args.image_size} frames through a {args.fov_deg:g}° view (seed {args.seed}), half driven by sfm, half by random "
                 "actions; the definitions are gj_warp/sae/probe.py's.")
         update_section("RESULTS.md", args.record, f"{note}\n\n{table}\n\nCommand: `{command.strip()}`  \n"
                                                   f"Run at {git_commit()}, {datetime.date.today()}.")

@@ -38,7 +38,8 @@ def test_the_probe_finds_planted_targets_and_not_noise():
 
 
 def test_a_tiny_probe_of_an_untrained_saev():
-    """render_probe_frames renders (T, N) frames with their facts; probe_encoder returns one finite row per encoder."""
+    """render_probe_frames renders (T, N) frames with their facts, through the view it is given; probe_encoder returns
+    one finite row per encoder."""
     frames = render_probe_frames(num_envs=4, steps=6, image_size=24, seed=1)
     assert frames.images.shape == (6, 4, 24, 24, 3) and frames.images.dtype == torch.uint8
     assert frames.targets.shape == (6, 4, 3) and frames.done.shape == (6, 4)
@@ -47,6 +48,9 @@ def test_a_tiny_probe_of_an_untrained_saev():
     row = probe_encoder(FrozenEncoder(SAEV(image_size=24).eval(), "cpu"), frames)
     assert list(row) == ["jump ratio", "mean presence", *(f"R² {t}" for t in TARGETS)]
     assert all(torch.isfinite(torch.tensor(v)) for v in row.values()) and row["jump ratio"] >= 0.0
+    wide = render_probe_frames(num_envs=4, steps=6, image_size=24, seed=1, fov_deg=53.0)
+    assert torch.equal(wide.targets, frames.targets)  # the same episodes: no action depends on the frames
+    assert not torch.equal(wide.images, frames.images)  # seen through a wider view
     with pytest.raises(ConfigError) as err:
         render_probe_frames(num_envs=2, steps=6)
     assert str(err.value) == "the probe needs at least 4 envs (some to fit, some to test) and 2 steps; got 2 and 6"

@@ -34,8 +34,10 @@ class ProbeFrames:
     done: torch.Tensor  # (T, N) bool: the step after t begins a new episode
 
 
-def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7) -> ProbeFrames:
-    """Render ``steps`` frames of ``num_envs`` camera_speed envs on the CPU, with the robot-frame facts of each."""
+def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7,
+                        fov_deg: float = 26.5) -> ProbeFrames:
+    """Render ``steps`` frames of ``num_envs`` camera_speed envs on the CPU, with the robot-frame facts of each, through
+    a camera of ``fov_deg`` degrees (EnvConfig.camera_fov_deg)."""
     # imported here, as in gj_warp.sae.transform, so that the SAE modules import without Warp
     from gj_warp.config import EnvConfig
     from gj_warp.env import GroupJoinEnv
@@ -44,7 +46,7 @@ def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 
     if num_envs < 4 or steps < 2:
         raise ConfigError(f"the probe needs at least 4 envs (some to fit, some to test) and 2 steps; got {num_envs} and {steps}")
     env = GroupJoinEnv(EnvConfig(num_envs=num_envs, obs_mode="camera_speed", camera_width=image_size,
-                                 camera_height=image_size), device="cpu")
+                                 camera_height=image_size, camera_fov_deg=fov_deg), device="cpu")
     obs, _ = env.reset(seed=seed)
     sfm, noise = SocialForcePolicy(env), RandomPolicy(env, seed=seed)
     joins = (torch.arange(num_envs) % 2 == 0)[:, None]
