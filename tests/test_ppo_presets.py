@@ -86,8 +86,8 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
 
 
 def test_quick_camera_has_its_documented_shape():
-    """quick-camera: 24×24 camera_speed, 64 envs × 32 steps, 1M CPU steps, an LSTM of 64 on sequences of 32, through a
-    shipped saev-24 (compiled) that beats the mean frame; no other preset compiles its encoder."""
+    """quick-camera: 24×24 camera_speed of a 53° view, 64 envs × 32 steps, 1M CPU steps, an LSTM of 64 on sequences of
+    32, through a shipped saev-24 (compiled) that beats the mean frame; no other preset compiles its encoder."""
     from gj_warp.sae import CHECKPOINT_DIR, SAEV, load_pretrained
     from gj_warp.sae.data import SimulatorTriplets, collect_frames
     from gj_warp.sae.fold import cpu_bf16_is_fast
@@ -95,6 +95,8 @@ def test_quick_camera_has_its_documented_shape():
 
     cfg = preset("quick-camera")
     assert (cfg.env.obs_mode, cfg.env.camera_width, cfg.env.camera_height) == ("camera_speed", 24, 24)
+    assert cfg.env.camera_fov_deg == 53.0  # twice SPEC §6's 26.5°, which every other preset keeps
+    assert all(preset(name).env.camera_fov_deg == 26.5 for name in PRESETS if name != "quick-camera")
     assert (cfg.env.episode_steps, cfg.env.reward_preset) == (1200, "polite")
     assert (cfg.env.num_envs, cfg.ppo.num_steps, cfg.total_steps, cfg.device) == (64, 32, 1_000_000, "cpu")
     assert cfg.net.encoder == "saev-24" and cfg.ppo.truncation_bootstrap == "current_value"

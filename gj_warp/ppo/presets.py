@@ -158,18 +158,23 @@ QUICK_CAMERA_SEQUENCE = 32
 """Its sequences are one 32-step rollout long."""
 
 
+QUICK_CAMERA_FOV_DEG = 53.0
+"""quick-camera sees 53° ahead, twice SPEC §6's 26.5° (our extension; the docstring says why)."""
+
+
 def quick_camera() -> TrainConfig:
     """A small camera_speed run for a 2-core CPU on the default task (1M steps, about 10 minutes on 2 AVX2 cores): 24×24
-    frames through the frozen SAEV ``saev-24`` (the thesis' encoder trained on 24×24 frames for 8 CPU minutes,
-    RESULTS.md sae-saev-24) with its soft-argmax temperature at 8x the trained one (below), under torch.compile,
-    in bf16 where oneDNN has bf16 convolutions for the CPU and in float32 elsewhere (below), 64×64 networks
-    beside a 32×32 branch for the two speeds, each ending in an LSTM of 64 trained on sequences of one 32-step
-    rollout (below), lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC it joins in 100 % of 1000 episodes on each of
-    seeds 0-4 and passes wider than straight on each (7.2-8.0 intrusion steps, mean 7.6, against straight's 10.9;
-    return 1.30-1.49), training in 542-589 s two runs at a time (RESULTS.md seeds-cpu-quick-camera-fused; before
-    the fused recurrent update, 5.0-8.9, 1.24-1.73, 740-899 s: seeds-cpu-quick-camera-lstm). Before the LSTM, on the
-    project's AVX512 Xeon the feed-forward preset joined in 100 % on each seed in 128-148 s
-    (seeds-cpu-quick-camera). A machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
+    frames of a 53° view (twice SPEC §6's 26.5°, our extension; below) through the frozen SAEV ``saev-24`` (the
+    thesis' encoder trained on 24×24 frames for 8 CPU minutes, RESULTS.md sae-saev-24) with its soft-argmax
+    temperature at 8x the trained one (below), under torch.compile, in bf16 where oneDNN has bf16 convolutions for
+    the CPU and in float32 elsewhere (below), 64×64 networks beside a 32×32 branch for the two speeds, each ending in
+    an LSTM of 64 trained on sequences of one 32-step rollout (below), lr 1e-3, 64 envs × 32 steps. On an AVX2 EPYC
+    it joins in 100 % of 1000 episodes on each of seeds 0-4 and passes wider than straight on each (4.0-6.9
+    intrusion steps, mean 4.8, against straight's 10.9; return 1.53-1.90, mean 1.79; displacement 0.11-0.19 m
+    against sfm's 0.54), training in 593-605 s two runs at a time (RESULTS.md learning-quick-camera-fov53; at
+    26.5°, 7.2-8.0, 1.30-1.49 in 542-589 s: seeds-cpu-quick-camera-fused). Before the LSTM, on the project's AVX512
+    Xeon the feed-forward preset at 26.5° joined in 100 % on each seed in 128-148 s (seeds-cpu-quick-camera). A
+    machine without a C++ compiler gets a ConfigError naming --net.no-encoder-compile.
 
     Why this shape, measured on this CPU (2 shared cores, 1 torch thread, tree of a72f49b; a Xeon with AVX512-BF16):
     - Rendering and encoding, env.step + the frozen encoder per env-step: 24×24 with the bf16 encoder 5.7k /
@@ -212,7 +217,7 @@ def quick_camera() -> TrainConfig:
       (mean 1.11, as trained 0.74-0.93, mean 0.83) and 9.0-10.1 intrusion steps (as trained 10.2-11.5, two seeds
       at or above straight's 10.87), displacement 0.21-0.23 m (sfm 0.54; seeds-cpu-quick-camera-t8 against
       seeds-cpu-quick-camera-avx2). It still did not round the humans as the vector quick does (1.1-2.6).
-    - Memory (NetConfig.lstm_size = 64, PPOConfig.seq_len = 32): the camera sees 26.5° ahead, so a human the robot
+    - Memory (NetConfig.lstm_size = 64, PPOConfig.seq_len = 32): the camera saw 26.5° ahead, so a human the robot
       is passing is out of view, and a feed-forward policy cannot steer round what it no longer sees. Tried on
       seeds 0 and 1 (AVX2 EPYC, float32, two at a time, RESULTS.md learning-quick-camera-memory): 3M steps
       instead of 1M gave return 1.18 / 0.86 and 9.2 / 10.1 intrusion steps (1M: 1.21 / 1.05, 9.1 / 9.6); 4x
@@ -230,10 +235,21 @@ def quick_camera() -> TrainConfig:
       a narrower spread with a better worst seed than before (RESULTS.md seeds-cpu-quick-camera-fused).
       Its training return still rose at 1M, but 1.4M (seeds 0 and 1, 828-836 s) gave 1.14 / 1.68 and 8.6 / 5.8
       against 1M's 1.31 / 1.32 and 8.0 / 8.0 (RESULTS.md learning-quick-camera-budget-lstm), so 1M stays.
+    - The view (EnvConfig.camera_fov_deg = 53): where the 26.5° LSTM preset still intruded (seed 0, 256 episodes of
+      its own config), the nearest human was outside the view on 83 % of its intrusion steps (straight: 53 %),
+      mostly in the last 2 m before the join: it intrudes on the human beside it, whom it cannot see. With the
+      view doubled (saev-24, trained on 26.5° frames, unchanged) seeds 0-4 joined in 100 % each, return
+      1.90 / 1.53 / 1.90 / 1.78 / 1.86 against 1.31 / 1.32 / 1.31 / 1.49 / 1.49 at 26.5°, 4.0 / 6.9 / 4.2 / 4.8 / 4.1
+      intrusion steps against 8.0 / 8.0 / 7.3 / 7.2 / 7.6, displacement 0.11-0.19 m against 0.18-0.22: better on
+      every seed (RESULTS.md learning-quick-camera-fov53 against seeds-cpu-quick-camera-fused). At 53° a human is
+      half as wide in pixels, and the 8x temperature still serves: the probe on 53° frames (RESULTS.md
+      probe-saev-24-fov53) gives a jump ratio of 0.005 and R² 0.90 / 0.90 for the centre's and the nearest human's
+      distance ahead at 8x, 4x and 16x alike, against 0.032 and 0.86 / 0.86 as trained.
     """
     return TrainConfig(
         env=EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=LEARNING_EPISODE_STEPS,
-                      camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE),
+                      camera_width=QUICK_CAMERA_IMAGE, camera_height=QUICK_CAMERA_IMAGE,
+                      camera_fov_deg=QUICK_CAMERA_FOV_DEG),
         ppo=PPOConfig(num_steps=32, num_minibatches=4, update_epochs=4, learning_rate=1e-3,
                       truncation_bootstrap="current_value", seq_len=QUICK_CAMERA_SEQUENCE),
         net=NetConfig(hidden=(64, 64), speed_hidden=(32, 32), lstm_size=QUICK_CAMERA_LSTM, encoder="saev-24",
