@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 import tyro
 
+from gj_warp.config import EnvConfig
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
 from gj_warp.sae import load_encoder
@@ -35,7 +36,7 @@ class ProbeArgs:
     untrained: bool = False
     """Add a row for an untrained SAEV of the frames' size (torch.manual_seed(0))."""
     image_size: int = 24
-    fov_deg: float = 26.5
+    fov_deg: float = EnvConfig.camera_fov_deg
     """The camera's field of view in degrees (EnvConfig.camera_fov_deg; the quick-camera preset's is 53)."""
     num_envs: int = 64
     steps: int = 400
@@ -70,8 +71,8 @@ def main() -> None:
     if args.record:
         command = "python scripts/probe_encoder.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         note = (f"### Frozen-encoder probe: {', '.join(args.encoders)}\n\n{args.num_envs} envs x {args.steps} steps of "
-                f"{args.image_size}x{args.image_size} frames through a {args.fov_deg:g}° view (seed {args.seed}), half driven by sfm, half by random "
-                "actions; the definitions are gj_warp/sae/probe.py's.")
+                f"{args.image_size}x{args.image_size} frames through a {args.fov_deg:g}° view (seed {args.seed}), half "
+                "driven by sfm, half by random actions; the definitions are gj_warp/sae/probe.py's.")
         update_section("RESULTS.md", args.record, f"{note}\n\n{table}\n\nCommand: `{command.strip()}`  \n"
                                                   f"Run at {git_commit()}, {datetime.date.today()}.")
 

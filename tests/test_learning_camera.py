@@ -30,8 +30,8 @@ def learned_from_pixels(tmp_path_factory):
 
 
 def test_ppo_learns_to_join_politely_from_pixels(learned_from_pixels):
-    """The final policy joins in at least 95 % of 256 episodes, intrudes on personal space for at most 0.6 of
-    straight's steps, displaces humans less than sfm and out-earns sfm."""
+    """The final policy joins in at least 95 % of 256 episodes, intrudes on personal space for less than 0.6 of
+    straight's steps (and so of sfm's), displaces humans less than sfm and out-earns sfm."""
     policy, straight, sfm = (learned_from_pixels[name] for name in ("learned", "straight", "sfm"))
     assert policy.success_rate >= 0.95, policy
     assert policy.intrusion_steps < 0.6 * min(straight.intrusion_steps, sfm.intrusion_steps), (policy, straight, sfm)

@@ -35,9 +35,9 @@ class ProbeFrames:
 
 
 def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7,
-                        fov_deg: float = 26.5) -> ProbeFrames:
+                        fov_deg: float | None = None) -> ProbeFrames:
     """Render ``steps`` frames of ``num_envs`` camera_speed envs on the CPU, with the robot-frame facts of each, through
-    a camera of ``fov_deg`` degrees (EnvConfig.camera_fov_deg)."""
+    a camera of ``fov_deg`` degrees (EnvConfig.camera_fov_deg; None: its default, SPEC §6's)."""
     # imported here, as in gj_warp.sae.transform, so that the SAE modules import without Warp
     from gj_warp.config import EnvConfig
     from gj_warp.env import GroupJoinEnv
@@ -45,8 +45,9 @@ def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 
 
     if num_envs < 4 or steps < 2:
         raise ConfigError(f"the probe needs at least 4 envs (some to fit, some to test) and 2 steps; got {num_envs} and {steps}")
+    view = {} if fov_deg is None else {"camera_fov_deg": fov_deg}
     env = GroupJoinEnv(EnvConfig(num_envs=num_envs, obs_mode="camera_speed", camera_width=image_size,
-                                 camera_height=image_size, camera_fov_deg=fov_deg), device="cpu")
+                                 camera_height=image_size, **view), device="cpu")
     obs, _ = env.reset(seed=seed)
     sfm, noise = SocialForcePolicy(env), RandomPolicy(env, seed=seed)
     joins = (torch.arange(num_envs) % 2 == 0)[:, None]
