@@ -11,6 +11,8 @@ from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.errors import ConfigError
 from gj_warp.policies import RandomPolicy
 from gj_warp.sae.data import SimulatorTriplets, SyntheticBlobs, collect_frames, load_frames, save_frames
+from gj_warp.sae.run import make_sources
+from gj_warp.sae.train import SAETrainConfig
 from gj_warp.sae.tracking import BODY_TOP, TORSO_HEIGHT, project_torsos, tracking_errors
 
 
@@ -101,6 +103,23 @@ def test_simulator_triplets_are_three_consecutive_frames_of_one_episode():
             distinct += int(not torch.equal(batch.images[0, i], batch.images[2, i]))
     assert matched == 21 and distinct >= 10  # most triplets show motion, so their order is checked
     assert int(episodes[-1].min()) >= 3  # the run crossed several auto-resets
+
+
+def test_simulator_triplets_and_the_sae_sources_render_through_the_view_they_are_given():
+    """fov_deg reaches the data envs (SimulatorTriplets, SAETrainConfig via make_sources): the same episodes give other
+    frames, and each torso's offset from the image centre (12, 12) shrinks by tan(13.25°) / tan(26.5°) = 0.4723."""
+    narrow = SimulatorTriplets(batch_size=16, num_envs=8, seed=4, stride=2, image_size=24)
+    wide = SimulatorTriplets(batch_size=16, num_envs=8, seed=4, stride=2, image_size=24, fov_deg=53.0)
+    assert (narrow.env.config.camera_fov_deg, wide.env.config.camera_fov_deg) == (26.5, 53.0)
+    a, b = narrow.sample(), wide.sample()
+    assert not torch.equal(a.images, b.images)
+    seen = ~a.torso_pixels.isnan().any(-1)
+    assert int(seen.sum()) >= 16  # the robots start facing the group, so most torsos are in both views
+    ratio = math.tan(math.radians(13.25)) / math.tan(math.radians(26.5))
+    torch.testing.assert_close(b.torso_pixels[seen] - 12.0, ratio * (a.torso_pixels[seen] - 12.0), atol=1e-4, rtol=0)
+    cfg = SAETrainConfig(image_size=24, fov_deg=53.0, num_envs=4, batch_size=4, heldout_triplets=8, device="cpu")
+    train_source, heldout = make_sources(cfg)
+    assert train_source.env.config.camera_fov_deg == 53.0 and heldout.images.shape[1:] == (8, 24, 24, 3)
 
 
 def test_collect_save_and_load_a_frame_set(tmp_path):

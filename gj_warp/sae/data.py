@@ -118,14 +118,14 @@ class SimulatorTriplets:
     """
 
     def __init__(self, batch_size: int, num_envs: int = 64, seed: int = 0, device="cpu", stride: int = 8,
-                 episode_steps: int = 300, num_humans: int = 2, image_size: int = 96):
+                 episode_steps: int = 300, num_humans: int = 2, image_size: int = 96, fov_deg: float = 26.5):
         from gj_warp import EnvConfig, GroupJoinEnv
         from gj_warp.policies import RandomPolicy
 
         _check_positive("SimulatorTriplets", "batch_size", batch_size)
         _check_positive("SimulatorTriplets", "stride", stride)
         config = EnvConfig(num_envs=num_envs, num_humans=num_humans, obs_mode="camera", episode_steps=episode_steps,
-                           camera_width=image_size, camera_height=image_size)
+                           camera_width=image_size, camera_height=image_size, camera_fov_deg=fov_deg)
         self.env = GroupJoinEnv(config, device=device)
         self.policy = RandomPolicy(self.env, seed=seed)
         self.batch_size, self.stride = batch_size, stride

@@ -42,11 +42,12 @@ def make_sources(cfg: SAETrainConfig) -> tuple[object, TripletBatch]:
         heldout = collect_frames(heldout_source, cfg.heldout_triplets)
         return train_source, heldout
     train_source = SimulatorTriplets(cfg.batch_size, num_envs=cfg.num_envs, seed=cfg.seed, device=device,
-                                     stride=cfg.stride, episode_steps=cfg.episode_steps, image_size=cfg.image_size)
+                                     stride=cfg.stride, episode_steps=cfg.episode_steps, image_size=cfg.image_size,
+                                     fov_deg=cfg.fov_deg)
     heldout_envs = math.ceil(cfg.heldout_triplets / HELDOUT_PER_ENV)
     heldout_source = SimulatorTriplets(heldout_envs, num_envs=heldout_envs, seed=cfg.heldout_seed, device=device,
                                        stride=HELDOUT_STRIDE, episode_steps=cfg.episode_steps,
-                                       image_size=cfg.image_size)
+                                       image_size=cfg.image_size, fov_deg=cfg.fov_deg)
     heldout = collect_frames(heldout_source, cfg.heldout_triplets)
     heldout_source.env.close()
     return train_source, heldout

@@ -55,6 +55,8 @@ class SAETrainConfig:
     """Steps between two held-out evaluations."""
     image_size: int = 96
     """Side of the square camera images (SPEC §6: 96); smaller only for quick tests."""
+    fov_deg: float = 26.5
+    """The data envs' camera field of view in degrees (EnvConfig.camera_fov_deg, SPEC §6: 26.5)."""
     heldout_triplets: int = 256
     """Size of the fixed held-out set."""
     num_envs: int = 64
