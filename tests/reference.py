@@ -8,6 +8,7 @@ ROBOT_RADIUS, HUMAN_RADIUS = 0.25, 0.28
 PUBLIC, SOCIAL, PERSONAL = 8.0, 5.0, 1.2
 SETTLED_BAND, FORCE_SCALE, DRAG = 0.1, 30.0, 10.0
 EPS = 1e-6
+CAMERA_AHEAD = 0.1  # the eye sits 0.1 m ahead of the robot centre (SPEC §6)
 
 
 def unit(v):

@@ -8,6 +8,8 @@ import pytest
 import torch
 import warp as wp
 
+from reference import CAMERA_AHEAD
+
 from gj_warp import camera as cam
 from gj_warp.camera import CameraConfig, CameraRenderer, project_points, to_network
 from gj_warp.errors import ConfigError, StateError
@@ -56,7 +58,7 @@ def reference_render(robot_pos, robot_forward, human_pos, human_heading, width, 
     for n in range(len(robot_pos)):
         f = robot_forward[n] / np.linalg.norm(robot_forward[n])
         s = np.array([f[1], -f[0]])
-        eye = np.array([*(robot_pos[n] + 0.1 * f), 1.0])
+        eye = np.array([*(robot_pos[n] + CAMERA_AHEAD * f), 1.0])
         d = np.stack([f[0] + uu * s[0], f[1] + uu * s[1], vv], -1)  # (H, W, 3)
         cands = []  # (t, colour) per primitive, t = inf where missed
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -132,7 +134,7 @@ def crowded_scenes(n, k, seed):
     robot, forward, human, heading = demo_like_scenes(n, k, seed)
     close = slice(0, n // 4)  # a human 0.6-1.5 m ahead, filling much of the frame
     dist = rng.uniform(0.6, 1.5, (n // 4, 1))
-    human[close, 0] = robot[close] + (0.1 + dist) * forward[close]
+    human[close, 0] = robot[close] + (CAMERA_AHEAD + dist) * forward[close]
     corner = slice(n // 4, n // 2)  # near a corner of the room, looking at walls
     robot[corner] = np.array([22.0, -22.0]) + rng.uniform(-2, 2, (n // 4, 2))
     forward[corner] = np.stack([np.cos(a := rng.uniform(-np.pi, np.pi, n // 4)), np.sin(a)], -1)

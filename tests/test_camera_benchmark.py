@@ -3,12 +3,10 @@
 import numpy as np
 import pytest
 
-from reference import HUMAN_RADIUS
+from reference import CAMERA_AHEAD, HUMAN_RADIUS
 
 from gj_warp.benchmarks.camera import Config, reset_like_scenes, run
 from gj_warp.camera import CameraRenderer
-
-CAMERA_AHEAD = 0.1  # the eye sits 0.1 m ahead of the robot centre (SPEC §6)
 
 
 def listed_humans(robot, forward, humans, tan_half_width):
