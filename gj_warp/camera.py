@@ -247,6 +247,11 @@ class CameraRenderer:
                   device=self._wp_device, stream=self._stream)
         return self.frames
 
+    def visible_humans(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last render's culled lists, zero copy: (N,) int32 counts of the humans each env's view kept, and
+        (N, K) int32 indices whose first count entries name them (the rest are stale)."""
+        return wp.to_torch(self._views.count), wp.to_torch(self._views.index)
+
     def env_mask(self, env_ids) -> torch.Tensor:
         """A (N,) bool mask of the envs in ``env_ids`` (ints, a list or a tensor), checked against N."""
         ids = torch.as_tensor(env_ids, dtype=torch.long).reshape(-1)

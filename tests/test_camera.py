@@ -160,7 +160,8 @@ def test_frustum_culling_keeps_exactly_the_humans_in_view():
     humans = [[0.0, 0.0], [0.0, -7.0], [-4.0, -4.9], [-1.142, -0.9]]
     r = CameraRenderer(1, 4, width=48, height=48)
     frames = r.render(*tensors([[0, -5]], [[0, 1]], [humans], [[0.0] * 4])).numpy()
-    assert r._views.count.numpy().tolist() == [2] and sorted(r._views.index.numpy()[0, :2]) == [0, 3]
+    count, index = r.visible_humans()
+    assert count.tolist() == [2] and sorted(index[0, :2].tolist()) == [0, 3]
     lab = labels(frames[0], 4)
     cols = np.arange(48)[None].repeat(48, 0)
     assert (lab == 3).sum() > 10 and cols[lab == 3].max() < 6 and not np.isin(lab, [1, 2]).any()

@@ -85,7 +85,7 @@ def _render_rate(traversal: str, size: int, n: int, k: int, seed: int, device: s
     renderer = CameraRenderer(n, k, width=size, height=size, traversal=traversal, device=device, layout=layout)
     scene = reset_like_scenes(n, k, seed, renderer.device)
     renderer.render(*scene)
-    visible = float(torch.from_numpy(renderer._views.count.numpy()).float().mean())
+    visible = float(renderer.visible_humans()[0].float().mean())
     if barrier is not None:
         barrier.wait()
     cpu_start = time.process_time()
