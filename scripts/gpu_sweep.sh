@@ -7,14 +7,15 @@
 #   . /tmp/gjw/env.sh && bash scripts/gpu_sweep.sh JOBS BUDGET_S [--resume-runs] [sweep.py flags...]
 #   e.g. bash scripts/gpu_sweep.sh docs/learning/jobs-gpu-camera-3m.txt 480 --parallel 3
 # then, here: python scripts/seed_table.py FILES_AT/sweep/out/results.jsonl CONFIG --record SECTION
+# GJ_WARP_SWEEP_DIR moves the runs' folder (default /tmp/gjw/sw).
 set -uo pipefail
 jobs=$1; budget=$2; shift 2
-sw=/tmp/gjw/sw
+sw=${GJ_WARP_SWEEP_DIR:-/tmp/gjw/sw}
 mkdir -p "$sw" "${OUT:?OUT names the folder that comes back}/sweep"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
 echo "start $(date -u +%T)"
 python3 scripts/sweep.py "$jobs" --out "$sw/out" --runs "$sw/runs" --budget-s "$budget" "$@" 2>&1 | grep -v "^Warp"
 echo "end $(date -u +%T)"
-[[ -d $sw/out ]] && cp -r "$sw/out" "$OUT/sweep/"
+if [[ -d $sw/out ]]; then rm -rf "$OUT/sweep/out"; cp -r "$sw/out" "$OUT/sweep/"; fi
 for log in "$sw"/runs/*/metrics.jsonl; do [[ -f $log ]] && echo "$log: $(wc -l < "$log") iterations"; done
 cat "$sw/out/results.jsonl" 2>/dev/null || true
