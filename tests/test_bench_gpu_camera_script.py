@@ -1,0 +1,36 @@
+"""scripts/bench_gpu_camera.sh: each step's benchmark command, the naive reference around the render rows, and
+BENCHMARKS.md copied into $OUT after the steps."""
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "bench_gpu_camera.sh"
+pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("timeout") is None,
+                                reason="needs bash and coreutils")
+
+# Stands in for scripts/bench.py --record: each call adds its arguments to BENCHMARKS.md.
+BENCH = "import sys\nopen('BENCHMARKS.md', 'a').write(' '.join(sys.argv[1:]) + '\\n')\n"
+NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.argv[1:]) + '\\n')\n"
+
+
+def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
+    """camera: naive, render rows, naive; sae and profile their flags; an unknown step is named, not fatal."""
+    repo, out = tmp_path / "repo", tmp_path / "out"
+    (repo / "scripts").mkdir(parents=True)
+    (repo / "scripts" / "bench.py").write_text(BENCH)
+    (repo / "naive.py").write_text(NAIVE)
+    (repo / "BENCHMARKS.md").write_text("")
+    done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "nope", "profile"], cwd=repo,
+                          env={**os.environ, "OUT": str(out)}, capture_output=True, text=True, check=True)
+    assert "unknown step nope (camera sae train profile)" in done.stdout
+    assert (out / "BENCHMARKS.md").read_text().splitlines() == [
+        "naive 16384",
+        "camera --device cuda --layouts pixel quad --record",
+        "naive 16384",
+        "sae --device cuda --explore --cudnn-benchmark --compile --record",
+        f"train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --profile {out}/profile",
+    ]
