@@ -11,21 +11,21 @@ set -uo pipefail
 naive=$1; shift
 steps=("$@"); (( ${#steps[@]} )) || steps=(camera sae train)
 mkdir -p "${OUT:?OUT names the folder that comes back}"
-bench() { timeout "$1" python3 scripts/bench.py "${@:2}" 2>&1 | grep -v "^Warp"; }
+# run SECONDS SCRIPT ARGS...: one time-boxed python3 call, Warp's start-up lines left out
+run() { timeout "$1" python3 "${@:2}" 2>&1 | grep -v "^Warp"; }
+camera_presets=(camera_speed-saev-ff camera_speed-saev-ff@4096)
 for step in "${steps[@]}"; do
   echo "=== $step $(date -u +%T)"
   case $step in
     camera)
-      timeout 90 python3 "$naive" 16384 2>&1 | grep -v "^Warp"
-      bench 240 camera --device cuda --layouts pixel quad --record
-      timeout 90 python3 "$naive" 16384 2>&1 | grep -v "^Warp" ;;
-    sae) bench 240 sae --device cuda --explore --cudnn-benchmark --compile --record ;;
+      run 90 "$naive" 16384
+      run 240 scripts/bench.py camera --device cuda --layouts pixel quad --record
+      run 90 "$naive" 16384 ;;
+    sae) run 240 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
     train)
-      bench 300 train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 \
-        --encoder-forms eager compiled --record ;;
-    profile)
-      bench 240 train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 \
-        --profile "$OUT/profile" ;;
+      run 300 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
+        --record ;;
+    profile) run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --profile "$OUT/profile" ;;
     *) echo "unknown step $step (camera sae train profile)" ;;
   esac
   cp BENCHMARKS.md "$OUT/BENCHMARKS.md"
