@@ -146,6 +146,11 @@ def append_row(results: Path, row: dict) -> None:
         write_rows(results, [*read_rows(results), row])
 
 
+def read_jobs(path: Path) -> list[list[str]]:
+    """The jobs of a file of lines 'NAME PRESET [flags...]', each split into words; blank and '#' lines skipped."""
+    return [line.split() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+
+
 def check_jobs(jobs: list[list[str]], args: SweepArgs) -> list[str]:
     """The error lines that stop a sweep before it trains anything (none when it may go on): malformed or
     repeated job names, and, without --resume-runs or --overwrite, jobs that an earlier sweep already ran."""
@@ -174,7 +179,7 @@ def check_jobs(jobs: list[list[str]], args: SweepArgs) -> list[str]:
 
 def main() -> None:
     args = tyro.cli(SweepArgs)
-    jobs = [line.split() for line in Path(args.jobs).read_text().splitlines() if line.strip() and not line.startswith("#")]
+    jobs = read_jobs(Path(args.jobs))
     errors = check_jobs(jobs, args)
     if errors:
         sys.exit("error: " + "\n       ".join(errors))

@@ -57,12 +57,17 @@ def final_eval_episodes(argv: list[str]) -> tuple[int, list[str]]:
     return known.final_eval_episodes, rest
 
 
+def parse_args(argv: list[str]):
+    """(--final-eval-episodes, the TrainConfig) from this script's arguments: PRESET then overrides."""
+    configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
+    episodes, rest = final_eval_episodes(argv)
+    # checks run on the parsed config: a bad value is our one-line ConfigError, not a box naming tyro's wrapper
+    return episodes, parse_checked(tyro.extras.overridable_config_cli, configs, use_underscores=False, args=rest)
+
+
 @record  # under torchrun, a failing worker's error appears in torchrun's summary
 def main() -> None:
-    configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in PRESETS.items()}
-    episodes, argv = final_eval_episodes(sys.argv[1:])
-    # checks run on the parsed config: a bad value is our one-line ConfigError, not a box naming tyro's wrapper
-    cfg = parse_checked(tyro.extras.overridable_config_cli, configs, use_underscores=False, args=argv)
+    episodes, cfg = parse_args(sys.argv[1:])
     check_launch(cfg)
     result = train_distributed(cfg) if cfg.distributed else train(cfg)
     if not is_main_process():

@@ -120,22 +120,16 @@ def test_rows_appended_from_several_threads_all_land_whole(tmp_path):
 
 def test_every_committed_jobs_file_parses_as_train_py_would_and_a_name_means_one_command():
     """Each line of docs/learning/jobs-*.txt is a valid train.py command, and no run name stands for two commands."""
-    import tyro
-
-    from gj_warp.config import parse_checked
-
-    train = load_script("train")
-    configs = {name: ((make.__doc__ or "").strip(), make()) for name, make in train.PRESETS.items()}
+    sweep, train = load_script("sweep"), load_script("train")
     files = sorted((Path(__file__).resolve().parent.parent / "docs" / "learning").glob("jobs-*.txt"))
     assert files
     commands = {}
     for path in files:
-        jobs = [line.split() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+        jobs = sweep.read_jobs(path)
         assert jobs, path.name
         for name, preset, *flags in jobs:
             # a GPU job parses here too: the device is checked at launch, not by the parser
-            _, rest = train.final_eval_episodes([preset, "--out", "/nonexistent", "--no-progress", *flags])
-            cfg = parse_checked(tyro.extras.overridable_config_cli, configs, use_underscores=False, args=rest)
+            _, cfg = train.parse_args([preset, "--out", "/nonexistent", "--no-progress", *flags])
             assert cfg.preset == preset, (path.name, name)
             # two files may share one sweep folder (--out, --runs): a name there is one run
             assert commands.setdefault(name, (preset, flags)) == (preset, flags), (path.name, name)
