@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from gj_warp.atomic import atomic_path
 from gj_warp.camera import HUMAN_COLOURS
 
 HUMAN_RADIUS = 0.28
@@ -177,6 +177,8 @@ class SnapshotConfig:
 
     out: str = "snapshot.png"
     """PNG file to write."""
+    overwrite: bool = False
+    """Replace the PNG already at ``out`` (refused otherwise)."""
     demo: bool = False
     """Picture the 8 demo starts of SPEC §1 (EnvConfig(spawn='demo')) instead of random starts."""
     num_envs: int = 4
@@ -226,17 +228,5 @@ def write_png(path: str | os.PathLike, rgb: np.ndarray) -> None:
     ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     if not ok:
         raise ValueError(f"OpenCV could not encode an image of shape {rgb.shape} as PNG")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.tobytes())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes the file private; a picture is for everyone
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(data.tobytes())

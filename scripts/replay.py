@@ -4,6 +4,8 @@
     python scripts/replay.py runs/demo/episodes.mcap --episode 3 --resimulate
     python scripts/replay.py runs/demo/episodes.mcap --no-render --resimulate-all
 
+An MP4 or PNG already there is kept (exit 1 before anything is written) unless --overwrite says to replace it.
+
 A damaged log gives its intact episodes after one `warning:` line; bad input (a file that is not a gj_warp
 episode log, a bad flag) ends with one line, `error: <ErrorType>: <what was expected>`, and exit status 1.
 """
@@ -39,6 +41,8 @@ class ReplayArgs:
     """Write the MP4 and the PNG strip."""
     columns: int = 6
     """States shown in the PNG strip."""
+    overwrite: bool = False
+    """Replace an MP4 or PNG this episode's render already wrote there (refused otherwise)."""
     resimulate: bool = False
     """Replay the episode's actions from its initial state and print the largest deviations."""
     resimulate_all: bool = False
@@ -97,8 +101,14 @@ def main(args: ReplayArgs | None = None) -> None:
     if args.render:
         out = Path(args.out) if args.out else Path(args.file).parent
         stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
-        print(f"wrote {write_video(episode, out / f'{stem}.mp4', dt, **style)}")
-        print(f"wrote {write_strip(episode, out / f'{stem}.png', dt, columns=args.columns, **style)}")
+        video, strip = out / f"{stem}.mp4", out / f"{stem}.png"
+        found = [str(p) for p in (video, strip) if p.exists()]
+        if found and not args.overwrite:
+            one = len(found) == 1
+            raise ConfigError(f"{' and '.join(found)} already exist{'s' if one else ''}; pass --overwrite to replace "
+                              f"{'it' if one else 'them'}, or another --out")
+        print(f"wrote {write_video(episode, video, dt, **style)}")
+        print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")
     if args.resimulate or args.resimulate_all:
         from gj_warp.episodes.resimulate import resimulate
 

@@ -1,18 +1,22 @@
-"""Save a PNG of a few envs, each first-person view beside its top-down view.
+"""Save a PNG of a few envs, each first-person view beside its top-down view (a file already at --out is kept,
+exit 1, unless --overwrite).
 
-    python scripts/snapshot.py --demo --out docs/demo_snapshot.png
+    python scripts/snapshot.py --demo --out docs/demo_snapshot.png --overwrite
     python scripts/snapshot.py --seed 3 --num-envs 4 --steps 120 --policy sfm --out /tmp/snap.png
 """
 
 import sys
+from pathlib import Path
 
 import tyro
 
-from gj_warp.errors import GjWarpError
+from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 
 
 def main(cfg: SnapshotConfig) -> None:
+    if Path(cfg.out).exists() and not cfg.overwrite:
+        raise ConfigError(f"{cfg.out} already exists; pass --overwrite to replace it, or another --out")
     write_png(cfg.out, take_snapshot(cfg))
     print(f"wrote {cfg.out}")
 

@@ -155,6 +155,35 @@ def test_replay_gets_past_a_damaged_log_record(small_log, tmp_path):
     assert len(list(tmp_path.glob("damaged_1_env0_ep1.*"))) == 2
 
 
+def test_replay_keeps_an_earlier_render_unless_told_to_overwrite(small_log, tmp_path):
+    """A second render to the same --out: one ConfigError line naming both files, exit 1, files untouched;
+    with --overwrite it writes them again, exit 0, and leaves no temporary behind."""
+    status, _, stderr = run_script("replay.py", small_log, "--out", tmp_path)
+    assert status == 0, stderr
+    video, strip = tmp_path / "episodes_0_env0_ep0.mp4", tmp_path / "episodes_0_env0_ep0.png"
+    assert video.stat().st_size > 0 and strip.read_bytes().startswith(b"\x89PNG")
+    video.write_bytes(b"mine")
+    strip.write_bytes(b"mine too")
+    status, _, stderr = run_script("replay.py", small_log, "--out", tmp_path)
+    assert status == 1
+    assert error_line(stderr) == (f"error: ConfigError: {video} and {strip} already exist; pass --overwrite to "
+                                  "replace them, or another --out")
+    assert video.read_bytes() == b"mine" and strip.read_bytes() == b"mine too"
+    status, stdout, stderr = run_script("replay.py", small_log, "--out", tmp_path, "--overwrite")
+    assert status == 0, stderr
+    assert video.stat().st_size > 100 and strip.read_bytes().startswith(b"\x89PNG") and f"wrote {video}" in stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == [video.name, strip.name]
+
+
+def test_snapshot_keeps_an_existing_png_unless_told_to_overwrite(tmp_path):
+    """scripts/snapshot.py onto an existing file: one ConfigError line naming it, exit 1, the file untouched."""
+    mine = tmp_path / "s.png"
+    mine.write_bytes(b"mine")
+    status, _, stderr = run_script("snapshot.py", "--num-envs", "1", "--size", "16", "--out", mine)
+    assert status == 1 and mine.read_bytes() == b"mine"
+    assert error_line(stderr) == f"error: ConfigError: {mine} already exists; pass --overwrite to replace it, or another --out"
+
+
 def test_snapshot_refuses_bad_input_in_one_line(tmp_path):
     """scripts/snapshot.py --num-envs 0 names EnvConfig.num_envs and its range in one line, exit 1, no PNG."""
     status, _, stderr = run_script("snapshot.py", "--num-envs", "0", "--out", tmp_path / "s.png")

@@ -12,9 +12,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from gj_warp.atomic import atomic_path
 from gj_warp.episodes.episode import Episode
 from gj_warp.errors import ConfigError, EpisodeLogError
-from gj_warp.topdown import auto_frame, draw_topdown
+from gj_warp.topdown import auto_frame, draw_topdown, write_png
 
 
 def robot_forward(robot_pos: np.ndarray, center: np.ndarray) -> np.ndarray:
@@ -76,15 +77,18 @@ def write_video(episode: Episode, path: str | Path, dt: float, size: int = 384, 
     first = compose_frame(view, episode, 0, dt)
     height, width = first.shape[:2]
     fps = max(1.0, 1.0 / (dt * every))
-    video = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-    if not video.isOpened():
-        raise EpisodeLogError(f"OpenCV cannot write an MP4 (mp4v) to {path}")
-    try:
-        for t in range(0, episode.length + 1, every):
-            frame = first if t == 0 else compose_frame(view, episode, t, dt)
-            video.write(np.ascontiguousarray(frame[..., ::-1]))
-    finally:
-        video.release()
+    # OpenCV picks the container from the suffix, so the temporary keeps .mp4; a crash then leaves the old
+    # video (or none), never half of one.
+    with atomic_path(path, suffix=".tmp.mp4") as tmp:
+        video = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+        if not video.isOpened():
+            raise EpisodeLogError(f"OpenCV cannot write an MP4 (mp4v) to {path}")
+        try:
+            for t in range(0, episode.length + 1, every):
+                frame = first if t == 0 else compose_frame(view, episode, t, dt)
+                video.write(np.ascontiguousarray(frame[..., ::-1]))
+        finally:
+            video.release()
     return path
 
 
@@ -104,7 +108,5 @@ def write_strip(episode: Episode, path: str | Path, dt: float, columns: int = 6,
         top = view.draw(int(t), f"t = {t * dt:.2f} s")
         fp = _first_person(episode, int(t), size)
         tiles.append(top if fp is None else np.concatenate([top, fp], axis=0))
-    strip = np.concatenate(tiles, axis=1)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(strip[..., ::-1])):
-        raise EpisodeLogError(f"OpenCV cannot write a PNG to {path}")
+    write_png(path, np.concatenate(tiles, axis=1))
     return path
