@@ -107,8 +107,12 @@ def main(args: ReplayArgs | None = None) -> None:
             one = len(found) == 1
             raise ConfigError(f"{' and '.join(found)} already exist{'s' if one else ''}; pass --overwrite to replace "
                               f"{'it' if one else 'them'}, or another --out")
-        print(f"wrote {write_video(episode, video, dt, **style)}")
-        print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")
+        try:
+            print(f"wrote {write_video(episode, video, dt, **style)}")
+            print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")
+        except OSError as exc:  # an --out that cannot be created or written to
+            raise ConfigError(f"--out {str(out)!r} must be a directory gj_warp can create or write to: "
+                              f"{exc.strerror or exc}") from exc
     if args.resimulate or args.resimulate_all:
         from gj_warp.episodes.resimulate import resimulate
 

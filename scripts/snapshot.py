@@ -17,7 +17,12 @@ from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 def main(cfg: SnapshotConfig) -> None:
     if Path(cfg.out).exists() and not cfg.overwrite:
         raise ConfigError(f"{cfg.out} already exists; pass --overwrite to replace it, or another --out")
-    write_png(cfg.out, take_snapshot(cfg))
+    snapshot = take_snapshot(cfg)
+    try:
+        write_png(cfg.out, snapshot)
+    except OSError as exc:
+        raise ConfigError(f"--out {cfg.out!r} must be a PNG path gj_warp can create or write to: "
+                          f"{exc.strerror or exc}") from exc
     print(f"wrote {cfg.out}")
 
 

@@ -181,7 +181,27 @@ def test_snapshot_keeps_an_existing_png_unless_told_to_overwrite(tmp_path):
     mine.write_bytes(b"mine")
     status, _, stderr = run_script("snapshot.py", "--num-envs", "1", "--size", "16", "--out", mine)
     assert status == 1 and mine.read_bytes() == b"mine"
-    assert error_line(stderr) == f"error: ConfigError: {mine} already exists; pass --overwrite to replace it, or another --out"
+    assert error_line(stderr) == (f"error: ConfigError: {mine} already exists; pass --overwrite to replace it, "
+                                  "or another --out")
+
+
+def test_snapshot_names_an_out_it_cannot_write(tmp_path):
+    """An --out below a file (no directory can be made there): one ConfigError line naming --out, exit 1."""
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "s.png"
+    status, _, stderr = run_script("snapshot.py", "--num-envs", "1", "--size", "16", "--out", out)
+    assert status == 1
+    assert error_line(stderr) == (f"error: ConfigError: --out {str(out)!r} must be a PNG path "
+                                  "gj_warp can create or write to: File exists")
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc, where no directory can be made")
+def test_replay_names_an_out_it_cannot_write(small_log):
+    """An --out in /proc (a directory, but none can be made in it): one ConfigError line naming --out, exit 1."""
+    status, _, stderr = run_script("replay.py", small_log, "--out", "/proc/gj_warp_render")
+    assert status == 1
+    assert error_line(stderr) == ("error: ConfigError: --out '/proc/gj_warp_render' must be a directory gj_warp can "
+                                  "create or write to: No such file or directory")
 
 
 def test_snapshot_refuses_bad_input_in_one_line(tmp_path):
