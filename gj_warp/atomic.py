@@ -11,6 +11,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from gj_warp.errors import ConfigError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
@@ -29,6 +31,16 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def refuse_to_replace(paths, overwrite: bool) -> None:
+    """ConfigError naming those of ``paths`` that exist, unless ``overwrite`` (a script's --overwrite) allows
+    replacing them: the scripts never replace a file the user did not ask them to."""
+    found = [str(p) for p in paths if Path(p).exists()]
+    if found and not overwrite:
+        one = len(found) == 1
+        raise ConfigError(f"{' and '.join(found)} already exist{'s' if one else ''}; pass --overwrite to replace "
+                          f"{'it' if one else 'them'}, or another --out")
 
 
 def remove_stale_temporaries(directory: str | os.PathLike, names) -> list[Path]:

@@ -21,6 +21,7 @@ from typing import Optional
 
 import tyro
 
+from gj_warp.atomic import refuse_to_replace
 from gj_warp.episodes import read_episodes, read_metadata
 from gj_warp.episodes.metrics import episode_metrics
 from gj_warp.episodes.replay import write_strip, write_video
@@ -102,11 +103,7 @@ def main(args: ReplayArgs | None = None) -> None:
         out = Path(args.out) if args.out else Path(args.file).parent
         stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
         video, strip = out / f"{stem}.mp4", out / f"{stem}.png"
-        found = [str(p) for p in (video, strip) if p.exists()]
-        if found and not args.overwrite:
-            one = len(found) == 1
-            raise ConfigError(f"{' and '.join(found)} already exist{'s' if one else ''}; pass --overwrite to replace "
-                              f"{'it' if one else 'them'}, or another --out")
+        refuse_to_replace((video, strip), args.overwrite)
         try:
             print(f"wrote {write_video(episode, video, dt, **style)}")
             print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")

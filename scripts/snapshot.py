@@ -6,17 +6,16 @@ exit 1, unless --overwrite).
 """
 
 import sys
-from pathlib import Path
 
 import tyro
 
+from gj_warp.atomic import refuse_to_replace
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 
 
 def main(cfg: SnapshotConfig) -> None:
-    if Path(cfg.out).exists() and not cfg.overwrite:
-        raise ConfigError(f"{cfg.out} already exists; pass --overwrite to replace it, or another --out")
+    refuse_to_replace([cfg.out], cfg.overwrite)
     snapshot = take_snapshot(cfg)
     try:
         write_png(cfg.out, snapshot)
