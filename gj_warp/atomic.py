@@ -43,6 +43,17 @@ def refuse_to_replace(paths, overwrite: bool) -> None:
                           f"{'it' if one else 'them'}, or another --out")
 
 
+@contextlib.contextmanager
+def writable_out(out: str | os.PathLike, expected: str = "a directory"):
+    """Turn an OSError of the writes inside into one ConfigError naming a script's --out (``expected`` says what
+    it must be): an --out with a file in the way, or in a directory that refuses new entries, is bad input."""
+    try:
+        yield
+    except OSError as exc:
+        raise ConfigError(f"--out {str(out)!r} must be {expected} gj_warp can create or write to: "
+                          f"{exc.strerror or exc}") from exc
+
+
 def remove_stale_temporaries(directory: str | os.PathLike, names) -> list[Path]:
     """Remove the temporaries atomic_path left beside the files ``names`` of ``directory`` when a process was
     killed mid-write (SIGKILL skips the cleanup above); returns them. Only for a directory whose writer is

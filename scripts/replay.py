@@ -21,7 +21,7 @@ from typing import Optional
 
 import tyro
 
-from gj_warp.atomic import refuse_to_replace
+from gj_warp.atomic import refuse_to_replace, writable_out
 from gj_warp.episodes import read_episodes, read_metadata
 from gj_warp.episodes.metrics import episode_metrics
 from gj_warp.episodes.replay import write_strip, write_video
@@ -104,12 +104,9 @@ def main(args: ReplayArgs | None = None) -> None:
         stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
         video, strip = out / f"{stem}.mp4", out / f"{stem}.png"
         refuse_to_replace((video, strip), args.overwrite)
-        try:
+        with writable_out(out):
             print(f"wrote {write_video(episode, video, dt, **style)}")
             print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")
-        except OSError as exc:  # an --out that cannot be created or written to
-            raise ConfigError(f"--out {str(out)!r} must be a directory gj_warp can create or write to: "
-                              f"{exc.strerror or exc}") from exc
     if args.resimulate or args.resimulate_all:
         from gj_warp.episodes.resimulate import resimulate
 

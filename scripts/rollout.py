@@ -19,6 +19,7 @@ from typing import Annotated, Optional
 import tyro
 
 from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
+from gj_warp.atomic import writable_out
 from gj_warp.errors import GjWarpError
 from gj_warp.policies import make_policy
 from gj_warp.rollout import run_episodes
@@ -92,11 +93,8 @@ def open_recorder(args: RolloutArgs, env):
         raise ConfigError(f"--log-envs = {args.log_envs} is out of range; allowed: [0, {env.num_envs}] (the env count)")
     from gj_warp.episodes import EpisodeRecorder
 
-    try:
+    with writable_out(args.out):
         Path(args.out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out {args.out!r} must be a directory gj_warp can create or write to: "
-                          f"{exc.strerror or exc}") from exc
     recorder = EpisodeRecorder(log_path(args), env, env_ids=list(range(args.log_envs)),
                                frames=args.log_frames, metadata={"policy": args.policy, "source": "scripts/rollout.py"})
     recorder.start()

@@ -9,19 +9,16 @@ import sys
 
 import tyro
 
-from gj_warp.atomic import refuse_to_replace
-from gj_warp.errors import ConfigError, GjWarpError
+from gj_warp.atomic import refuse_to_replace, writable_out
+from gj_warp.errors import GjWarpError
 from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 
 
 def main(cfg: SnapshotConfig) -> None:
     refuse_to_replace([cfg.out], cfg.overwrite)
     snapshot = take_snapshot(cfg)
-    try:
+    with writable_out(cfg.out, "a PNG path"):
         write_png(cfg.out, snapshot)
-    except OSError as exc:
-        raise ConfigError(f"--out {cfg.out!r} must be a PNG path gj_warp can create or write to: "
-                          f"{exc.strerror or exc}") from exc
     print(f"wrote {cfg.out}")
 
 

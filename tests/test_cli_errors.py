@@ -116,6 +116,15 @@ def test_rollout_refuses_an_out_that_is_a_file(tmp_path):
                                       f"{str(tmp_path / 'file')!r} is a file")
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc, where no directory can be made")
+def test_rollout_names_an_out_it_cannot_create():
+    """An --out in /proc (no directory can be made there): one ConfigError line naming --out, exit 1."""
+    status, _, stderr = run_script("rollout.py", "sfm", "--log-envs", "1", "--out", "/proc/gj_warp_rollout")
+    assert status == 1
+    assert error_line(stderr) == ("error: ConfigError: --out '/proc/gj_warp_rollout' must be a directory gj_warp "
+                                  "can create or write to: No such file or directory")
+
+
 def test_rollout_points_checkpoints_to_evaluate(tmp_path):
     """A checkpoint path is refused with a pointer to scripts/evaluate.py (the docstring says so too)."""
     status, _, stderr = run_script("rollout.py", tmp_path)
