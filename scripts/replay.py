@@ -77,6 +77,12 @@ def read_log(file: str) -> tuple[list, dict]:
     return episodes, metadata
 
 
+def render_paths(out: Path, file: str, index: int, episode) -> tuple[Path, Path]:
+    """The MP4 and PNG one episode's render writes under `out`, named after the log, listing index, env, episode."""
+    stem = f"{Path(file).name.split('.')[0]}_{index}_env{episode.env_id}_ep{episode.episode}"
+    return out / f"{stem}.mp4", out / f"{stem}.png"
+
+
 def main(args: ReplayArgs | None = None) -> None:
     from gj_warp.episodes.resimulate import config_from_log
 
@@ -91,19 +97,20 @@ def main(args: ReplayArgs | None = None) -> None:
     rows = [{"#": i, "env": e.env_id, "episode": e.episode, "seed": e.seed, "length": e.length,
              "return": e.summary.episode_return, "success": e.summary.success, "finished": e.summary.finished,
              "frames": e.frames is not None} for i, e in enumerate(episodes)]
+    chosen_ok = 0 <= args.episode < len(episodes)
+    if args.render and chosen_ok:  # refuse before printing anything, so a refused run says only why
+        out = Path(args.out) if args.out else Path(args.file).parent
+        video, strip = render_paths(out, args.file, args.episode, episodes[args.episode])
+        refuse_to_replace((video, strip), args.overwrite)
     print(markdown_table(rows) if rows else "the log holds no complete episode")
     if not episodes:
         return
-    if not 0 <= args.episode < len(episodes):
+    if not chosen_ok:
         raise ConfigError(f"--episode = {args.episode} is out of range; allowed: [0, {len(episodes)}) (the listing)")
     episode = episodes[args.episode]
     print(f"\nepisode #{args.episode} (env {episode.env_id}, episode {episode.episode}):")
     print(json.dumps(episode_metrics(episode, dt), indent=2))
     if args.render:
-        out = Path(args.out) if args.out else Path(args.file).parent
-        stem = f"{Path(args.file).name.split('.')[0]}_{args.episode}_env{episode.env_id}_ep{episode.episode}"
-        video, strip = out / f"{stem}.mp4", out / f"{stem}.png"
-        refuse_to_replace((video, strip), args.overwrite)
         with writable_out(out):
             print(f"wrote {write_video(episode, video, dt, **style)}")
             print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")

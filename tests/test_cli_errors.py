@@ -165,16 +165,16 @@ def test_replay_gets_past_a_damaged_log_record(small_log, tmp_path):
 
 
 def test_replay_keeps_an_earlier_render_unless_told_to_overwrite(small_log, tmp_path):
-    """A second render to the same --out: one ConfigError line naming both files, exit 1, files untouched;
-    with --overwrite it writes them again, exit 0, and leaves no temporary behind."""
+    """A second render to the same --out: one ConfigError line naming both files, nothing on stdout, exit 1, files
+    untouched; with --overwrite it writes them again, exit 0, and leaves no temporary behind."""
     status, _, stderr = run_script("replay.py", small_log, "--out", tmp_path)
     assert status == 0, stderr
     video, strip = tmp_path / "episodes_0_env0_ep0.mp4", tmp_path / "episodes_0_env0_ep0.png"
     assert video.stat().st_size > 0 and strip.read_bytes().startswith(b"\x89PNG")
     video.write_bytes(b"mine")
     strip.write_bytes(b"mine too")
-    status, _, stderr = run_script("replay.py", small_log, "--out", tmp_path)
-    assert status == 1
+    status, stdout, stderr = run_script("replay.py", small_log, "--out", tmp_path)
+    assert status == 1 and stdout == ""
     assert error_line(stderr) == (f"error: ConfigError: {video} and {strip} already exist; pass --overwrite to "
                                   "replace them, or another --out")
     assert video.read_bytes() == b"mine" and strip.read_bytes() == b"mine too"
