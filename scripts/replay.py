@@ -97,17 +97,16 @@ def main(args: ReplayArgs | None = None) -> None:
     rows = [{"#": i, "env": e.env_id, "episode": e.episode, "seed": e.seed, "length": e.length,
              "return": e.summary.episode_return, "success": e.summary.success, "finished": e.summary.finished,
              "frames": e.frames is not None} for i, e in enumerate(episodes)]
-    chosen_ok = 0 <= args.episode < len(episodes)
-    if args.render and chosen_ok:  # refuse before printing anything, so a refused run says only why
-        out = Path(args.out) if args.out else Path(args.file).parent
-        video, strip = render_paths(out, args.file, args.episode, episodes[args.episode])
+    episode = episodes[args.episode] if args.episode < len(episodes) else None  # check_args refused < 0
+    out = Path(args.out) if args.out else Path(args.file).parent
+    if args.render and episode is not None:  # refuse before printing anything, so a refused run says only why
+        video, strip = render_paths(out, args.file, args.episode, episode)
         refuse_to_replace((video, strip), args.overwrite)
     print(markdown_table(rows) if rows else "the log holds no complete episode")
     if not episodes:
         return
-    if not chosen_ok:
+    if episode is None:
         raise ConfigError(f"--episode = {args.episode} is out of range; allowed: [0, {len(episodes)}) (the listing)")
-    episode = episodes[args.episode]
     print(f"\nepisode #{args.episode} (env {episode.env_id}, episode {episode.episode}):")
     print(json.dumps(episode_metrics(episode, dt), indent=2))
     if args.render:
