@@ -99,9 +99,10 @@ def main(args: ReplayArgs | None = None) -> None:
              "frames": e.frames is not None} for i, e in enumerate(episodes)]
     episode = episodes[args.episode] if args.episode < len(episodes) else None  # check_args refused < 0
     out = Path(args.out) if args.out else Path(args.file).parent
-    if args.render and episode is not None:  # refuse before printing anything, so a refused run says only why
-        video, strip = render_paths(out, args.file, args.episode, episode)
-        refuse_to_replace((video, strip), args.overwrite)
+    # None without --render; also None when the episode is out of range, which is refused after the listing below
+    paths = render_paths(out, args.file, args.episode, episode) if args.render and episode is not None else None
+    if paths:  # refuse before printing anything, so a refused run says only why
+        refuse_to_replace(paths, args.overwrite)
     print(markdown_table(rows) if rows else "the log holds no complete episode")
     if not episodes:
         return
@@ -109,7 +110,8 @@ def main(args: ReplayArgs | None = None) -> None:
         raise ConfigError(f"--episode = {args.episode} is out of range; allowed: [0, {len(episodes)}) (the listing)")
     print(f"\nepisode #{args.episode} (env {episode.env_id}, episode {episode.episode}):")
     print(json.dumps(episode_metrics(episode, dt), indent=2))
-    if args.render:
+    if paths:
+        video, strip = paths
         with writable_out(out):
             print(f"wrote {write_video(episode, video, dt, **style)}")
             print(f"wrote {write_strip(episode, strip, dt, columns=args.columns, **style)}")
