@@ -299,3 +299,28 @@ def test_stale_temporaries_of_a_killed_write_are_removed(tmp_path):
     train(cfg.replace(resume=str(run)), env=PointGoalEnv(16))
     names = {p.name for p in run.iterdir()}
     assert not names & set(stale) and set(kept) <= names
+
+
+def test_curve_writer_redraws_at_most_every_interval_and_always_at_the_end(monkeypatch, tmp_path):
+    """CurveWriter draws at the first checkpoint, then only after every_s seconds, and always at the final one."""
+    import gj_warp.ppo.run_log as run_log
+
+    drawn = []
+    monkeypatch.setattr(run_log, "plot_learning_curve", lambda rows, path, title="": drawn.append(len(rows)))
+    times = iter([0.0, 10.0, 29.9, 30.0, 45.0, 50.0])
+    curve = run_log.CurveWriter(tmp_path / "c.png", every_s=30.0, clock=lambda: next(times))
+    finals = [False, False, False, False, False, True]
+    assert [curve.update([{}] * (i + 1), final) for i, final in enumerate(finals)] == [True, False, False, True,
+                                                                                     False, True]
+    assert drawn == [1, 4, 6]
+
+
+def test_training_redraws_the_curve_at_its_first_and_last_checkpoint_only_when_fast(tmp_path, monkeypatch):
+    """Four iterations checkpointed every iteration, well inside 30 s, draw the learning curve twice, not four times."""
+    import gj_warp.ppo.run_log as run_log
+
+    drawn = []
+    monkeypatch.setattr(run_log, "plot_learning_curve", lambda rows, path, title="": drawn.append(len(rows)))
+    cfg = small_config(tmp_path, iterations=4).replace(checkpoint_every=1)
+    result = train(cfg, env=PointGoalEnv(16, episode_steps=20))
+    assert result.finished and drawn == [1, 4]

@@ -7,7 +7,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -19,6 +21,8 @@ from gj_warp.results import atomic_write_text
 
 METRICS_NAME = "metrics.jsonl"
 CURVE_NAME = "learning_curve.png"
+CURVE_EVERY_S = 30.0
+"""Wall time between two redraws of the learning curve while a run goes on (the last checkpoint always redraws)."""
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict]:
@@ -99,6 +103,28 @@ def plot_learning_curve(rows: list[dict], path: str | os.PathLike, title: str = 
         fig.suptitle(title)
     fig.tight_layout()
     save_figure(fig, path, dpi=90)
+
+
+class CurveWriter:
+    """Redraws a run's learning curve at checkpoints, at most once every ``every_s`` seconds, and always at the last.
+
+    One redraw costs ~0.3 s of matplotlib on a 2-core CPU; at every checkpoint of `quick` (146 of them) that was
+    46 s, 14 % of the README's main job, for a figure nobody looks at while it trains that fast.
+    """
+
+    def __init__(self, path: str | os.PathLike, title: str = "", every_s: float = CURVE_EVERY_S,
+                 clock: Callable[[], float] = time.monotonic):
+        self.path, self.title, self.every_s, self._clock = Path(path), title, every_s, clock
+        self._last: float | None = None
+
+    def update(self, rows: list[dict], final: bool) -> bool:
+        """Redraw from ``rows`` if this is the run's last checkpoint, the first, or ``every_s`` has passed."""
+        now = self._clock()
+        if not final and self._last is not None and now - self._last < self.every_s:
+            return False
+        plot_learning_curve(rows, self.path, title=self.title)
+        self._last = now
+        return True
 
 
 def read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:

@@ -40,7 +40,7 @@ from gj_warp.ppo.outcome import TrainResult, interrupted
 from gj_warp.ppo.policy import LearnedPolicy
 from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir
 from gj_warp.ppo.run_log import (
-    CURVE_NAME, MetricsLog, open_episode_recorder, plot_learning_curve, read_host, window_summary,
+    CURVE_NAME, CurveWriter, MetricsLog, open_episode_recorder, read_host, window_summary,
 )
 from gj_warp.ppo.storage import RolloutStorage
 from gj_warp.ppo.sync import LocalSync
@@ -141,6 +141,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         remove_stale_temporaries(run_dir, (*RUN_FILES, CURVE_NAME, "config.json"))
         atomic_write_text(run_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2) + "\n")
         log = MetricsLog(run_dir, keep_until_iteration=start_iteration, tensorboard=cfg.tensorboard)
+        curve = CurveWriter(run_dir / CURVE_NAME, title=cfg.preset)
     recorder = open_episode_recorder(cfg, env, run_dir, start_iteration) if cfg.log_episodes and sync.is_main else None
     log_ids = torch.arange(cfg.log_episodes, device=device)
     log_endings = torch.zeros(cfg.log_episodes, device=device)  # episode endings seen by the logging window
@@ -355,7 +356,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                     if checkpoint_now:
                         save(iteration, wall_s, rank_states)
                         saved_iteration, unsaved = iteration, None
-                        plot_learning_curve(log.rows, run_dir / CURVE_NAME, title=cfg.preset)
+                        curve.update(log.rows, final=stop)
                     elif single_process:
                         unsaved = copy.deepcopy(payload(iteration, wall_s, {}))
                     if progress is not None:
