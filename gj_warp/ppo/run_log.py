@@ -109,7 +109,7 @@ class CurveWriter:
     """Redraws a run's learning curve at checkpoints, at most once every ``every_s`` seconds, and always at the last.
 
     One redraw costs ~0.3 s of matplotlib on a 2-core CPU; at every checkpoint of `quick` (146 of them) that was
-    46 s, 14 % of the README's main job, for a figure nobody looks at while it trains that fast.
+    ~46 s, 14 % of the README's main job. Every 30 s still keeps the figure current for anyone watching a run.
     """
 
     def __init__(self, path: str | os.PathLike, title: str = "", every_s: float = CURVE_EVERY_S,
