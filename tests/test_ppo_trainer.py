@@ -316,11 +316,15 @@ def test_curve_writer_redraws_at_most_every_interval_and_always_at_the_end(monke
 
 
 def test_training_redraws_the_curve_at_its_first_and_last_checkpoint_only_when_fast(tmp_path, monkeypatch):
-    """Four iterations checkpointed every iteration, well inside 30 s, draw the learning curve twice, not four times."""
+    """Four iterations checkpointed every iteration, at a clock that stands still, draw the curve twice, not four times."""
+    import functools
+
     import gj_warp.ppo.run_log as run_log
 
     drawn = []
     monkeypatch.setattr(run_log, "plot_learning_curve", lambda rows, path, title="": drawn.append(len(rows)))
+    # a stopped clock: however slow the host, no 30 s pass between checkpoints
+    monkeypatch.setattr(trainer_module, "CurveWriter", functools.partial(run_log.CurveWriter, clock=lambda: 0.0))
     cfg = small_config(tmp_path, iterations=4).replace(checkpoint_every=1)
     result = train(cfg, env=PointGoalEnv(16, episode_steps=20))
     assert result.finished and drawn == [1, 4]
