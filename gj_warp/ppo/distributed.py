@@ -32,6 +32,7 @@ import json
 import os
 import socket
 import sys
+import time
 import traceback
 from typing import Callable
 
@@ -82,6 +83,10 @@ def _to_cpu(value):
     return value
 
 
+PEER_FAILURE_GRACE_S = 2.0
+"""How long a rank whose collective failed waits before it hands its error to torchrun (see report_failure)."""
+
+
 class DistributedSync(LocalSync):
     """The trainer's hooks answered with torch.distributed collectives over the default process group."""
 
@@ -90,6 +95,8 @@ class DistributedSync(LocalSync):
         self.device, self.timeout_s = device, timeout_s
         self._grad_buffer: torch.Tensor | None = None
         self._grad_pointers: list[int] = []
+        self.collective_failed = False
+        """Set when a collective failed: most often because another rank stopped first."""
 
     @classmethod
     def from_torchrun(cls, cfg: TrainConfig) -> "DistributedSync":
@@ -234,18 +241,29 @@ class DistributedSync(LocalSync):
         try:
             return collective(*args, **kwargs)
         except RuntimeError as err:
+            self.collective_failed = True
             raise TrainingError(
                 f"rank {self.rank}/{self.world_size}: {what} failed: another process stopped (it crashed, or did "
                 f"not get here within the distributed timeout, TrainConfig.distributed_timeout_s = "
                 f"{self.timeout_s:g} s, --distributed-timeout-s); {type(err).__name__}: {err}") from err
 
     def report_failure(self, err: BaseException) -> None:
-        """Print the error with this rank's name, and hand it to torchrun's failure summary."""
+        """Print the error with this rank's name, and hand it to torchrun's failure summary.
+
+        torchrun names as root cause the failure with the earliest timestamp in whole seconds, the lower rank on
+        a tie, so a rank that fails within the same second because the crashed one closed its connections
+        would be named instead (5 of 12 runs of the 2-rank crash test here). A rank whose collective failed
+        therefore waits PEER_FAILURE_GRACE_S before recording: if another rank failed first, torchrun (polling
+        every 0.1 s) sees that one exit alone and stops this one; if none did (a peer hangs), this error is the
+        first one and is recorded after the wait.
+        """
         where = f"rank {self.rank}/{self.world_size} (local rank {self.local_rank} on {socket.gethostname()})"
         text = "".join(traceback.format_exception(type(err), err, err.__traceback__))
         sys.stderr.write(f"{text}[gj_warp] {where} failed: {type(err).__name__}: {err}\n")
         sys.stderr.flush()
         sys.stdout.flush()
+        if self.collective_failed:
+            time.sleep(PEER_FAILURE_GRACE_S)
         try:
             from torch.distributed.elastic.multiprocessing.errors import ErrorHandler
 
