@@ -1,5 +1,6 @@
 """PPO checkpoints load with weights_only=True: a planted payload is refused without running, new checkpoints
-hold nothing beyond tensors and plain Python values, and older ones (numpy RNG key as an array) resume exactly."""
+hold nothing beyond tensors and plain Python values, older ones (numpy RNG key as an array) resume exactly, and
+the trainer's Ctrl-C snapshot of a payload is a true copy."""
 
 import json
 import pickle
@@ -10,7 +11,7 @@ import pytest
 import torch
 
 from gj_warp.errors import CheckpointError
-from gj_warp.ppo.checkpoint import FORMAT, load_checkpoint
+from gj_warp.ppo.checkpoint import FORMAT, load_checkpoint, snapshot
 from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.trainer import train
 from test_ppo_trainer import small_config, without_timing
@@ -75,3 +76,27 @@ def test_older_checkpoint_with_numpy_rng_array_resumes_exactly(tmp_path):
     a, b = load_checkpoint(tmp_path / "whole" / "run"), load_checkpoint(tmp_path / "part" / "run")
     for name, tensor in a["agent"].items():
         assert torch.equal(tensor, b["agent"][name]), name
+
+
+def test_snapshot_copies_what_later_updates_change_and_keeps_state_dict_metadata():
+    """snapshot() gives deepcopy's values and types, a state_dict's _metadata, and no storage the payload shares."""
+    net = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
+    payload = {"agent": net.state_dict(), "rng": {"numpy": ("MT19937", list(range(624)), 5, 0, 0.0)},
+               "env": {"pos": torch.arange(6.0).view(3, 2)[:, 1], "key": np.arange(4, dtype=np.uint32)},
+               "carry": {"hidden": (torch.ones(2), None), "names": ["a", "b"]}, "iteration": 7, "wall_s": 1.5}
+    copied = snapshot(payload)
+    assert type(copied["agent"]) is type(payload["agent"])
+    assert copied["agent"]._metadata == payload["agent"]._metadata and copied["agent"]._metadata
+    assert copied["rng"] == payload["rng"] and copied["iteration"] == 7 and copied["carry"]["names"] == ["a", "b"]
+    assert torch.equal(copied["env"]["pos"], torch.tensor([1.0, 3.0, 5.0]))
+    with torch.no_grad():  # what the next iteration does: in-place updates of every tensor and array
+        for tensor in (*payload["agent"].values(), payload["env"]["pos"], payload["carry"]["hidden"][0]):
+            tensor.add_(100)
+    payload["env"]["key"] += 100
+    payload["rng"]["numpy"][1][0] = -1
+    assert torch.equal(copied["env"]["pos"], torch.tensor([1.0, 3.0, 5.0]))
+    assert torch.equal(copied["carry"]["hidden"][0], torch.ones(2)) and copied["carry"]["hidden"][1] is None
+    assert copied["env"]["key"].tolist() == [0, 1, 2, 3] and copied["rng"]["numpy"][1][0] == 0
+    assert torch.equal(copied["agent"]["1.running_var"], torch.ones(2))
+    net.load_state_dict(copied["agent"])  # loads strictly, as a resume does
+    assert torch.equal(net[1].num_batches_tracked, torch.tensor(0))

@@ -12,6 +12,7 @@ stored its key as a numpy array, which is why numpy's array reconstruction (and 
 
 from __future__ import annotations
 
+import copy
 import os
 import pickle
 import random
@@ -92,6 +93,35 @@ def load_env_state(env, saved: dict) -> None:
     for name, tensor in saved["state"].items():
         mine[name].copy_(tensor)
     env.seed = saved["seed"]
+
+
+_SHARED = frozenset({type(None), bool, int, float, str, bytes})  # immutable: a snapshot may share them
+
+
+def snapshot(payload):
+    """A copy of a checkpoint payload that later in-place updates cannot change: tensors and arrays copied,
+    containers rebuilt with their type (and a state_dict's ``_metadata``), immutable values shared.
+
+    The trainer keeps one after every iteration that writes no checkpoint, for Ctrl-C. ``copy.deepcopy`` gave
+    the same values at ~3.1 ms a call for quick's payload (74 tensors, 167 kB), nearly all its per-tensor
+    bookkeeping; this gives them at ~0.6 ms (BENCHMARKS.md's notes).
+    """
+    if type(payload) in _SHARED:  # first: numpy's RNG state alone is a list of 624 ints
+        return payload
+    if isinstance(payload, torch.Tensor):
+        return payload.detach().clone()
+    if isinstance(payload, np.ndarray):
+        return payload.copy()
+    if isinstance(payload, dict):
+        copied = type(payload)((k, snapshot(v)) for k, v in payload.items())
+        if hasattr(payload, "_metadata"):  # nn.Module.state_dict's per-module versions, read by load_state_dict
+            copied._metadata = copy.deepcopy(payload._metadata)
+        return copied
+    if isinstance(payload, list):
+        return list(payload) if all(type(v) in _SHARED for v in payload) else [snapshot(v) for v in payload]
+    if type(payload) is tuple:
+        return tuple(snapshot(v) for v in payload)
+    return copy.deepcopy(payload)
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:

@@ -9,7 +9,6 @@ and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_co
 
 from __future__ import annotations
 
-import copy
 import json
 import random
 import time
@@ -25,7 +24,7 @@ from gj_warp.errors import ConfigError
 from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import (
     CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
-    save_checkpoint,
+    save_checkpoint, snapshot,
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.episode_stats import add_finished_episodes
@@ -182,7 +181,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     # periodic checkpoint.
     single_process = sync.world_size == 1
     saved_iteration = start_iteration if cfg.resume else None
-    unsaved = copy.deepcopy(payload(0, 0.0, {})) if single_process and not cfg.resume else None
+    unsaved = snapshot(payload(0, 0.0, {})) if single_process and not cfg.resume else None
     held_interrupt = DeferredInterrupt()
 
     process_start = time.monotonic()
@@ -358,7 +357,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                         saved_iteration, unsaved = iteration, None
                         curve.update(log.rows, final=stop)
                     elif single_process:
-                        unsaved = copy.deepcopy(payload(iteration, wall_s, {}))
+                        unsaved = snapshot(payload(iteration, wall_s, {}))
                     if progress is not None:
                         recent = window_summary(window)
                         progress.update(batch_size)
