@@ -98,30 +98,40 @@ def load_env_state(env, saved: dict) -> None:
 _SHARED = frozenset({type(None), bool, int, float, str, bytes})  # immutable: a snapshot may share them
 
 
+def map_tensors(value, fn):
+    """``value`` with ``fn`` applied to every tensor in its nested dicts, lists and tuples: containers rebuilt with
+    their type (a state_dict keeps its ``_metadata``), numpy arrays copied, immutable values shared, anything else
+    deep-copied."""
+    if type(value) in _SHARED:  # first: numpy's RNG state alone is a list of 624 ints
+        return value
+    if isinstance(value, torch.Tensor):
+        return fn(value)
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    if isinstance(value, dict):
+        mapped = type(value)((k, map_tensors(v, fn)) for k, v in value.items())
+        if hasattr(value, "_metadata"):  # nn.Module.state_dict's per-module versions, read by load_state_dict
+            mapped._metadata = copy.deepcopy(value._metadata)
+        return mapped
+    if isinstance(value, list):
+        return list(value) if all(type(v) in _SHARED for v in value) else [map_tensors(v, fn) for v in value]
+    if type(value) is tuple:
+        return tuple(map_tensors(v, fn) for v in value)
+    return copy.deepcopy(value)
+
+
+def _cloned(tensor: torch.Tensor) -> torch.Tensor:
+    return tensor.detach().clone()
+
+
 def snapshot(payload):
-    """A copy of a checkpoint payload that later in-place updates cannot change: tensors and arrays copied,
-    containers rebuilt with their type (and a state_dict's ``_metadata``), immutable values shared.
+    """A copy of a checkpoint payload that later in-place updates cannot change (map_tensors with clones).
 
     The trainer keeps one after every iteration that writes no checkpoint, for Ctrl-C. ``copy.deepcopy`` gave
     the same values at ~3.1 ms a call for quick's payload (74 tensors, 167 kB), nearly all its per-tensor
     bookkeeping; this gives them at ~0.6 ms (BENCHMARKS.md's notes).
     """
-    if type(payload) in _SHARED:  # first: numpy's RNG state alone is a list of 624 ints
-        return payload
-    if isinstance(payload, torch.Tensor):
-        return payload.detach().clone()
-    if isinstance(payload, np.ndarray):
-        return payload.copy()
-    if isinstance(payload, dict):
-        copied = type(payload)((k, snapshot(v)) for k, v in payload.items())
-        if hasattr(payload, "_metadata"):  # nn.Module.state_dict's per-module versions, read by load_state_dict
-            copied._metadata = copy.deepcopy(payload._metadata)
-        return copied
-    if isinstance(payload, list):
-        return list(payload) if all(type(v) in _SHARED for v in payload) else [snapshot(v) for v in payload]
-    if type(payload) is tuple:
-        return tuple(snapshot(v) for v in payload)
-    return copy.deepcopy(payload)
+    return map_tensors(payload, _cloned)
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:

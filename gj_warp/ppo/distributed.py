@@ -40,6 +40,7 @@ import torch
 import torch.distributed as dist
 
 from gj_warp.errors import CheckpointError, ConfigError, TrainingError
+from gj_warp.ppo.checkpoint import map_tensors
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.sync import RANK_SEED_STRIDE, LocalSync  # noqa: F401  (re-exported: the seed offset of a rank)
 from gj_warp.ppo.outcome import TrainResult
@@ -74,13 +75,7 @@ def check_launch(cfg: TrainConfig) -> None:
 
 def _to_cpu(value):
     """A copy of nested dicts/lists/tuples with every tensor on the CPU (what rank 0 can unpickle safely)."""
-    if isinstance(value, torch.Tensor):
-        return value.detach().cpu()
-    if isinstance(value, dict):
-        return {k: _to_cpu(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(_to_cpu(v) for v in value)
-    return value
+    return map_tensors(value, lambda t: t.detach().cpu())
 
 
 PEER_FAILURE_GRACE_S = 2.0
