@@ -78,7 +78,7 @@ def test_a_temperature_scale_folds_as_the_model_with_that_temperature(make):
         plain = InferenceEncoder(model)(images)
     torch.testing.assert_close(got, expected, rtol=1e-4, atol=2e-5)
     assert not torch.allclose(got, plain, atol=1e-3)  # the scale changed the points, and the model kept its own α
-    assert float(model.temperature.detach()) == pytest.approx(0.2)
+    assert model.temperature.item() == pytest.approx(0.2)
 
 
 def test_a_temperature_scale_on_a_convae_is_refused():
