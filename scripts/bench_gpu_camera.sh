@@ -24,7 +24,7 @@ for step in "${steps[@]}"; do
     sae) run 240 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
     train)
       run 300 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
-        --record ;;
+        --record-as train-cuda-camera ;;  # its own section: train-cuda keeps the vector presets' rows
     profile) run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --profile "$OUT/profile" ;;
     *) echo "unknown step $step (camera sae train profile)" ;;
   esac

@@ -18,13 +18,13 @@ NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.ar
 
 
 def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
-    """camera: naive, render rows, naive; sae and profile their flags; an unknown step is named, not fatal."""
+    """camera: naive, render rows, naive; sae, train (its own section) and profile their flags; an unknown step is named."""
     repo, out = tmp_path / "repo", tmp_path / "out"
     (repo / "scripts").mkdir(parents=True)
     (repo / "scripts" / "bench.py").write_text(BENCH)
     (repo / "naive.py").write_text(NAIVE)
     (repo / "BENCHMARKS.md").write_text("")
-    done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "nope", "profile"], cwd=repo,
+    done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "train", "nope", "profile"], cwd=repo,
                           env={**os.environ, "OUT": str(out)}, capture_output=True, text=True, check=True)
     assert "unknown step nope (camera sae train profile)" in done.stdout
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
@@ -32,5 +32,7 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "camera --device cuda --layouts pixel quad --record",
         "naive 16384",
         "sae --device cuda --explore --cudnn-benchmark --compile --record",
+        "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms eager compiled "
+        "--record-as train-cuda-camera",
         f"train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --profile {out}/profile",
     ]
