@@ -129,7 +129,8 @@ def profile_run(run_cfg, path: Path) -> None:
     atomic_write_text(path, "\n".join([
         f"{run_cfg.preset}, {run_cfg.env.num_envs} envs"
         + (f", encoder {_encoder_form(run_cfg.net)}" if run_cfg.env.obs_mode != "vector" else "") + f", on {run_cfg.device}: "
-        f"{result.global_step} env-steps in {result.wall_s:.2f} s under the profiler (all iterations of the run)",
+        f"{result.global_step} env-steps in {result.wall_s:.2f} s of training under the profiler, which slows host "
+        "work (the tables also count train()'s set-up, such as the networks' initialisation)",
         f"by {device_sort}:", table.table(sort_by=device_sort, row_limit=40, max_name_column_width=70),
         "by self_cpu_time_total (host work):", table.table(sort_by="self_cpu_time_total", row_limit=25,
                                                            max_name_column_width=70), ""]))
