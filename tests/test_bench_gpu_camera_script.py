@@ -18,7 +18,7 @@ NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.ar
 
 
 def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
-    """camera: naive, render rows, naive; sae, train (its own section) and profile their flags; an unknown step is named."""
+    """camera: naive, render rows, naive; sae, train (its own section), profile: their flags; an unknown step named."""
     repo, out = tmp_path / "repo", tmp_path / "out"
     (repo / "scripts").mkdir(parents=True)
     (repo / "scripts" / "bench.py").write_text(BENCH)
