@@ -25,7 +25,7 @@ def test_benchmark_rows_on_the_cpu():
 
 
 def test_explore_rows_time_the_direct_variants_and_check_their_features():
-    """--explore adds the direct uint8-NHWC variants (3, 4, 8 input channels), whose features match the folded bf16 encoder's."""
+    """--explore adds space-to-depth and direct uint8-NHWC (3, 4, 8 channels) rows whose features match folded bf16's."""
     threads = torch.get_num_threads()
     try:
         rows = run(Config(batch_sizes=[4], train_batch=0, image_size=24, min_seconds=0.0, num_threads=1, explore=True))
@@ -35,4 +35,6 @@ def test_explore_rows_time_the_direct_variants_and_check_their_features():
     assert [r["variant"] for r in direct] == [f"direct on uint8 NHWC, {c} input channels" for c in (3, 4, 8)]
     # bf16 rounding of the inputs and weights only: a wrong layout or padding moves the points by ~0.1-1
     assert all(r["max abs diff vs folded bf16"] < 5e-3 for r in direct)
-    assert all(r["max abs diff vs folded bf16"] == "" for r in rows if not r["variant"].startswith("direct"))
+    blocked = [r for r in rows if r["variant"] == "folded space-to-depth"]
+    assert len(blocked) == 1 and blocked[0]["max abs diff vs folded bf16"] < 5e-3
+    assert all(r["max abs diff vs folded bf16"] == "" for r in rows if r not in direct + blocked)

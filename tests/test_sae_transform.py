@@ -165,8 +165,8 @@ def test_a_compiled_encoder_gives_the_eager_features():
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
     not torch.cuda.is_available(), reason="needs CUDA"))])
 def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
-    """quick-camera's recurrent policy acting through the compiled encoder takes the eager path's actions at every
-    step of a rollout from env frames (float32; on CUDA within TF32 rounding of cuDNN against Triton)."""
+    """quick-camera's recurrent policy acting through the compiled encoder, or the space-to-depth one, takes the eager
+    direct path's actions at every step of a rollout from env frames (float32; on CUDA within TF32 rounding)."""
     import dataclasses
 
     from gj_warp.ppo.networks import Agent
@@ -178,7 +178,9 @@ def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     net = dataclasses.replace(preset("quick-camera").net, encoder_bf16=False, encoder_compile=False)
     env = GroupJoinEnv(EnvConfig(num_envs=4, obs_mode="camera_speed", episode_steps=40, camera_width=24,
                                  camera_height=24), device=device)
-    paths = [make_observation_transform(env, dataclasses.replace(net, encoder_compile=c)) for c in (False, True)]
+    paths = [make_observation_transform(env, dataclasses.replace(net, encoder_compile=c, encoder_layout=layout))
+             for c, layout in ((False, "direct"), (True, "direct"), (False, "space_to_depth"))]
+    assert paths[2].description.endswith("(space-to-depth, temperature x8)")
     torch.manual_seed(0)
     agent = Agent(paths[0].input_dim, 2, net, speed_dim=paths[0].speed_dim).to(env.device)
     # the trained policy's head starts at gain 0.01, under which any features would give near-zero actions
@@ -188,8 +190,9 @@ def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     obs, _ = env.reset(seed=2)
     spread = 0.0
     for _ in range(12):
-        eager, compiled = (policy(obs) for policy in policies)
+        eager, compiled, blocked = (policy(obs) for policy in policies)
         torch.testing.assert_close(compiled, eager, rtol=0.0, atol=atol)
+        torch.testing.assert_close(blocked, eager, rtol=0.0, atol=atol)
         spread = max(spread, float(eager.std(0).max()))
         obs, *_ = env.step(eager)
     assert spread > 0.05  # the actions depend on what each env sees, so wrong features would move them

@@ -66,3 +66,18 @@ def test_encoder_precisions_set_bf16_on_camera_presets_only(tmp_path):
     assert _configure(cfg, "quick-camera@4", str(tmp_path), "preset", "preset").net.encoder_bf16 == own
     with pytest.raises(ConfigError, match=re.escape("--encoder-precisions = ['fp8']; allowed: one or more of preset, bf16, fp32")):
         Config(encoder_precisions=["fp8"])
+
+
+def test_encoder_layouts_set_space_to_depth_on_camera_presets_only(tmp_path):
+    """'space_to_depth' / 'direct' set NetConfig.encoder_layout on camera presets (the row says which), never on vector
+    ones; a layout not in preset / direct / space_to_depth is refused with them named."""
+    from gj_warp.benchmarks.train import _configure, _encoder_form
+
+    cfg = Config(presets=["quick", "quick-camera@4"], encoder_layouts=["direct", "space_to_depth"])
+    assert _configure(cfg, "quick", str(tmp_path), layout="space_to_depth").net.encoder_layout == "direct"
+    blocked = _configure(cfg, "quick-camera@4", str(tmp_path), "eager", "fp32", "space_to_depth")
+    assert blocked.net.encoder_layout == "space_to_depth" and _encoder_form(blocked.net) == "fp32, space-to-depth"
+    assert _configure(cfg, "quick-camera@4", str(tmp_path), layout="direct").net.encoder_layout == "direct"
+    refused = "--encoder-layouts = ['nchw']; allowed: one or more of preset, direct, space_to_depth"
+    with pytest.raises(ConfigError, match=re.escape(refused)):
+        Config(encoder_layouts=["nchw"])

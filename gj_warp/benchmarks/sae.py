@@ -46,7 +46,9 @@ class Config:
     explore: bool = False
     """Also time the encoder variants tried for issue 16 (the folded convolutions called directly on uint8
     NHWC frames: bf16 or fp16 weights, the input padded to 4 or 8 channels, a CUDA graph of the call, and
-    with --compile torch.compile); each row says how far its features are from the folded bf16 encoder's."""
+    with --compile torch.compile; the folded encoder in space-to-depth layout, eager and with --compile compiled; on
+    CUDA each convolution of both layouts alone); each row says how far its features are from the folded bf16
+    encoder's."""
     cudnn_benchmark: bool = False
     """CUDA: let cuDNN time its algorithms for each convolution shape (torch.backends.cudnn.benchmark)."""
     compile: bool = False
@@ -95,10 +97,37 @@ def _graphed(fn, device: torch.device):
     return graph.replay
 
 
-def _explore_variants(folded_bf16, frames: torch.Tensor, device: torch.device, cfg: Config) -> list[tuple]:
-    """(variant, precision, fn, features fn) of the issue-16 encoder variants."""
-    cuda = device.type == "cuda"
+def _conv_variants(encoder, images: torch.Tensor, layout: str) -> list[tuple]:
+    """(variant, precision, fn, None): each bf16 convolution of a folded encoder alone, on its own input."""
+    from gj_warp.sae.space_to_depth import space_to_depth
+
     variants = []
+    with torch.no_grad(), torch.autocast(images.device.type, dtype=torch.bfloat16):
+        h = space_to_depth(images) if layout == "space_to_depth" else images.contiguous(memory_format=torch.channels_last)
+        for number, conv in enumerate(encoder.convs, start=1):
+            shape = f"{conv.in_channels}->{conv.out_channels} {conv.kernel_size[0]}x{conv.kernel_size[1]} on {h.shape[-1]}²"
+            call = lambda conv=conv, h=h: conv(h)  # noqa: E731
+            variants.append((f"{layout} conv{number} alone ({shape})", "bf16", call, None))
+            h = conv(h)
+    return variants
+
+
+def _explore_variants(model, folded_bf16, frames: torch.Tensor, images: torch.Tensor, device: torch.device,
+                      cfg: Config) -> list[tuple]:
+    """(variant, precision, fn, features fn) of the issue-16 encoder variants."""
+    from gj_warp.sae import InferenceEncoder
+
+    cuda = device.type == "cuda"
+    blocked = InferenceEncoder(model, bf16=True, layout="space_to_depth")
+    call = lambda: blocked(images)  # noqa: E731
+    variants = [("folded space-to-depth", "bf16", call, call)]
+    if cuda and cfg.compile:
+        for name, encoder in (("folded channels-last", folded_bf16), ("folded space-to-depth", blocked)):
+            compiled = torch.compile(encoder, dynamic=False)
+            call = lambda compiled=compiled: compiled(images)  # noqa: E731
+            variants.append((f"{name}, torch.compile", "bf16", call, call))
+    if cuda:
+        variants += _conv_variants(folded_bf16, images, "direct") + _conv_variants(blocked, images, "space_to_depth")
     precisions = ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),)
     for dtype, precision in precisions:
         for channels in (3, 4, 8):
@@ -134,7 +163,7 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     transform = FrozenEncoder(folded_bf16)
     variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames}), None))
     if cfg.explore and name != "convae":
-        variants += _explore_variants(folded_bf16, frames, device, cfg)
+        variants += _explore_variants(model, folded_bf16, frames, channels_last, device, cfg)
     rows = []
     with torch.no_grad():
         reference = folded_bf16(channels_last) if cfg.explore else None

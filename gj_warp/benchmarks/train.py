@@ -20,6 +20,7 @@ from gj_warp.results import atomic_write_text
 SECTION = "train"
 ENCODER_FORMS = ("preset", "eager", "compiled")
 ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
+ENCODER_LAYOUTS = ("preset", "direct", "space_to_depth")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -47,6 +48,9 @@ class Config:
     encoder_precisions: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per precision of the frozen encoder: 'preset' (the preset's choice on this
     machine), 'bf16', 'fp32' (NetConfig.encoder_bf16)."""
+    encoder_layouts: list[str] = field(default_factory=lambda: ["preset"])
+    """Camera presets: run each once per layout of the frozen encoder's convolutions: 'preset', 'direct',
+    'space_to_depth' (NetConfig.encoder_layout)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -63,7 +67,8 @@ def check_counts(cfg) -> None:
 
     if checks_are_deferred():
         return
-    for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS)):
+    for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS),
+                          ("encoder_layouts", ENCODER_LAYOUTS)):
         chosen = getattr(cfg, name, ["preset"])
         if not chosen or any(value not in allowed for value in chosen):
             raise ConfigError(f"--{name.replace('_', '-')} = {chosen!r}; allowed: one or more of {', '.join(allowed)}")
@@ -85,7 +90,8 @@ def fitting_minibatches(run, num_envs: int) -> int:
     return minibatches
 
 
-def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset"):
+def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
+               layout: str = "preset"):
     name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
@@ -98,7 +104,9 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
     bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
-    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16)
+    layout = run.net.encoder_layout if layout == "preset" or run.env.obs_mode == "vector" else layout
+    net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16,
+                              encoder_layout=layout)
     ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
     run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
     return dataclasses.replace(run,
@@ -108,8 +116,9 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
 
 
 def _encoder_form(net) -> str:
-    """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager."""
-    return ("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
+    """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager, space-to-depth or direct."""
+    return (("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
+            + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
 
 
 def profile_run(run_cfg, path: Path) -> None:
@@ -141,12 +150,13 @@ def run(cfg: Config) -> list[dict]:
     def camera(name: str) -> bool:
         return preset(name.partition("@")[0]).env.obs_mode != "vector"
 
-    runs = [(name, form, precision) for name in cfg.presets
+    runs = [(name, form, precision, layout) for name in cfg.presets
             for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
+            for layout in (cfg.encoder_layouts if camera(name) else ["preset"])
             for form in (cfg.encoder_forms if camera(name) else ["preset"])]
-    for name, form, precision in runs:
+    for name, form, precision, layout in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form, precision)
+            run_cfg = _configure(cfg, name, out, form, precision, layout)
             try:
                 result = train(run_cfg)
             except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
@@ -159,7 +169,8 @@ def run(cfg: Config) -> list[dict]:
             if cfg.profile:
                 profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
                             Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
-                            f"{'' if precision == 'preset' else '-' + precision}.txt")
+                            f"{'' if precision == 'preset' else '-' + precision}"
+                            f"{'' if layout == 'preset' else '-' + layout}.txt")
         wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
         steps = run_cfg.batch_size * len(timed)
         rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)

@@ -17,6 +17,7 @@ from gj_warp.config import EnvConfig, checks_are_deferred
 from gj_warp.errors import ConfigError
 
 Activation = Literal["tanh", "relu", "elu"]
+EncoderLayout = Literal["direct", "space_to_depth"]
 TruncationBootstrap = Literal["final_obs", "current_value", "none"]
 
 
@@ -149,6 +150,10 @@ class NetConfig:
     frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
     docstring says what was measured); off in the thesis presets until training with it is measured on a GPU."""
+    encoder_layout: EncoderLayout = "direct"
+    """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
+    2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
+    needs an even image size). BENCHMARKS.md sae-cuda measures both on a GPU; on this CPU 'direct' is 1.9x faster."""
     encoder_temperature_scale: float = 1.0
     """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
@@ -162,6 +167,7 @@ class NetConfig:
         _sizes(owner, "hidden", self.hidden, allow_empty=False)
         _sizes(owner, "speed_hidden", self.speed_hidden, allow_empty=False)
         _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
+        _choice(owner, "encoder_layout", self.encoder_layout, ("direct", "space_to_depth"))
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)

@@ -40,8 +40,10 @@ def make_observation_transform(env, net: NetConfig) -> ObservationTransform:
         raise ConfigError(f"obs_mode = {mode!r} needs the frozen encoder of gj_warp.sae, which failed to import: {err}") from err
     model = load_encoder(net.encoder, env.device)  # a shipped checkpoint's name, or a path to one
     scale = net.encoder_temperature_scale
-    encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale)
+    encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale,
+                                    layout=net.encoder_layout)
     how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile),
+                                 ("space-to-depth", net.encoder_layout == "space_to_depth"),
                                  (f"temperature x{scale:g}", scale != 1.0)) if on]
     return ObservationTransform(encoder.output_dim, encoder.speed_dim, encoder,
                                 f"{mode} via frozen encoder {net.encoder!r}" + (f" ({', '.join(how)})" if how else ""))

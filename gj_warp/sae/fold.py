@@ -15,6 +15,9 @@ convolutions under bf16 autocast: on CUDA, and on the CPU through oneDNN where i
 convolutions through its generic fallback: on an AVX2-only AMD EPYC (this project's 2 cores on 2026-12-18) the
 saev-24 encoder did 255 images/s in bf16 against 1,800 in float32 (batch 64, one thread), so
 ``cpu_bf16_is_fast()`` says which a CPU is. The soft-argmax always runs in float32. Nothing in it needs CUDA.
+
+``layout="space_to_depth"`` runs the same three convolutions in their 2×2 block form (gj_warp/sae/space_to_depth.py:
+wider convolutions for tensor cores, 1.42x the multiply-adds); "direct" runs them as they are.
 """
 
 from __future__ import annotations
@@ -28,7 +31,11 @@ from torch import nn
 
 from gj_warp.errors import ConfigError
 from gj_warp.sae.models import ConvAE, EncoderConvs, Finn, SAEV
+from gj_warp.sae.space_to_depth import BLOCK, depth_to_space, space_to_depth, space_to_depth_conv
 from gj_warp.sae.spatial import flatten_keypoints, spatial_keypoints
+
+LAYOUTS = ("direct", "space_to_depth")
+"""How InferenceEncoder runs its convolutions: as they are, or in 2×2 space-to-depth form (module docstring)."""
 
 
 def cpu_bf16_is_fast() -> bool:
@@ -86,13 +93,20 @@ class InferenceEncoder(nn.Module):
     ``temperature_scale`` multiplies a spatial model's soft-argmax temperature α (softmax(h/α)), for a frozen
     encoder whose trained maps are too peaked (NetConfig.encoder_temperature_scale says why); 1 keeps it as trained.
     ``bf16=True`` runs the convolutions (and ConvAE's dense layer) under bf16 autocast on the input's
-    device, CUDA or CPU; the soft-argmax and the returned features stay float32.
+    device, CUDA or CPU; the soft-argmax and the returned features stay float32. ``layout`` is one of LAYOUTS;
+    "space_to_depth" needs an even image size.
     """
 
-    def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False, temperature_scale: float = 1.0):
+    def __init__(self, model: SAEV | ConvAE | Finn, bf16: bool = False, temperature_scale: float = 1.0,
+                 layout: str = "direct"):
         super().__init__()
         if not isinstance(model, (SAEV, ConvAE, Finn)):
             raise ConfigError(f"InferenceEncoder needs a SAEV, ConvAE or Finn model; got {type(model).__name__}")
+        if layout not in LAYOUTS:
+            raise ConfigError(f"InferenceEncoder layout = {layout!r} is not allowed; choose one of {', '.join(LAYOUTS)}")
+        if layout == "space_to_depth" and model.image_size % BLOCK:
+            raise ConfigError(f"InferenceEncoder layout = 'space_to_depth' needs an even image size; "
+                              f"the model's is {model.image_size}")
         if isinstance(model, ConvAE) and temperature_scale != 1.0:
             raise ConfigError(f"temperature_scale = {temperature_scale!r} scales a soft-argmax, which SAEV and Finn "
                               "have and ConvAE does not; leave it at 1 for a ConvAE")
@@ -103,7 +117,10 @@ class InferenceEncoder(nn.Module):
         self.spatial = not isinstance(model, ConvAE)
         self.temperature_scale = float(temperature_scale)
         temperature = model.temperature.detach() * self.temperature_scale if self.spatial else None
+        self.layout = layout
         self.convs = fold_encoder_convs(model.encoder, temperature)
+        if layout == "space_to_depth":
+            self.convs = nn.ModuleList(space_to_depth_conv(conv) for conv in self.convs)
         self.dense = None
         if not self.spatial:
             self.dense = self._dense_for_channels_last(model)
@@ -144,13 +161,16 @@ class InferenceEncoder(nn.Module):
                 f"InferenceEncoder expects images of shape (B, 3, {size}, {size}), float in [0, 1]; "
                 f"got {tuple(images.shape)} {images.dtype}"
             )
-        images = images.contiguous(memory_format=torch.channels_last)
+        blocked = self.layout == "space_to_depth"
+        images = space_to_depth(images) if blocked else images.contiguous(memory_format=torch.channels_last)
         with self._precision(images.device):
             h = F.elu(self.convs[0](images))
             h = F.elu(self.convs[1](h))
             h = self.convs[2](h)
             if not self.spatial:
                 h = F.elu(h)
+        if blocked:  # back to pixels (channels-last, as the direct layout leaves it)
+            h = depth_to_space(h).contiguous(memory_format=torch.channels_last)
         if self.spatial:
             return flatten_keypoints(spatial_keypoints(h.float(), 1.0))
         # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing.

@@ -92,6 +92,7 @@ class FrozenEncoder:
         bf16: bool = False,
         compile: bool = False,
         temperature_scale: float = 1.0,
+        layout: str = "direct",
     ):
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
@@ -99,9 +100,12 @@ class FrozenEncoder:
             if temperature_scale != model.temperature_scale:
                 raise ConfigError(f"FrozenEncoder temperature_scale = {temperature_scale!r} cannot change an InferenceEncoder "
                                   f"folded with {model.temperature_scale!r}; pass the model itself")
+            if layout != model.layout:
+                raise ConfigError(f"FrozenEncoder layout = {layout!r} cannot change an InferenceEncoder built with "
+                                  f"{model.layout!r}; pass the model itself")
             encoder = model
         elif isinstance(model, (SAEV, ConvAE, Finn)):
-            encoder = InferenceEncoder(model, bf16=bf16, temperature_scale=temperature_scale)
+            encoder = InferenceEncoder(model, bf16=bf16, temperature_scale=temperature_scale, layout=layout)
         else:
             raise ConfigError(f"FrozenEncoder needs a SAEV, ConvAE, Finn or InferenceEncoder; got {type(model).__name__}")
         if device is not None:
@@ -120,13 +124,13 @@ class FrozenEncoder:
 
     @classmethod
     def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
-                compile: bool = False, temperature_scale: float = 1.0) -> "FrozenEncoder":
+                compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct") -> "FrozenEncoder":
         """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder needs a camera env; env.config.obs_mode = {obs_mode!r}")
         return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16, compile=compile,
-                   temperature_scale=temperature_scale)
+                   temperature_scale=temperature_scale, layout=layout)
 
     @property
     def device(self) -> torch.device:
