@@ -21,10 +21,10 @@ for step in "${steps[@]}"; do
       run 90 "$naive" 16384
       run 240 scripts/bench.py camera --device cuda --layouts pixel quad --record
       run 90 "$naive" 16384 ;;
-    sae) run 240 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
-    train)
-      run 300 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
-        --record-as train-cuda-camera ;;  # its own section: train-cuda keeps the vector presets' rows
+    sae) run 420 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
+    train)  # both encoder layouts, eager and compiled: 8 rows, one 10-minute call
+      run 540 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
+        --encoder-layouts direct space_to_depth --record-as train-cuda-camera ;;  # train-cuda keeps the vector rows
     profile) run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --profile "$OUT/profile" ;;
     *) echo "unknown step $step (camera sae train profile)" ;;
   esac
