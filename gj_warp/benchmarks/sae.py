@@ -106,7 +106,10 @@ def _conv_variants(encoder, images: torch.Tensor, layout: str) -> list[tuple]:
         h = space_to_depth(images) if layout == "space_to_depth" else images.contiguous(memory_format=torch.channels_last)
         for number, conv in enumerate(encoder.convs, start=1):
             shape = f"{conv.in_channels}->{conv.out_channels} {conv.kernel_size[0]}x{conv.kernel_size[1]} on {h.shape[-1]}²"
-            call = lambda conv=conv, h=h: conv(h)  # noqa: E731
+            def call(conv=conv, h=h):
+                with torch.autocast(h.device.type, dtype=torch.bfloat16):
+                    return conv(h)
+
             variants.append((f"{layout} conv{number} alone ({shape})", "bf16", call, None))
             h = conv(h)
     return variants
