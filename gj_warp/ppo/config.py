@@ -149,7 +149,8 @@ class NetConfig:
     about 20 s on this 2-core CPU; needs a C++ compiler on the CPU, Triton on CUDA). On this CPU saev-24 on 16
     frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
-    docstring says what was measured); off in the thesis presets until training with it is measured on a GPU."""
+    docstring says what was measured); off in the thesis presets, whose GPU seeds were trained eager (RESULTS.md
+    seeds-gpu-camera-s2d trained camera_speed-saev-ff compiled, in space-to-depth layout: ruder on two of five seeds)."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
