@@ -25,8 +25,10 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   3 of 5 seeds (vector-ff) and 4 of 4 (vector-lstm), 9-10 intrusion steps; in 6M every seed learns to round
   the humans (1.1-1.7 and 1.7-6.1 intrusion steps; RESULTS.md learning-ablation and seeds-gpu-*).
   The camera presets keep 3M: in 3M camera_speed-saev-ff joins on every seed (one H200, seeds 0-4: 100 %,
-  8.3-10.3 intrusion steps against straight's 10.9 and sfm's 15.7; RESULTS.md seeds-gpu-camera); 6M is not
-  measured.
+  8.3-10.3 intrusion steps against straight's 10.9 and sfm's 15.7; RESULTS.md seeds-gpu-camera, and the same
+  on an H100, seeds-gpu-camera-h100); 6M is not measured. Their encoder stays direct and eager on the GPU: compiled
+  in space-to-depth layout (NetConfig.encoder_layout) it trains twice as fast and joins on every seed, but seeds 1
+  and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d).
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
   deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.
   It rescued runs that drifted under v0.2a; every result quoted above is of the final checkpoint.
