@@ -46,9 +46,8 @@ class Config:
     explore: bool = False
     """Also time the encoder variants tried for issue 16 (the folded convolutions called directly on uint8
     NHWC frames: bf16 or fp16 weights, the input padded to 4 or 8 channels, a CUDA graph of the call, and
-    with --compile torch.compile; the folded encoder in space-to-depth layout, eager and with --compile compiled; on
-    CUDA each convolution of both layouts alone); each row says how far its features are from the folded bf16
-    encoder's."""
+    with --compile torch.compile, also of the folded encoder in both layouts; on CUDA each convolution of both
+    layouts alone); each row says how far its features are from the folded bf16 encoder's."""
     cudnn_benchmark: bool = False
     """CUDA: let cuDNN time its algorithms for each convolution shape (torch.backends.cudnn.benchmark)."""
     compile: bool = False
@@ -122,8 +121,7 @@ def _explore_variants(model, folded_bf16, frames: torch.Tensor, images: torch.Te
 
     cuda = device.type == "cuda"
     blocked = InferenceEncoder(model, bf16=True, layout="space_to_depth")
-    call = lambda: blocked(images)  # noqa: E731
-    variants = [("folded space-to-depth", "bf16", call, call)]
+    variants = []
     if cuda and cfg.compile:
         for name, encoder in (("folded channels-last", folded_bf16), ("folded space-to-depth", blocked)):
             compiled = torch.compile(encoder, dynamic=False)
@@ -163,6 +161,12 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     variants.append(("folded channels-last", "fp32", lambda: folded(channels_last), None))
     folded_bf16 = InferenceEncoder(model, bf16=True)
     variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last), None))
+    if name != "convae" and size % 2 == 0:  # the layout the GPU wants (NetConfig.encoder_layout), here too
+        blocked = InferenceEncoder(model, layout="space_to_depth")
+        variants.append(("folded space-to-depth", "fp32", lambda: blocked(channels_last), None))
+        blocked_bf16 = InferenceEncoder(model, bf16=True, layout="space_to_depth")
+        call = lambda: blocked_bf16(channels_last)  # noqa: E731
+        variants.append(("folded space-to-depth", "bf16", call, call))
     transform = FrozenEncoder(folded_bf16)
     variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames}), None))
     if cfg.explore and name != "convae":
