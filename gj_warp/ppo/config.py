@@ -154,7 +154,8 @@ class NetConfig:
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
-    needs an even image size). BENCHMARKS.md sae-cuda measures both on a GPU; on this CPU 'direct' is 1.9x faster."""
+    needs an even image size). Compiled on an H100 it encodes 189.8k images/s against the direct layout's 92.2k
+    (BENCHMARKS.md sae-cuda); on this CPU 'direct' is faster (sae-cpu)."""
     encoder_temperature_scale: float = 1.0
     """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
