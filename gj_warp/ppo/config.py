@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import tyro
 
@@ -169,7 +169,7 @@ class NetConfig:
         _sizes(owner, "hidden", self.hidden, allow_empty=False)
         _sizes(owner, "speed_hidden", self.speed_hidden, allow_empty=False)
         _choice(owner, "activation", self.activation, ("tanh", "relu", "elu"))
-        _choice(owner, "encoder_layout", self.encoder_layout, ("direct", "space_to_depth"))
+        _choice(owner, "encoder_layout", self.encoder_layout, get_args(EncoderLayout))
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)

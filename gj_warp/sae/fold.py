@@ -169,8 +169,8 @@ class InferenceEncoder(nn.Module):
             h = self.convs[2](h)
             if not self.spatial:
                 h = F.elu(h)
-        if blocked:  # back to pixels (channels-last, as the direct layout leaves it)
-            h = depth_to_space(h).contiguous(memory_format=torch.channels_last)
+        if blocked:  # back to pixels (contiguous NCHW: the soft-argmax reads each map whole; ConvAE's flatten copies)
+            h = depth_to_space(h)
         if self.spatial:
             return flatten_keypoints(spatial_keypoints(h.float(), 1.0))
         # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing.

@@ -38,13 +38,11 @@ def space_to_depth_weight(weight: torch.Tensor) -> torch.Tensor:
     blocked = weight.new_zeros(BLOCK, BLOCK, out_channels, BLOCK, BLOCK, in_channels, side, side)
     for a in range(BLOCK):
         for b in range(BLOCK):
-            for r in range(BLOCK):
-                for s in range(BLOCK):
-                    for p in range(side):
-                        for q in range(side):
-                            dy, dx = BLOCK * p + r - a, BLOCK * q + s - b
-                            if 0 <= dy < k and 0 <= dx < k:
-                                blocked[a, b, :, r, s, :, p, q] = weight[:, :, dy, dx]
+            for dy in range(k):
+                for dx in range(k):
+                    # output phase (a, b) reads tap (dy, dx) from block offset p, input phase r (and q, s)
+                    (p, r), (q, s) = divmod(a + dy, BLOCK), divmod(b + dx, BLOCK)
+                    blocked[a, b, :, r, s, :, p, q] = weight[:, :, dy, dx]
     return blocked.reshape(BLOCK * BLOCK * out_channels, BLOCK * BLOCK * in_channels, side, side)
 
 
