@@ -22,10 +22,12 @@ for step in "${steps[@]}"; do
       run 240 scripts/bench.py camera --device cuda --layouts pixel quad --record
       run 90 "$naive" 16384 ;;
     sae) run 420 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
-    train)  # both encoder layouts, eager and compiled: 8 rows, one 10-minute call
-      run 540 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
-        --encoder-layouts direct space_to_depth --record-as train-cuda-camera ;;  # train-cuda keeps the vector rows
-    profile) run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --profile "$OUT/profile" ;;
+    train)  # both encoder layouts, eager and compiled, the update eager and as CUDA graphs: 16 rows (~350 s on an H100)
+      run 560 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms eager compiled \
+        --encoder-layouts direct space_to_depth --updates eager graph --record-as train-cuda-camera ;;  # train-cuda: vector rows
+    profile)  # the fastest form: where its time still goes
+      run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms compiled \
+        --encoder-layouts space_to_depth --updates graph --profile "$OUT/profile" ;;
     *) echo "unknown step $step (camera sae train profile)" ;;
   esac
   cp BENCHMARKS.md "$OUT/BENCHMARKS.md"

@@ -33,6 +33,7 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "naive 16384",
         "sae --device cuda --explore --cudnn-benchmark --compile --record",
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms eager compiled "
-        "--encoder-layouts direct space_to_depth --record-as train-cuda-camera",
-        f"train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --profile {out}/profile",
+        "--encoder-layouts direct space_to_depth --updates eager graph --record-as train-cuda-camera",
+        "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
+        f"--encoder-layouts space_to_depth --updates graph --profile {out}/profile",
     ]

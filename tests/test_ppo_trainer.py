@@ -151,10 +151,11 @@ def test_nan_loss_is_reported_with_its_minibatch(tmp_path, monkeypatch):
 def test_nan_guard_names_the_parameter_with_a_bad_gradient():
     """The guard's gradient report names the parameter whose gradient norm is not finite."""
     params = [("policy.head.weight", torch.zeros(2)), ("log_std", torch.zeros(2))]
-    guard = NanGuard(params, num_minibatches=4, device=torch.device("cpu"), update_epochs=2)
-    guard.watch_minibatch(1, torch.zeros(3), torch.tensor([0.5, 1.0]))
-    guard.watch_minibatch(6, torch.zeros(3), torch.tensor([1.0, float("inf")]))
-    guard.watch_minibatch(7, torch.zeros(3), torch.tensor([float("nan"), float("nan")]))
+    guard = NanGuard(params, num_minibatches=4, device=torch.device("cpu"))
+    for minibatch in range(6):  # epoch 0 and the first two of epoch 1: finite
+        guard.watch_minibatch(torch.zeros(3), torch.tensor([0.5, 1.0]))
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([1.0, float("inf")]))
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([float("nan"), float("nan")]))
     flags = guard.flags(torch.zeros(2, 2, 1), torch.zeros(2, 2)).tolist()
     with pytest.raises(TrainingError, match=re.escape(
             "non-finite gradient in the update of iteration 9 (epoch 1, minibatch 2) in log_std")):

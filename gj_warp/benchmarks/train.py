@@ -13,6 +13,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gj_warp.errors import ConfigError
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.trainer import train
 from gj_warp.results import atomic_write_text
@@ -21,6 +22,7 @@ SECTION = "train"
 ENCODER_FORMS = ("preset", "eager", "compiled")
 ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
 ENCODER_LAYOUTS = ("preset", "direct", "space_to_depth")
+UPDATES = ("preset", "eager", "graph")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -51,6 +53,9 @@ class Config:
     encoder_layouts: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per layout of the frozen encoder's convolutions: 'preset', 'direct',
     'space_to_depth' (NetConfig.encoder_layout)."""
+    updates: list[str] = field(default_factory=lambda: ["preset"])
+    """Run each configuration once per form of the PPO update: 'preset', 'eager', 'graph' (each minibatch one
+    captured CUDA graph, TrainConfig.update_graph; CUDA and feed-forward only, other rows say why not)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -63,12 +68,11 @@ def check_counts(cfg) -> None:
     """ConfigError unless a benchmark's counts can be timed (iterations ≥ 1, the rest ≥ 0) and its encoder forms
     are known."""
     from gj_warp.config import checks_are_deferred
-    from gj_warp.errors import ConfigError
 
     if checks_are_deferred():
         return
     for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS),
-                          ("encoder_layouts", ENCODER_LAYOUTS)):
+                          ("encoder_layouts", ENCODER_LAYOUTS), ("updates", UPDATES)):
         chosen = getattr(cfg, name, ["preset"])
         if not chosen or any(value not in allowed for value in chosen):
             raise ConfigError(f"--{name.replace('_', '-')} = {chosen!r}; allowed: one or more of {', '.join(allowed)}")
@@ -91,14 +95,12 @@ def fitting_minibatches(run, num_envs: int) -> int:
 
 
 def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
-               layout: str = "preset"):
+               layout: str = "preset", update: str = "preset"):
     name, _, envs = name.partition("@")
     run = preset(name)
     num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
     if envs:
         if not envs.isdigit() or int(envs) < 1:
-            from gj_warp.errors import ConfigError
-
             raise ConfigError(f"preset {name}@{envs}: expected NAME@N with N a positive number of envs")
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
@@ -108,7 +110,8 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
     net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16,
                               encoder_layout=layout)
     ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
-    run = dataclasses.replace(run, env=env, net=net, ppo=ppo)
+    update_graph = run.update_graph if update == "preset" else update == "graph"
+    run = dataclasses.replace(run, env=env, net=net, ppo=ppo, update_graph=update_graph)
     return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
                                out=out, progress=False, checkpoint_every=10**6,
@@ -150,13 +153,21 @@ def run(cfg: Config) -> list[dict]:
     def camera(name: str) -> bool:
         return preset(name.partition("@")[0]).env.obs_mode != "vector"
 
-    runs = [(name, form, precision, layout) for name in cfg.presets
+    runs = [(name, form, precision, layout, update) for name in cfg.presets
             for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
             for layout in (cfg.encoder_layouts if camera(name) else ["preset"])
-            for form in (cfg.encoder_forms if camera(name) else ["preset"])]
-    for name, form, precision, layout in runs:
+            for form in (cfg.encoder_forms if camera(name) else ["preset"])
+            for update in cfg.updates]
+    for name, form, precision, layout, update in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form, precision, layout)
+            try:
+                run_cfg = _configure(cfg, name, out, form, precision, layout, update)
+            except ConfigError as err:
+                if update != "graph":  # a bad NAME@N is the caller's mistake
+                    raise
+                rows.append({"preset": name, "device": cfg.device, "update": update,
+                             "env-steps/s": f"not run: {err}"[:200]})
+                continue
             try:
                 result = train(run_cfg)
             except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
@@ -170,13 +181,15 @@ def run(cfg: Config) -> list[dict]:
                 profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
                             Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
                             f"{'' if precision == 'preset' else '-' + precision}"
-                            f"{'' if layout == 'preset' else '-' + layout}.txt")
+                            f"{'' if layout == 'preset' else '-' + layout}"
+                            f"{'' if update == 'preset' else '-' + update}.txt")
         wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
         steps = run_cfg.batch_size * len(timed)
         rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
         rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
                      "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
                      "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
+                     "update": "graph" if run_cfg.update_graph else "eager",
                      "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
                      "rollout share": rollout / (rollout + update), "iterations timed": len(timed)})
     return rows

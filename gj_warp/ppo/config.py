@@ -209,6 +209,11 @@ class TrainConfig:
     tf32: bool = True
     """On CUDA, let float32 matrix products use TF32 tensor cores (10-bit mantissa, float32 range): several
     times faster for the 3×2048 camera networks, and PPO's noisy gradients do not need more precision."""
+    update_graph: bool = False
+    """On CUDA, run each PPO minibatch's forward, loss, backward, gradient norms and clip as one captured CUDA
+    graph (gj_warp/ppo/cuda_graph.py; Adam's step stays eager): the same kernels, launched by one host call
+    instead of a few hundred, for batches so small that launching bounds the update (the camera presets' 256
+    envs). Feed-forward nets in one process: a recurrent update's shapes depend on where episodes start."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
@@ -268,7 +273,7 @@ class TrainConfig:
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)
-        for name in ("distributed", "tf32", "overwrite"):
+        for name in ("distributed", "tf32", "update_graph", "overwrite"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if self.overwrite and self.resume:
@@ -280,6 +285,14 @@ class TrainConfig:
             raise ConfigError(
                 f"TrainConfig.log_episodes = {self.log_episodes} is out of range; allowed: [0, num_envs={self.env.num_envs}]"
             )
+        if self.update_graph:
+            why = ("a CUDA device" if not self.device.startswith("cuda") else
+                   "a feed-forward net (NetConfig.lstm_size = 0)" if self.net.recurrent else
+                   "one process (TrainConfig.distributed = False)" if self.distributed else "")
+            if why:
+                raise ConfigError(f"TrainConfig.update_graph = True captures the update as a CUDA graph, which needs {why}; "
+                                  f"here device = {self.device!r}, lstm_size = {self.net.lstm_size}, "
+                                  f"distributed = {self.distributed}")
         if self.net.recurrent and self.ppo.num_steps % self.ppo.seq_len:
             raise ConfigError(
                 f"PPOConfig.num_steps = {self.ppo.num_steps} is not allowed with an LSTM; "

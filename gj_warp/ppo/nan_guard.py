@@ -17,35 +17,38 @@ LOSS_TERMS = ("pg_loss", "v_loss", "entropy")
 class NanGuard:
     """Watches the losses, gradients and parameters of ``named_params`` and the rollout data."""
 
-    def __init__(self, named_params: list[tuple[str, torch.Tensor]], num_minibatches: int, device: torch.device,
-                 update_epochs: int = 1):
+    def __init__(self, named_params: list[tuple[str, torch.Tensor]], num_minibatches: int, device: torch.device):
         self.names = [name for name, _ in named_params]
         self.params = [param for _, param in named_params]
         self.num_minibatches = num_minibatches
         self.device = device
-        # minibatch numbers as device scalars made once: a fresh torch.tensor per minibatch would be a
-        # host-to-device copy, which on CUDA waits for the stream
-        self._indices = torch.arange(num_minibatches * update_epochs, device=device)
-        self.begin_iteration()
-
-    def begin_iteration(self) -> None:
-        """Forget the previous iteration's records."""
-        dev, count = self.device, len(self.params)
+        # the records are written in place (never rebound), and the guard counts the minibatches itself on the
+        # device, so a minibatch replayed as a CUDA graph (gj_warp/ppo/cuda_graph.py) updates them too
+        dev, count = device, len(self.params)
+        self.minibatch = torch.zeros((), dtype=torch.long, device=dev)
         self.first_bad_loss = torch.full((), -1, dtype=torch.long, device=dev)
         self.loss_at_bad = torch.zeros(len(LOSS_TERMS), device=dev)
         self.first_bad_grad = torch.full((), -1, dtype=torch.long, device=dev)
         self.grad_norms_at_bad = torch.zeros(count, device=dev)
 
-    def watch_minibatch(self, index: int, loss_terms: torch.Tensor, grad_norms: torch.Tensor) -> None:
-        """Record minibatch ``index`` (epoch·num_minibatches + minibatch) if it is the first with a non-finite
-        loss term (pg_loss, v_loss, entropy) or a non-finite gradient norm (one per parameter)."""
-        index_t = self._indices[index]
+    def begin_iteration(self) -> None:
+        """Forget the previous iteration's records; the next minibatch watched is number 0."""
+        self.minibatch.zero_()
+        self.first_bad_loss.fill_(-1)
+        self.loss_at_bad.zero_()
+        self.first_bad_grad.fill_(-1)
+        self.grad_norms_at_bad.zero_()
+
+    def watch_minibatch(self, loss_terms: torch.Tensor, grad_norms: torch.Tensor) -> None:
+        """Record this minibatch (number epoch·num_minibatches + minibatch since begin_iteration) if it is the first
+        with a non-finite loss term (pg_loss, v_loss, entropy) or a non-finite gradient norm (one per parameter)."""
         bad = ~torch.isfinite(loss_terms).all() & (self.first_bad_loss < 0)
-        self.first_bad_loss = torch.where(bad, index_t, self.first_bad_loss)
-        self.loss_at_bad = torch.where(bad, loss_terms, self.loss_at_bad)
+        self.first_bad_loss.copy_(torch.where(bad, self.minibatch, self.first_bad_loss))
+        self.loss_at_bad.copy_(torch.where(bad, loss_terms, self.loss_at_bad))
         bad = ~torch.isfinite(grad_norms).all() & (self.first_bad_grad < 0)
-        self.first_bad_grad = torch.where(bad, index_t, self.first_bad_grad)
-        self.grad_norms_at_bad = torch.where(bad, grad_norms, self.grad_norms_at_bad)
+        self.first_bad_grad.copy_(torch.where(bad, self.minibatch, self.first_bad_grad))
+        self.grad_norms_at_bad.copy_(torch.where(bad, grad_norms, self.grad_norms_at_bad))
+        self.minibatch += 1
 
     def flags(self, observations: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
         """A float vector to read with the metrics: [observations finite, rewards finite, parameters finite,

@@ -27,6 +27,7 @@ from gj_warp.ppo.checkpoint import (
     save_checkpoint, snapshot,
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
+from gj_warp.ppo.cuda_graph import CapturedCall
 from gj_warp.ppo.episode_stats import add_finished_episodes
 from gj_warp.ppo.gae import compute_gae
 from gj_warp.ppo.interrupts import DeferredInterrupt
@@ -113,8 +114,48 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     generator.manual_seed(rank_seed)
     named_params = list(agent.named_parameters())
     params = [p for _, p in named_params]
-    guard = NanGuard(named_params, ppo.num_minibatches, device, ppo.update_epochs)
+    guard = NanGuard(named_params, ppo.num_minibatches, device)
     truncation = TruncationPlan(env, num_steps, device)
+
+    # step 4's minibatch: it reads and writes only these tensors, in place, so that it can run as one captured
+    # CUDA graph (TrainConfig.update_graph); the same function runs eagerly otherwise
+    data: dict[str, torch.Tensor] = {}  # the rollout as minibatches index it (views of storage when feed-forward)
+    units = cfg.num_sequences if agent.recurrent else cfg.batch_size
+    minibatch_size = units // ppo.num_minibatches
+    index = torch.zeros(minibatch_size, dtype=torch.long, device=device)  # the minibatch's samples (or sequences)
+    coefs = torch.zeros(2, device=device)  # this iteration's clip ε and entropy β
+    metric_sums = torch.zeros(len(LOSS_METRICS), device=device)
+
+    def minibatch_gradients() -> None:
+        """The PPO loss of samples ``index`` of ``data``, its gradients (summed over ranks), their norms for the
+        guard and the clip to max_grad_norm; the loss metrics are added to metric_sums."""
+        if agent.recurrent:
+            mb = {k: v[:, index] for k, v in data.items() if k != "initial_hidden"}
+            h0 = data["initial_hidden"][:, index]
+            mean = agent.policy.sequence(mb["inputs"], mb["episode_starts"], (h0[0], h0[1]))
+            new_value = agent.value.sequence(mb["inputs"], mb["episode_starts"], (h0[2], h0[3])).squeeze(-1)
+        else:
+            mb = {k: v[index] for k, v in data.items()}
+            mean = agent.policy.step(mb["inputs"], None)[0]
+            new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
+        new_logprob = agent.log_prob(mean, mb["actions"])
+        # normalised with the statistics of the minibatch over all ranks
+        advantages = sync.normalize_advantages(mb["advantages"]) if ppo.norm_adv else mb["advantages"]
+        loss, metrics = ppo_loss(new_logprob, mb["logprobs"], advantages, new_value, mb["values"], mb["returns"],
+                                 agent.entropy(), coefs[0], coefs[1], ppo.vf_coef, ppo.clip_vloss, norm_adv=False)
+        optimizer.zero_grad(set_to_none=False)
+        loss.backward()
+        sync.gradients(params)
+        grads = [p.grad for p in params]
+        # what clip_grad_norm_ computes, kept per parameter so the guard can name a bad one
+        grad_norms = torch.stack(torch._foreach_norm(grads))
+        grad_norm = torch.linalg.vector_norm(grad_norms)
+        guard.watch_minibatch(torch.stack([metrics["pg_loss"], metrics["v_loss"], metrics["entropy"]]), grad_norms)
+        if ppo.max_grad_norm > 0:
+            torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
+        metric_sums.add_(torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm]))
+
+    gradients = CapturedCall(minibatch_gradients, capture=cfg.update_graph)
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
@@ -263,43 +304,16 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
             # ---- 4. PPO update: update_epochs passes over the rollout in num_minibatches minibatches
             guard.begin_iteration()
-            data = storage.sequences() if agent.recurrent else storage.flat()
-            units = cfg.num_sequences if agent.recurrent else cfg.batch_size
-            minibatch_size = units // ppo.num_minibatches
-            metric_sums = torch.zeros(len(LOSS_METRICS), device=device)
+            data.update(storage.sequences() if agent.recurrent else storage.flat())
+            coefs[0].fill_(clip_coef)
+            coefs[1].fill_(ent_coef)
+            metric_sums.zero_()
             for epoch in range(ppo.update_epochs):
                 order = torch.randperm(units, generator=generator, device=device)
                 for minibatch in range(ppo.num_minibatches):
-                    index = order[minibatch * minibatch_size:(minibatch + 1) * minibatch_size]
-                    if agent.recurrent:
-                        mb = {k: v[:, index] for k, v in data.items() if k != "initial_hidden"}
-                        h0 = data["initial_hidden"][:, index]
-                        mean = agent.policy.sequence(mb["inputs"], mb["episode_starts"], (h0[0], h0[1]))
-                        new_value = agent.value.sequence(mb["inputs"], mb["episode_starts"], (h0[2], h0[3])).squeeze(-1)
-                    else:
-                        mb = {k: v[index] for k, v in data.items()}
-                        mean = agent.policy.step(mb["inputs"], None)[0]
-                        new_value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
-                    new_logprob = agent.log_prob(mean, mb["actions"])
-                    # normalised with the statistics of the minibatch over all ranks
-                    advantages = sync.normalize_advantages(mb["advantages"]) if ppo.norm_adv else mb["advantages"]
-                    loss, metrics = ppo_loss(new_logprob, mb["logprobs"], advantages, new_value, mb["values"],
-                                             mb["returns"], agent.entropy(), clip_coef, ent_coef, ppo.vf_coef,
-                                             ppo.clip_vloss, norm_adv=False)
-                    optimizer.zero_grad(set_to_none=False)
-                    loss.backward()
-                    sync.gradients(params)
-                    grads = [p.grad for p in params]
-                    # what clip_grad_norm_ computes, kept per parameter so the guard can name a bad one
-                    grad_norms = torch.stack(torch._foreach_norm(grads))
-                    grad_norm = torch.linalg.vector_norm(grad_norms)
-                    guard.watch_minibatch(epoch * ppo.num_minibatches + minibatch,
-                                          torch.stack([metrics["pg_loss"], metrics["v_loss"], metrics["entropy"]]),
-                                          grad_norms)
-                    if ppo.max_grad_norm > 0:
-                        torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
+                    index.copy_(order[minibatch * minibatch_size:(minibatch + 1) * minibatch_size])
+                    gradients()  # minibatch_gradients above, or its CUDA graph
                     optimizer.step()
-                    metric_sums += torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm])
 
             # ---- 5. one host read: episode statistics, loss metrics, NaN guard flags
             flat_values, flat_returns = storage.values.reshape(-1), storage.returns.reshape(-1)

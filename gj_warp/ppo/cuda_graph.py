@@ -1,0 +1,55 @@
+"""A function of static tensors run as one CUDA graph: the host launches it with one call instead of hundreds.
+
+At the preset's 256 envs the PPO update is bound by the host: each minibatch's forward, loss, backward,
+gradient norms and clip are a few hundred small kernels, and launching them takes longer than the GPU needs
+to run them. Captured once as a graph, a minibatch is one launch. What a graph may do is narrow: it replays
+the same kernels on the same addresses, so the function must read only tensors whose storage stays put
+(written in place before each call), write its results in place, and neither sync with the host nor change
+shape. torch.cuda.graphs documents the rules.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+
+class CapturedCall:
+    """``fn()`` eagerly for the first ``warmup`` calls, then captured as a CUDA graph at the next and replayed from
+    then on; with ``capture=False``, eagerly every time (the same function, so both paths do the same work).
+
+    The warm-up calls run on a side stream, as torch.cuda.graphs asks: lazy initialisation on their first use
+    (cuBLAS workspaces, autograd's per-device state) must happen before the capture, not inside it. They are
+    real calls with their effects, like every call after them.
+    """
+
+    def __init__(self, fn: Callable[[], None], capture: bool, warmup: int = 3):
+        self.fn, self.capture, self.warmup = fn, capture, warmup
+        self.calls = 0
+        self.graph: torch.cuda.CUDAGraph | None = None
+
+    @property
+    def captured(self) -> bool:
+        """Whether calls now replay the graph."""
+        return self.graph is not None
+
+    def __call__(self) -> None:
+        if self.graph is not None:
+            self.graph.replay()
+            return
+        self.calls += 1
+        if not self.capture:
+            self.fn()
+        elif self.calls <= self.warmup:
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                self.fn()
+            torch.cuda.current_stream().wait_stream(side)
+        else:
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):  # records the kernels without running them
+                self.fn()
+            self.graph = graph
+            graph.replay()

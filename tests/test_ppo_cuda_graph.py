@@ -1,0 +1,135 @@
+"""The PPO update as a captured CUDA graph (TrainConfig.update_graph): the same training as the eager update, the
+NaN guard still naming the minibatch, and the configurations it refuses."""
+
+import re
+
+import pytest
+import torch
+
+import gj_warp.ppo.trainer as trainer_module
+from gj_warp.errors import ConfigError, TrainingError
+from gj_warp.ppo.checkpoint import load_checkpoint
+from gj_warp.ppo.config import NetConfig, TrainConfig
+from gj_warp.ppo.cuda_graph import CapturedCall
+from gj_warp.ppo.nan_guard import NanGuard
+from gj_warp.ppo.point_env import PointGoalEnv
+from gj_warp.ppo.run_dir import check_resume_config
+from gj_warp.ppo.run_log import read_metrics
+from gj_warp.ppo.trainer import train
+
+from test_ppo_trainer import small_config, without_timing
+
+needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+
+
+def test_uncaptured_call_runs_the_function_every_time():
+    """With capture=False every call runs the function eagerly and nothing is captured."""
+    total = torch.zeros(())
+    call = CapturedCall(lambda: total.add_(1.0), capture=False)
+    for _ in range(6):
+        call()
+    assert total.item() == 6.0 and not call.captured
+
+
+def test_guard_records_in_place_and_numbers_minibatches_from_each_iteration():
+    """begin_iteration resets the guard's records in place (a captured graph keeps writing the same tensors) and the
+    minibatch count restarts at 0: a bad gradient in the second minibatch of iteration 2 is minibatch 1."""
+    guard = NanGuard([("log_std", torch.zeros(2))], num_minibatches=2, device=torch.device("cpu"))
+    records = [guard.minibatch, guard.first_bad_loss, guard.loss_at_bad, guard.first_bad_grad, guard.grad_norms_at_bad]
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([float("nan")]))
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([1.0]))
+    assert guard.first_bad_grad.item() == 0 and guard.minibatch.item() == 2
+    guard.begin_iteration()
+    assert [r is s for r, s in zip(records, [guard.minibatch, guard.first_bad_loss, guard.loss_at_bad,
+                                             guard.first_bad_grad, guard.grad_norms_at_bad])] == [True] * 5
+    assert guard.minibatch.item() == 0 and guard.first_bad_grad.item() == -1
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([1.0]))
+    guard.watch_minibatch(torch.zeros(3), torch.tensor([float("inf")]))
+    flags = guard.flags(torch.zeros(2, 2, 1), torch.zeros(2, 2)).tolist()
+    with pytest.raises(TrainingError, match=re.escape(
+            "non-finite gradient in the update of iteration 2 (epoch 0, minibatch 1) in log_std")):
+        guard.check(flags, 2, torch.zeros(2, 2, 1), torch.zeros(2, 2))
+
+
+def test_update_graph_refuses_what_it_cannot_capture():
+    """update_graph without CUDA, with an LSTM or data-parallel is a ConfigError naming what it needs."""
+    cases = [(dict(), "needs a CUDA device; here device = 'cpu', lstm_size = 0, distributed = False"),
+             (dict(device="cuda", net=NetConfig(lstm_size=8)), "needs a feed-forward net (NetConfig.lstm_size = 0)"),
+             (dict(device="cuda", distributed=True), "needs one process (TrainConfig.distributed = False)")]
+    for fields, message in cases:
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            TrainConfig(update_graph=True, **fields)
+    with pytest.raises(ConfigError, match=re.escape("TrainConfig.update_graph must be a bool, got 1")):
+        TrainConfig(update_graph=1)
+
+
+def test_resume_may_switch_the_update_graph():
+    """A run saved with the eager update resumes with update_graph (and back): both train alike."""
+    saved = TrainConfig(device="cuda")
+    check_resume_config(saved.replace(update_graph=True), saved)
+    check_resume_config(saved, saved.replace(update_graph=True))
+
+
+class CountingCall(CapturedCall):
+    """CapturedCall that remembers its instances, so a test can see that the trainer's graph was replayed."""
+
+    made: list = []
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        CountingCall.made.append(self)
+
+
+@needs_cuda
+def test_captured_call_replays_with_the_inputs_written_in_place():
+    """Three eager warm-up calls, the capture, then replays: each call adds the current x (written in place
+    between calls) into total, as eager calls would."""
+    x, total = torch.zeros(4, device="cuda"), torch.zeros(4, device="cuda")
+    call = CapturedCall(lambda: total.add_(x * 2.0), capture=True)
+    expected = torch.zeros(4, device="cuda")
+    for step in range(8):
+        x.copy_(torch.arange(4.0, device="cuda") + step)
+        call()
+        expected += 2.0 * x
+        assert call.captured == (step >= 3)
+    assert torch.equal(total, expected)
+
+
+@needs_cuda
+def test_captured_update_trains_exactly_as_the_eager_update(tmp_path, monkeypatch):
+    """On CUDA, 5 iterations of 8 minibatches with the update as a CUDA graph end with the eager run's weights, bit
+    for bit, and log the same losses and episodes: the same actions at every step."""
+    monkeypatch.setattr(trainer_module, "CapturedCall", CountingCall)
+    runs = {}
+    for captured in (False, True):
+        CountingCall.made.clear()
+        cfg = small_config(tmp_path / str(captured), iterations=5).replace(device="cuda", update_graph=captured)
+        result = train(cfg, env=PointGoalEnv(16, device="cuda"))
+        (call,) = CountingCall.made
+        assert call.captured == captured and call.calls == (4 if captured else 5 * 8)
+        runs[captured] = (load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)))
+    (eager_agent, eager_rows), (graph_agent, graph_rows) = runs[False], runs[True]
+    for name, tensor in eager_agent.items():
+        assert torch.equal(graph_agent[name], tensor), name
+    assert graph_rows == eager_rows
+
+
+@needs_cuda
+def test_captured_update_names_the_minibatch_of_a_nan_loss(tmp_path, monkeypatch):
+    """A loss that turns NaN on the device at the 12th minibatch (iteration 2, epoch 0, minibatch 3) is reported
+    there from inside the replayed graph, before iteration 2 is checkpointed."""
+    count = torch.zeros((), device="cuda")
+    real_loss = trainer_module.ppo_loss
+
+    def poisoned(*args, **kwargs):  # counts on the device, so it counts replays too
+        loss, metrics = real_loss(*args, **kwargs)
+        count.add_(1.0)
+        factor = torch.where(count == 12.0, float("nan"), 1.0)
+        metrics["v_loss"] = metrics["v_loss"] * factor
+        return loss * factor, metrics
+
+    monkeypatch.setattr(trainer_module, "ppo_loss", poisoned)
+    cfg = small_config(tmp_path, iterations=3).replace(device="cuda", update_graph=True, checkpoint_every=1)
+    with pytest.raises(TrainingError, match=re.escape("non-finite loss in the update of iteration 2 (epoch 0, minibatch 3)")):
+        train(cfg, env=PointGoalEnv(16, device="cuda"))
+    assert load_checkpoint(tmp_path / "run")["iteration"] == 1
