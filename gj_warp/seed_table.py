@@ -102,6 +102,14 @@ def strip_flags(command: str, drop: tuple[str, ...] = ("--out", "--final-eval-ep
     return " ".join(kept)
 
 
+def command_without_seed(command: str) -> str:
+    """The training command of a run less its --out and --seed (the same for every seed of a configuration), and
+    less how the sweep got it there: --resume DIR (a run continued after a call's budget; resume is exact) and
+    --overwrite (a run started over)."""
+    return "python scripts/train.py " + strip_flags(command, drop=("--out", "--seed", "--resume"),
+                                                    drop_flags=("--overwrite",))
+
+
 def ablation_table(rows: list[dict]) -> str:
     """Markdown: every run in order, its preset and flags (strip_flags) and its metrics beside straight's and
     sfm's intrusion steps."""

@@ -14,12 +14,7 @@ import tyro
 
 from gj_warp.errors import GjWarpError
 from gj_warp.results import git_commit, update_section
-from gj_warp.seed_table import ablation_table, read_rows, seed_table, strip_flags
-
-
-def command_without_seed(command: str) -> str:
-    """The training command of a run less its --out and --seed (the same for every seed of a configuration)."""
-    return "python scripts/train.py " + strip_flags(command, drop=("--out", "--seed"), drop_flags=())
+from gj_warp.seed_table import ablation_table, command_without_seed, read_rows, seed_table
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from gj_warp.seed_table import ablation_table, group_of, polite_check, seed_table
+from gj_warp.seed_table import ablation_table, command_without_seed, group_of, polite_check, seed_table
 
 STRAIGHT = dict(success=1.0, ret=0.8, t=2.4, intr=10.9, disp=0.26, path=7.5)
 SFM = dict(success=1.0, ret=-0.26, t=5.6, intr=15.7, disp=0.54, path=7.4)
@@ -45,3 +45,13 @@ def test_ablation_table_lists_flags_without_bookkeeping():
     """Every run is a row with its preset and flags, less --out DIR and --no-progress."""
     table = ablation_table([row("q-s0", 1.0, 2.0, 1.0, 0.04)])
     assert "| q-s0 | quick --seed 0 | 1 | 2 | 2.5 | 1 | 0.04 | 10.9 | 15.7 | yes |" in table
+
+
+def test_command_without_seed_is_one_command_for_fresh_resumed_and_restarted_runs():
+    """A seed's command less --out and --seed; a run the sweep resumed (--resume DIR) or started over (--overwrite)
+    gives the same command as a fresh one."""
+    fresh = "python scripts/train.py quick --out runs/q-s0 --no-progress --seed 0 --num-envs 8"
+    resumed = "python scripts/train.py quick --resume runs/q-s1 --no-progress --seed 1 --num-envs 8"
+    restarted = "python scripts/train.py quick --out runs/q-s2 --overwrite --no-progress --seed 2 --num-envs 8"
+    assert {command_without_seed(c) for c in (fresh, resumed, restarted)} == {
+        "python scripts/train.py quick --no-progress --num-envs 8"}
