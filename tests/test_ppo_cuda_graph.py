@@ -133,3 +133,19 @@ def test_captured_update_names_the_minibatch_of_a_nan_loss(tmp_path, monkeypatch
     with pytest.raises(TrainingError, match=re.escape("non-finite loss in the update of iteration 2 (epoch 0, minibatch 3)")):
         train(cfg, env=PointGoalEnv(16, device="cuda"))
     assert load_checkpoint(tmp_path / "run")["iteration"] == 1
+
+
+@needs_cuda
+def test_captured_update_trains_the_camera_preset_exactly(tmp_path):
+    """camera_speed-saev-ff at its own networks (3x2048 tanh, TF32) and frozen encoder, 16 envs for 2 iterations of
+    24 minibatches: the update as CUDA graphs ends with the eager update's weights, bit for bit."""
+    from gj_warp.ppo.presets import preset
+
+    agents = []
+    for captured in (False, True):
+        base = preset("camera_speed-saev-ff")
+        cfg = base.replace(env=base.env.replace(num_envs=16), total_steps=2 * 16 * base.ppo.num_steps, device="cuda",
+                           update_graph=captured, out=str(tmp_path / str(captured)), progress=False, best_every=0)
+        agents.append(load_checkpoint(train(cfg).run_dir)["agent"])
+    for name, tensor in agents[0].items():
+        assert torch.equal(agents[1][name], tensor), name
