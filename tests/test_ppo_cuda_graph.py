@@ -1,5 +1,5 @@
 """The PPO update as a captured CUDA graph (TrainConfig.update_graph): the same training as the eager update, the
-NaN guard still naming the minibatch, and the configurations it refuses."""
+NaN guard still naming the minibatch, and where it is captured."""
 
 import re
 
@@ -51,23 +51,23 @@ def test_guard_records_in_place_and_numbers_minibatches_from_each_iteration():
         guard.check(flags, 2, torch.zeros(2, 2, 1), torch.zeros(2, 2))
 
 
-def test_update_graph_refuses_what_it_cannot_capture():
-    """update_graph without CUDA, with an LSTM or data-parallel is a ConfigError naming what it needs."""
-    cases = [(dict(), "needs a CUDA device; here device = 'cpu', lstm_size = 0, distributed = False"),
-             (dict(device="cuda", net=NetConfig(lstm_size=8)), "needs a feed-forward net (NetConfig.lstm_size = 0)"),
-             (dict(device="cuda", distributed=True), "needs one process (TrainConfig.distributed = False)")]
-    for fields, message in cases:
-        with pytest.raises(ConfigError, match=re.escape(message)):
-            TrainConfig(update_graph=True, **fields)
+def test_update_is_captured_only_where_a_graph_can_run():
+    """update_graph (on by default) captures on CUDA with a feed-forward net in one process; on the CPU, with an LSTM
+    or data-parallel the same update runs eagerly; a non-bool is a ConfigError."""
+    assert TrainConfig(device="cuda").captures_update and TrainConfig(device="cuda:1").captures_update
+    assert not TrainConfig(device="cuda", update_graph=False).captures_update
+    assert not TrainConfig().captures_update  # the CPU
+    assert not TrainConfig(device="cuda", net=NetConfig(lstm_size=8)).captures_update
+    assert not TrainConfig(device="cuda", distributed=True).captures_update
     with pytest.raises(ConfigError, match=re.escape("TrainConfig.update_graph must be a bool, got 1")):
         TrainConfig(update_graph=1)
 
 
 def test_resume_may_switch_the_update_graph():
-    """A run saved with the eager update resumes with update_graph (and back): both train alike."""
+    """A run saved with the update graph resumes with the eager update (and back): both train alike."""
     saved = TrainConfig(device="cuda")
-    check_resume_config(saved.replace(update_graph=True), saved)
-    check_resume_config(saved, saved.replace(update_graph=True))
+    check_resume_config(saved.replace(update_graph=False), saved)
+    check_resume_config(saved, saved.replace(update_graph=False))
 
 
 class CountingCall(CapturedCall):

@@ -84,14 +84,16 @@ def test_encoder_layouts_set_space_to_depth_on_camera_presets_only(tmp_path):
 
 
 def test_updates_set_the_update_graph_and_say_why_a_row_cannot_run(tmp_path):
-    """'graph' sets TrainConfig.update_graph (the row says which update ran); where it cannot capture (here: no CUDA)
-    the row says why instead of a rate; an update not in preset / eager / graph is refused with them named."""
+    """'graph' / 'eager' set TrainConfig.update_graph (the row says which update ran); where the update cannot be
+    captured (here: no CUDA) a 'graph' row says why instead of a rate; an update not in preset / eager / graph is
+    refused with them named."""
     from gj_warp.benchmarks.train import _configure
 
     assert not _configure(Config(), "quick", str(tmp_path), update="eager").update_graph
-    rows = run(Config(presets=["quick@8"], iterations=1, warmup=0, updates=["eager", "graph"]))
-    assert rows[0]["update"] == "eager" and rows[0]["env-steps/s"] > 0
-    assert rows[1]["update"] == "graph" and rows[1]["env-steps/s"].startswith(
-        "not run: TrainConfig.update_graph = True captures the update as a CUDA graph, which needs a CUDA device")
+    assert _configure(Config(), "quick", str(tmp_path), update="graph").update_graph
+    rows = run(Config(presets=["quick@8"], iterations=1, warmup=0, updates=["preset", "graph"]))
+    assert rows[0]["update"] == "eager" and rows[0]["env-steps/s"] > 0  # the preset's default, eager on the CPU
+    assert rows[1]["update"] == "graph" and rows[1]["N"] == 8
+    assert rows[1]["env-steps/s"] == "not run: the update is captured only on CUDA, feed-forward, in one process"
     with pytest.raises(ConfigError, match=re.escape("--updates = ['jit']; allowed: one or more of preset, eager, graph")):
         Config(updates=["jit"])

@@ -54,8 +54,9 @@ class Config:
     """Camera presets: run each once per layout of the frozen encoder's convolutions: 'preset', 'direct',
     'space_to_depth' (NetConfig.encoder_layout)."""
     updates: list[str] = field(default_factory=lambda: ["preset"])
-    """Run each configuration once per form of the PPO update: 'preset', 'eager', 'graph' (each minibatch one
-    captured CUDA graph, TrainConfig.update_graph; CUDA and feed-forward only, other rows say why not)."""
+    """Run each configuration once per form of the PPO update: 'preset' (TrainConfig's default: CUDA graphs where
+    they can run), 'eager', 'graph' (each minibatch one captured CUDA graph, TrainConfig.update_graph; CUDA,
+    feed-forward, one process: elsewhere the row says why not)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -160,13 +161,10 @@ def run(cfg: Config) -> list[dict]:
             for update in cfg.updates]
     for name, form, precision, layout, update in runs:
         with tempfile.TemporaryDirectory() as out:
-            try:
-                run_cfg = _configure(cfg, name, out, form, precision, layout, update)
-            except ConfigError as err:
-                if update != "graph":  # a bad NAME@N is the caller's mistake
-                    raise
-                rows.append({"preset": name, "device": cfg.device, "update": update,
-                             "env-steps/s": f"not run: {err}"[:200]})
+            run_cfg = _configure(cfg, name, out, form, precision, layout, update)
+            if update == "graph" and not run_cfg.captures_update:
+                rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "update": update,
+                             "env-steps/s": "not run: the update is captured only on CUDA, feed-forward, in one process"})
                 continue
             try:
                 result = train(run_cfg)
@@ -189,7 +187,7 @@ def run(cfg: Config) -> list[dict]:
         rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
                      "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
                      "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
-                     "update": "graph" if run_cfg.update_graph else "eager",
+                     "update": "graph" if run_cfg.captures_update else "eager",
                      "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
                      "rollout share": rollout / (rollout + update), "iterations timed": len(timed)})
     return rows

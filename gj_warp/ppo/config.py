@@ -209,11 +209,13 @@ class TrainConfig:
     tf32: bool = True
     """On CUDA, let float32 matrix products use TF32 tensor cores (10-bit mantissa, float32 range): several
     times faster for the 3×2048 camera networks, and PPO's noisy gradients do not need more precision."""
-    update_graph: bool = False
-    """On CUDA, run each PPO minibatch's forward, loss, backward, gradient norms and clip as one captured CUDA
-    graph (gj_warp/ppo/cuda_graph.py; Adam's step stays eager): the same kernels, launched by one host call
-    instead of a few hundred, for batches so small that launching bounds the update (the camera presets' 256
-    envs). Feed-forward nets in one process: a recurrent update's shapes depend on where episodes start."""
+    update_graph: bool = True
+    """Run each PPO minibatch's forward, loss, backward, gradient norms and clip as one captured CUDA graph where it
+    can (CUDA, a feed-forward net, one process: ``captures_update``; elsewhere the same function runs eagerly; a
+    recurrent update's shapes depend on where episodes start). Adam's step stays eager. The same kernels, launched
+    by one host call instead of a few hundred, for batches so small that launching bounds the update: at the camera
+    presets' 256 envs on an H100 1.46x the training rate (BENCHMARKS.md train-cuda-camera), the same weights bit for
+    bit (tests/test_ppo_cuda_graph.py, also on the camera preset's own networks on an H200)."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
@@ -285,14 +287,6 @@ class TrainConfig:
             raise ConfigError(
                 f"TrainConfig.log_episodes = {self.log_episodes} is out of range; allowed: [0, num_envs={self.env.num_envs}]"
             )
-        if self.update_graph:
-            why = ("a CUDA device" if not self.device.startswith("cuda") else
-                   "a feed-forward net (NetConfig.lstm_size = 0)" if self.net.recurrent else
-                   "one process (TrainConfig.distributed = False)" if self.distributed else "")
-            if why:
-                raise ConfigError(f"TrainConfig.update_graph = True captures the update as a CUDA graph, which needs {why}; "
-                                  f"here device = {self.device!r}, lstm_size = {self.net.lstm_size}, "
-                                  f"distributed = {self.distributed}")
         if self.net.recurrent and self.ppo.num_steps % self.ppo.seq_len:
             raise ConfigError(
                 f"PPOConfig.num_steps = {self.ppo.num_steps} is not allowed with an LSTM; "
@@ -315,6 +309,12 @@ class TrainConfig:
     def batch_size(self) -> int:
         """Samples per iteration, T·N."""
         return self.ppo.num_steps * self.env.num_envs
+
+    @property
+    def captures_update(self) -> bool:
+        """Whether the update runs as CUDA graphs: update_graph, on CUDA, feed-forward, in one process."""
+        return (self.update_graph and self.device.startswith("cuda") and not self.net.recurrent
+                and not self.distributed)
 
     @property
     def num_sequences(self) -> int:

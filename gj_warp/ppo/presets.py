@@ -28,10 +28,11 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   8.3-10.3 intrusion steps against straight's 10.9 and sfm's 15.7; RESULTS.md seeds-gpu-camera, and the same
   on an H100, seeds-gpu-camera-h100); 6M is not measured. Their encoder stays direct and eager on the GPU: compiled
   in space-to-depth layout (NetConfig.encoder_layout) it trains twice as fast and joins on every seed, but seeds 1
-  and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d). TrainConfig.update_graph stays off
-  here, since the presets also run on the CPU; on CUDA `--update-graph` trains the same weights bit for bit (tested
-  on an H100 on small networks; at the preset's own size not yet run) 1.46x as fast at 256 envs (BENCHMARKS.md train-cuda-camera). At 4,096 envs and 30M steps
-  (seeds-gpu-camera-4096, seeds 0-2) the camera_speed preset joined on every seed with 6.1-10.2 intrusion steps.
+  and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d). On CUDA a feed-forward preset's
+  update runs as CUDA graphs (TrainConfig.update_graph, on by default): the same weights bit for bit
+  (tests/test_ppo_cuda_graph.py, on an H100 and, with camera_speed-saev-ff's own networks, on an H200), 1.46x as
+  fast at 256 envs (BENCHMARKS.md train-cuda-camera). At 4,096 envs and 30M steps (seeds-gpu-camera-4096, seeds 0-2)
+  camera_speed-saev-ff joined on every seed with 6.1-10.2 intrusion steps.
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
   deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.
   It rescued runs that drifted under v0.2a; every result quoted above is of the final checkpoint.

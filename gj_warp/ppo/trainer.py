@@ -118,7 +118,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     truncation = TruncationPlan(env, num_steps, device)
 
     # step 4's minibatch: it reads and writes only these tensors, in place, so that it can run as one captured
-    # CUDA graph (TrainConfig.update_graph); the same function runs eagerly otherwise
+    # CUDA graph (TrainConfig.captures_update); the same function runs eagerly otherwise
     data: dict[str, torch.Tensor] = {}  # the rollout as minibatches index it (views of storage when feed-forward)
     units = cfg.num_sequences if agent.recurrent else cfg.batch_size
     minibatch_size = units // ppo.num_minibatches
@@ -155,7 +155,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
         metric_sums.add_(torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm]))
 
-    gradients = CapturedCall(minibatch_gradients, capture=cfg.update_graph)
+    gradients = CapturedCall(minibatch_gradients, capture=cfg.captures_update)
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
