@@ -149,3 +149,21 @@ def test_captured_update_trains_the_camera_preset_exactly(tmp_path):
         agents.append(load_checkpoint(train(cfg).run_dir)["agent"])
     for name, tensor in agents[0].items():
         assert torch.equal(agents[1][name], tensor), name
+
+
+@needs_cuda
+def test_captured_update_beside_the_episode_recorder(tmp_path):
+    """quick on CUDA with --log-episodes 2: the update is captured while the recorder's writer thread waits on its
+    copies, and the log holds complete episodes of envs 0 and 1, nothing dropped."""
+    from gj_warp.episodes import read_episodes
+    from gj_warp.ppo.presets import preset
+
+    base = preset("quick")
+    cfg = base.replace(env=base.env.replace(num_envs=4, episode_steps=10), total_steps=6 * 4 * base.ppo.num_steps,
+                       device="cuda", log_episodes=2, log_every=4, out=str(tmp_path / "run"), progress=False,
+                       best_every=0)
+    assert cfg.captures_update
+    counts = train(cfg).last_metrics["episode_log"]
+    assert counts["dropped"] == 0 and counts["produced"] == counts["written"] > 0
+    complete = [e for e in read_episodes(tmp_path / "run" / "episodes.mcap") if e.summary.finished and e.first_step == 0]
+    assert {e.env_id for e in complete} == {0, 1}

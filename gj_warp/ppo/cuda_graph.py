@@ -49,7 +49,9 @@ class CapturedCall:
             torch.cuda.current_stream().wait_stream(side)
         else:
             graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph):  # records the kernels without running them
+            # records the kernels without running them; thread_local, since other threads may use CUDA meanwhile
+            # (the episode recorder's writer waits on its copies' events) and only this thread's calls are captured
+            with torch.cuda.graph(graph, capture_error_mode="thread_local"):
                 self.fn()
             self.graph = graph
             graph.replay()
