@@ -167,3 +167,15 @@ def test_captured_update_beside_the_episode_recorder(tmp_path):
     assert counts["dropped"] == 0 and counts["produced"] == counts["written"] > 0
     complete = [e for e in read_episodes(tmp_path / "run" / "episodes.mcap") if e.summary.finished and e.first_step == 0]
     assert {e.env_id for e in complete} == {0, 1}
+
+
+@pytest.mark.skipif(torch.cuda.device_count() < 2, reason="needs two CUDA devices")
+def test_captured_update_on_a_device_that_is_not_the_current_one(tmp_path):
+    """Training on cuda:1 while cuda:0 is current warms up and captures on cuda:1's streams and ends with the eager
+    update's weights there."""
+    agents = []
+    for captured in (False, True):
+        cfg = small_config(tmp_path / str(captured), iterations=3).replace(device="cuda:1", update_graph=captured)
+        agents.append(load_checkpoint(train(cfg, env=PointGoalEnv(16, device="cuda:1")).run_dir)["agent"])
+    for name, tensor in agents[0].items():
+        assert torch.equal(agents[1][name], tensor), name

@@ -10,6 +10,7 @@ shape. torch.cuda.graphs documents the rules.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Callable
 
 import torch
@@ -24,8 +25,9 @@ class CapturedCall:
     real calls with their effects, like every call after them.
     """
 
-    def __init__(self, fn: Callable[[], None], capture: bool, warmup: int = 3):
+    def __init__(self, fn: Callable[[], None], capture: bool, warmup: int = 3, device: torch.device | str | None = None):
         self.fn, self.capture, self.warmup = fn, capture, warmup
+        self.device = torch.device(device) if device is not None else None  # None: the current CUDA device
         self.calls = 0
         self.graph: torch.cuda.CUDAGraph | None = None
 
@@ -35,19 +37,24 @@ class CapturedCall:
         return self.graph is not None
 
     def __call__(self) -> None:
-        if self.graph is not None:
-            self.graph.replay()
-            return
-        self.calls += 1
         if not self.capture:
+            self.calls += 1
             self.fn()
-        elif self.calls <= self.warmup:
-            side = torch.cuda.Stream()
-            side.wait_stream(torch.cuda.current_stream())
-            with torch.cuda.stream(side):
-                self.fn()
-            torch.cuda.current_stream().wait_stream(side)
-        else:
+            return
+        # streams, the capture and the replays belong to the device the tensors live on, which need not be the
+        # current one (a replay goes to the current device's stream)
+        with torch.cuda.device(self.device) if self.device is not None else contextlib.nullcontext():
+            if self.graph is not None:
+                self.graph.replay()
+                return
+            self.calls += 1
+            if self.calls <= self.warmup:
+                side = torch.cuda.Stream()
+                side.wait_stream(torch.cuda.current_stream())
+                with torch.cuda.stream(side):
+                    self.fn()
+                torch.cuda.current_stream().wait_stream(side)
+                return
             graph = torch.cuda.CUDAGraph()
             # records the kernels without running them; thread_local, since other threads may use CUDA meanwhile
             # (the episode recorder's writer waits on its copies' events) and only this thread's calls are captured

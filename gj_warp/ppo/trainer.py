@@ -155,7 +155,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             torch._foreach_mul_(grads, torch.clamp(ppo.max_grad_norm / (grad_norm + 1e-6), max=1.0))
         metric_sums.add_(torch.stack([metrics[k] for k in LOSS_METRICS[:-1]] + [grad_norm]))
 
-    gradients = CapturedCall(minibatch_gradients, capture=cfg.captures_update)
+    gradients = CapturedCall(minibatch_gradients, capture=cfg.captures_update, device=device)
 
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
