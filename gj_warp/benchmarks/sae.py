@@ -114,21 +114,23 @@ def _conv_variants(encoder, images: torch.Tensor, layout: str) -> list[tuple]:
     return variants
 
 
-def _explore_variants(model, folded_bf16, frames: torch.Tensor, images: torch.Tensor, device: torch.device,
+def _explore_variants(folded_bf16, blocked_bf16, frames: torch.Tensor, images: torch.Tensor, device: torch.device,
                       cfg: Config) -> list[tuple]:
-    """(variant, precision, fn, features fn) of the issue-16 encoder variants."""
-    from gj_warp.sae import InferenceEncoder
-
+    """(variant, precision, fn, features fn) of the issue-16 encoder variants; ``blocked_bf16`` is the folded bf16
+    encoder in space-to-depth layout, or None where the image size is odd."""
     cuda = device.type == "cuda"
-    blocked = InferenceEncoder(model, bf16=True, layout="space_to_depth")
+    layouts = [("folded channels-last", "direct", folded_bf16)]
+    if blocked_bf16 is not None:
+        layouts.append(("folded space-to-depth", "space_to_depth", blocked_bf16))
     variants = []
     if cuda and cfg.compile:
-        for name, encoder in (("folded channels-last", folded_bf16), ("folded space-to-depth", blocked)):
+        for name, _, encoder in layouts:
             compiled = torch.compile(encoder, dynamic=False)
             call = lambda compiled=compiled: compiled(images)  # noqa: E731
             variants.append((f"{name}, torch.compile", "bf16", call, call))
     if cuda:
-        variants += _conv_variants(folded_bf16, images, "direct") + _conv_variants(blocked, images, "space_to_depth")
+        for _, layout, encoder in layouts:
+            variants += _conv_variants(encoder, images, layout)
     precisions = ((torch.bfloat16, "bf16"), (torch.float16, "fp16")) if cuda else ((torch.bfloat16, "bf16"),)
     for dtype, precision in precisions:
         for channels in (3, 4, 8):
@@ -161,6 +163,7 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     variants.append(("folded channels-last", "fp32", lambda: folded(channels_last), None))
     folded_bf16 = InferenceEncoder(model, bf16=True)
     variants.append(("folded channels-last", "bf16", lambda: folded_bf16(channels_last), None))
+    blocked_bf16 = None
     if name != "convae" and size % 2 == 0:  # the layout the GPU wants (NetConfig.encoder_layout), here too
         blocked = InferenceEncoder(model, layout="space_to_depth")
         variants.append(("folded space-to-depth", "fp32", lambda: blocked(channels_last), None))
@@ -170,7 +173,7 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     transform = FrozenEncoder(folded_bf16)
     variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames}), None))
     if cfg.explore and name != "convae":
-        variants += _explore_variants(model, folded_bf16, frames, channels_last, device, cfg)
+        variants += _explore_variants(folded_bf16, blocked_bf16, frames, channels_last, device, cfg)
     rows = []
     with torch.no_grad():
         reference = folded_bf16(channels_last) if cfg.explore else None

@@ -12,8 +12,10 @@ import dataclasses
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import get_args
 
 from gj_warp.errors import ConfigError
+from gj_warp.ppo.config import EncoderLayout
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.trainer import train
 from gj_warp.results import atomic_write_text
@@ -21,7 +23,7 @@ from gj_warp.results import atomic_write_text
 SECTION = "train"
 ENCODER_FORMS = ("preset", "eager", "compiled")
 ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
-ENCODER_LAYOUTS = ("preset", "direct", "space_to_depth")
+ENCODER_LAYOUTS = ("preset", *get_args(EncoderLayout))
 UPDATES = ("preset", "eager", "graph")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 

@@ -21,7 +21,6 @@ class NanGuard:
         self.names = [name for name, _ in named_params]
         self.params = [param for _, param in named_params]
         self.num_minibatches = num_minibatches
-        self.device = device
         # the records are written in place (never rebound), and the guard counts the minibatches itself on the
         # device, so a minibatch replayed as a CUDA graph (gj_warp/ppo/cuda_graph.py) updates them too
         dev, count = device, len(self.params)
