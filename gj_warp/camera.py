@@ -26,14 +26,16 @@ from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
-Layout = Literal["auto", "pixel", "quad", "row"]
+Layout = Literal["auto", "pixel", "quad", "column", "row"]
 
 _PIXEL_KERNELS = {
     ("analytic", "pixel"): kernels.render_analytic_kernel,
     ("analytic", "quad"): kernels.render_analytic_quad_kernel,
+    ("analytic", "column"): kernels.render_analytic_columns_kernel,
     ("analytic", "row"): kernels.render_analytic_rows_kernel,
     ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
     ("sphere", "quad"): camera_sdf.render_sphere_quad_kernel,
+    ("sphere", "column"): camera_sdf.render_sphere_columns_kernel,
     ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
 }
 
@@ -164,15 +166,29 @@ class CameraRenderer:
         self.config = CameraConfig(width=width, height=height, fov_deg=fov_deg, traversal=traversal,
                                    room_half_size=room_half_size, max_steps=max_steps, hit_fraction=hit_fraction,
                                    relaxation=relaxation)
-        if layout not in ("auto", "pixel", "quad", "row"):
-            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad' or 'row'; got {layout!r}")
+        if layout not in ("auto", "pixel", "quad", "column", "row"):
+            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column' or 'row'; got "
+                              f"{layout!r}")
+        n, k, h, w = num_envs, num_humans, height, width
+        # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
+        # The pixel, quad and column layouts number pixels (column: bytes) with 32-bit ints; beyond that, rows are
+        # the fallback.
+        fits = n * h * w < 2**31
+        if layout in ("pixel", "quad") and not fits:
+            raise ConfigError(f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got "
+                              f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
+        if layout == "column" and 3 * n * h * w >= 2**31:
+            raise ConfigError(f"CameraRenderer layout 'column' needs 3 * num_envs * height * width < 2**31; got "
+                              f"3 * {n} * {h} * {w} (use layout 'row' or fewer envs)")
+        if layout == "quad" and w % 4:
+            raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
+                              f"(use layout 'pixel')")
         init_warp()
         self.device = resolve_device(device)
         self.num_envs, self.num_humans = num_envs, num_humans
         self._wp_device = wp.device_from_torch(self.device)
         self._stream = (wp.stream_from_torch(torch.cuda.current_stream(self.device))
                         if self.device.type == "cuda" else None)
-        n, k, h, w = num_envs, num_humans, height, width
 
         self.frames = torch.zeros((n, h, w, 3), dtype=torch.uint8, device=self.device)
         """The rendered frames, uint8 (N, H, W, 3): the same tensor after every render()."""
@@ -187,21 +203,16 @@ class CameraRenderer:
         self._views.index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
-        # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
-        # The pixel and quad layouts number pixels with 32-bit ints; beyond that, rows are the fallback.
-        fits = n * h * w < 2**31
-        if layout in ("pixel", "quad") and not fits:
-            raise ConfigError(f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got "
-                              f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
-        if layout == "quad" and w % 4:
-            raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
-                              f"(use layout 'pixel')")
         self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
-        self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "row": (n, h)}[self.layout]
-        # The quad layout writes the frames as 32-bit words: the same memory, 4 bytes per element.
-        self._pixel_out = (wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
-                           if self.layout == "quad" else self.frames_wp)
+        self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "row": (n, h)}[self.layout]
+        # The quad layout writes the frames as 32-bit words, the column layout as bytes: the same memory.
+        if self.layout == "quad":
+            self._pixel_out = wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
+        elif self.layout == "column":
+            self._pixel_out = wp.from_torch(self.frames.view(-1))
+        else:
+            self._pixel_out = self.frames_wp
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:

@@ -286,24 +286,42 @@ def intersect_human(px: float, py: float, d: wp.vec3, t_best: float):
 
 
 @wp.func
+def column_u(params: CameraParams, j: int) -> float:
+    """The ray's sideways slope u at pixel column j."""
+    return float(j) * params.u_scale + params.u_first
+
+
+@wp.func
+def column_humans(views: ViewLists, count: int, n: int, u: float) -> int:
+    """Bit c set for each listed human c whose screen box spans slope u: the only ones a ray of that column
+    can meet."""
+    humans = int(0)
+    for c in range(count):
+        box = views.box[n, c]
+        if u >= box[0] and u <= box[1]:
+            humans = humans | (1 << c)
+    return humans
+
+
+@wp.func
 def analytic_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     views: ViewLists,
     cam: wp.vec4,
     count: int,
+    humans: int,
     n: int,
-    j: int,
+    u: float,
     v: float,
 ) -> wp.vec3:
-    """Colour of pixel column j at ray slope v: closed-form ray intersection with the background and the listed
-    humans."""
-    u = float(j) * params.u_scale + params.u_first
+    """Colour of the pixel at ray slopes (u, v): closed-form ray intersection with the background and those
+    listed humans of bit mask ``humans`` (-1: all) whose box holds the pixel."""
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
     t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
     slot = int(-1)
     for c in range(count):
-        if in_box(views.box[n, c], u, v):
+        if (humans >> c) & 1 != 0 and in_box(views.box[n, c], u, v):
             h = views.human[n, c]
             t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
             if p != PRIM_SKY:
@@ -318,13 +336,18 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Three thread layouts, the same bytes. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads
+# Four thread layouts, the same bytes. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads
 # on consecutive pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread
 # per 4 pixels of a row (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-
 # thread work (unravelling, the env's camera and culled list) and the store instructions are shared by 4
 # pixels. Both launch 1-D and unravel in 32-bit ints, because Warp unravels a 3-D launch with 64-bit
-# divisions, which cost the GPU about as much as the pixel's ray. 'row': Warp runs a CPU launch serially,
-# where a thread per image row over (N, H) does the same work with a fraction of the per-thread overhead.
+# divisions, which cost the GPU about as much as the pixel's ray. 'column': one thread per image column over
+# (N, W), walking down its rows, so consecutive threads still write consecutive pixels of a row, while what
+# every pixel of a column shares is done once: unravelling, the env's camera, the ray's sideways slope and
+# which listed humans' boxes span the column (Nsight Compute on an H200 found the 'pixel' kernel bound by
+# issuing instructions, half of them integer work around the ray, not by memory). 'row': Warp runs a CPU
+# launch serially, where a thread per image row over (N, H) does the same work with a fraction of the
+# per-thread overhead.
 
 
 @wp.func
@@ -334,6 +357,21 @@ def unravel_pixel(t: int, params: CameraParams):
     r = t - n * params.pixels_per_env
     i = r // params.width
     return n, i, r - i * params.width
+
+
+@wp.func
+def unravel_column(t: int, params: CameraParams):
+    """(n, j) of the t-th image column of the (N, H, W) frames, and the offset of its top pixel's first byte."""
+    n = t // params.width
+    j = t - n * params.width
+    return n, j, 3 * (n * params.pixels_per_env + j)
+
+
+@wp.func
+def write_bytes(frames: wp.array(dtype=wp.uint8), offset: int, rgb: wp.vec3):
+    frames[offset] = to_byte(rgb[0])
+    frames[offset + 1] = to_byte(rgb[1])
+    frames[offset + 2] = to_byte(rgb[2])
 
 
 @wp.func
@@ -362,7 +400,7 @@ def render_analytic_kernel(
     count = views.count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        rgb = analytic_rgb(params, palette, views, views.camera[n], count, n, j, v)
+        rgb = analytic_rgb(params, palette, views, views.camera[n], count, -1, n, column_u(params, j), v)
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -379,11 +417,30 @@ def render_analytic_quad_kernel(
     if count >= 0:
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
-        c0 = analytic_rgb(params, palette, views, cam, count, n, j, v)
-        c1 = analytic_rgb(params, palette, views, cam, count, n, j + 1, v)
-        c2 = analytic_rgb(params, palette, views, cam, count, n, j + 2, v)
-        c3 = analytic_rgb(params, palette, views, cam, count, n, j + 3, v)
+        c0 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j), v)
+        c1 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 1), v)
+        c2 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 2), v)
+        c3 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 3), v)
         write_quad(words, q, c0, c1, c2, c3)
+
+
+@wp.kernel
+def render_analytic_columns_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
+    frames: wp.array(dtype=wp.uint8),
+):
+    n, j, offset = unravel_column(wp.tid(), params)
+    count = views.count[n]
+    if count >= 0:
+        cam = views.camera[n]
+        u = column_u(params, j)
+        humans = column_humans(views, count, n, u)
+        for i in range(params.height):
+            v = float(i) * params.v_scale + params.v_first
+            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v)
+            write_bytes(frames, offset + i * 3 * params.width, rgb)
 
 
 @wp.kernel
@@ -399,5 +456,5 @@ def render_analytic_rows_kernel(
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            rgb = analytic_rgb(params, palette, views, cam, count, n, j, v)
+            rgb = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j), v)
             write_pixel(frames, n, i, j, rgb)

@@ -36,14 +36,15 @@ def test_sphere_traversal_is_deterministic_and_masked():
     assert torch.equal(r.frames[[0, 3]], first[[0, 3]]) and (r.frames[[1, 2]] == 0).all()
 
 
-def test_pixel_quad_and_row_layouts_render_the_same_bytes():
-    """The per-pixel and per-4-pixel (GPU) and per-row (CPU) thread layouts give identical frames, masked too."""
+def test_pixel_quad_column_and_row_layouts_render_the_same_bytes():
+    """The per-pixel, per-4-pixel and per-column (GPU) and per-row (CPU) thread layouts give identical frames,
+    masked too."""
     scene = tensors(*crowded_scenes(8, 3, seed=13))
     mask = torch.tensor([True, False] * 4)
     for traversal in ("analytic", "sphere"):
         rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
         assert (rows != rows[0, 0, 0]).any()
-        for layout in ("pixel", "quad"):
+        for layout in ("pixel", "quad", "column"):
             other = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout=layout)
             assert torch.equal(other.render(*scene), rows), layout
             other.frames.zero_()
@@ -56,6 +57,17 @@ def test_quad_layout_needs_a_width_in_fours():
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'quad' needs a width that is a multiple "
                                                     "of 4; got 30 (use layout 'pixel')")):
         CameraRenderer(2, 2, width=30, height=24, layout="quad")
+
+
+def test_layouts_refuse_frames_beyond_32_bit_numbering():
+    """A layout that numbers pixels (or, per column, bytes) in 32-bit ints refuses more, naming the way out."""
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' needs 3 * num_envs * height * "
+                                                    "width < 2**31; got 3 * 100000 * 96 * 96 (use layout 'row' or "
+                                                    "fewer envs)")):
+        CameraRenderer(100000, 2, width=96, height=96, layout="column")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column' "
+                                                    "or 'row'; got 'tile'")):
+        CameraRenderer(2, 2, layout="tile")
 
 
 def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():

@@ -36,7 +36,7 @@ class Config:
     traversals: tuple[str, ...] = ("analytic", "sphere")
     """Traversals to measure."""
     layouts: tuple[str, ...] = ("auto",)
-    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad' or 'row')."""
+    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' or 'row')."""
     num_humans: int = 2
     """Humans per group."""
     step_num_envs: Optional[list[int]] = None
