@@ -35,7 +35,6 @@ _PIXEL_KERNELS = {
     ("analytic", "row"): kernels.render_analytic_rows_kernel,
     ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
     ("sphere", "quad"): camera_sdf.render_sphere_quad_kernel,
-    ("sphere", "column"): camera_sdf.render_sphere_columns_kernel,
     ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
 }
 
@@ -183,6 +182,11 @@ class CameraRenderer:
         if layout == "quad" and w % 4:
             raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
                               f"(use layout 'pixel')")
+        if layout == "column" and traversal != "analytic":
+            # a sphere-traced column, its cylinder crossings kept per column, ran at under half the 'pixel' rate on
+            # an H200 (205 registers a thread): the march, not the set-up, is a traced pixel's cost
+            raise ConfigError(f"CameraRenderer layout 'column' renders the analytic traversal only; got traversal "
+                              f"{traversal!r} (use layout 'pixel' or 'row')")
         init_warp()
         self.device = resolve_device(device)
         self.num_envs, self.num_humans = num_envs, num_humans

@@ -336,18 +336,19 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Four thread layouts, the same bytes. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads
-# on consecutive pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread
-# per 4 pixels of a row (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-
-# thread work (unravelling, the env's camera and culled list) and the store instructions are shared by 4
-# pixels. Both launch 1-D and unravel in 32-bit ints, because Warp unravels a 3-D launch with 64-bit
-# divisions, which cost the GPU about as much as the pixel's ray. 'column': one thread per image column over
-# (N, W), walking down its rows, so consecutive threads still write consecutive pixels of a row, while what
-# every pixel of a column shares is done once: unravelling, the env's camera, the ray's sideways slope and
-# which listed humans' boxes span the column (Nsight Compute on an H200 found the 'pixel' kernel bound by
-# issuing instructions, half of them integer work around the ray, not by memory). 'row': Warp runs a CPU
-# launch serially, where a thread per image row over (N, H) does the same work with a fraction of the
-# per-thread overhead.
+# Four thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive
+# pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a
+# row (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work
+# (unravelling, the env's camera and culled list) and the store instructions are shared by 4 pixels. Both launch
+# 1-D and unravel in 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU
+# about as much as the pixel's ray. 'column' (analytic only, see gj_warp/camera.py): one thread per image column
+# over (N, W), walking down its rows, so consecutive threads still write consecutive pixels of a row, while what
+# every pixel of a column shares is done once: unravelling, the env's camera, the ray's sideways slope and which
+# listed humans' boxes span the column (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing
+# instructions, most of them integer work around the ray, not by memory). 'row': Warp runs a CPU launch
+# serially, where a thread per image row over (N, H) does the same work with a fraction of the per-thread
+# overhead. On the CPU all four give the same bytes; on the GPU the compiler fuses multiply-adds differently per
+# kernel, and 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
 
 
 @wp.func

@@ -33,21 +33,15 @@ from .camera import (
     WALL_HEIGHT,
     CameraParams,
     ViewLists,
-    column_u,
     in_box,
     intersect_background,
-    unravel_column,
     unravel_pixel,
     shade_hit,
-    write_bytes,
     write_pixel,
     write_quad,
 )
 
 wp.set_module_options({"enable_backward": False})
-
-MAX_HUMANS = wp.constant(8)  # len(gj_warp.camera.HUMAN_COLOURS), the most humans a renderer takes
-vec_humans = wp.types.vector(length=8, dtype=wp.float32)  # one depth per listed human
 
 
 @wp.func
@@ -96,23 +90,18 @@ def sdf_humans(p: wp.vec3, candidates: int, count: int, n: int, views: ViewLists
 
 
 @wp.func
-def cylinder_crossing(ox: float, oy: float, d: wp.vec3):
-    """Where a ray from (ox, oy, CAMERA_HEIGHT), relative to a human's floor centre, enters and leaves the
-    infinite vertical cylinder of radius HUMAN_RADIUS around it: (enter, leave, meets), depths along d. They
-    depend on d's horizontal part only, which a whole image column shares."""
+def cylinder_interval(ox: float, oy: float, d: wp.vec3, t_low: float, t_high: float):
+    """Widen [t_low, t_high] (depths along d, t_low > t_high when empty) by the stretch of the ray from
+    (ox, oy, CAMERA_HEIGHT), relative to a human's floor centre, inside its bounding cylinder."""
     a = d[0] * d[0] + d[1] * d[1]
     b = ox * d[0] + oy * d[1]
     c = ox * ox + oy * oy - HUMAN_RADIUS * HUMAN_RADIUS
     disc = b * b - a * c
     if disc < 0.0 or a < 1.0e-12:
-        return 0.0, 0.0, False
+        return t_low, t_high
     root = wp.sqrt(disc)
-    return wp.max((-b - root) / a, 0.0), (-b + root) / a, True
-
-
-@wp.func
-def clip_interval(enter: float, leave: float, d: wp.vec3, t_low: float, t_high: float):
-    """Widen [t_low, t_high] (t_low > t_high when empty) by [enter, leave] cut at the cylinder's top."""
+    enter = wp.max((-b - root) / a, 0.0)
+    leave = (-b + root) / a
     if d[2] > 1.0e-9:
         leave = wp.min(leave, (HUMAN_HEIGHT - CAMERA_HEIGHT) / d[2])  # the camera is below the cylinder's top
     if leave <= enter:
@@ -121,33 +110,36 @@ def clip_interval(enter: float, leave: float, d: wp.vec3, t_low: float, t_high: 
 
 
 @wp.func
-def cylinder_interval(ox: float, oy: float, d: wp.vec3, t_low: float, t_high: float):
-    """Widen [t_low, t_high] (depths along d, t_low > t_high when empty) by the stretch of the ray from
-    (ox, oy, CAMERA_HEIGHT), relative to a human's floor centre, inside its bounding cylinder."""
-    enter, leave, meets = cylinder_crossing(ox, oy, d)
-    if not meets:
-        return t_low, t_high
-    return clip_interval(enter, leave, d, t_low, t_high)
-
-
-@wp.func
-def march_rgb(
+def sphere_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     views: ViewLists,
     cam: wp.vec4,
     count: int,
     n: int,
-    d: wp.vec3,
-    candidates: int,
-    t_low: float,
-    t_high: float,
-    t_background: float,
-    background: int,
+    j: int,
+    v: float,
 ) -> wp.vec3:
-    """Sphere tracing of ray d between depths t_low and t_high against the candidates (bit mask), then shading."""
-    half = params.room_half_size
+    """Colour of pixel column j at ray slope v: sphere tracing of min(floor, walls, listed humans) where the ray
+    is inside a listed human's bounding cylinder, then shading of the nearest primitive; the background in
+    closed form elsewhere."""
+    u = float(j) * params.u_scale + params.u_first
+    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
     inv_len = 1.0 / wp.length(d)
+    # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
+    candidates = int(0)
+    for c in range(count):
+        if in_box(views.box[n, c], u, v):
+            candidates = candidates | (1 << c)
+
+    half = params.room_half_size
+    t_background, background = intersect_background(cam[0], cam[1], d, half)
+    t_low = float(BIG)  # depths along d: where the ray is inside a candidate's bounding cylinder
+    t_high = float(-BIG)
+    for c in range(count):
+        if (candidates >> c) & 1 != 0:
+            h = views.human[n, c]
+            t_low, t_high = cylinder_interval(cam[0] - h[0], cam[1] - h[1], d, t_low, t_high)
     t_high = wp.min(t_high, t_background)
     if t_low >= t_high:
         return shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params)
@@ -219,92 +211,8 @@ def march_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-@wp.func
-def sphere_rgb(
-    params: CameraParams,
-    palette: wp.array(dtype=wp.vec3),
-    views: ViewLists,
-    cam: wp.vec4,
-    count: int,
-    n: int,
-    u: float,
-    v: float,
-) -> wp.vec3:
-    """Colour of the pixel at ray slopes (u, v): sphere tracing of min(floor, walls, listed humans) where the ray
-    is inside a listed human's bounding cylinder, then shading of the nearest primitive; the background in
-    closed form elsewhere."""
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
-    # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
-    candidates = int(0)
-    for c in range(count):
-        if in_box(views.box[n, c], u, v):
-            candidates = candidates | (1 << c)
-    t_background, background = intersect_background(cam[0], cam[1], d, params.room_half_size)
-    t_low = float(BIG)  # depths along d: where the ray is inside a candidate's bounding cylinder
-    t_high = float(-BIG)
-    for c in range(count):
-        if (candidates >> c) & 1 != 0:
-            h = views.human[n, c]
-            t_low, t_high = cylinder_interval(cam[0] - h[0], cam[1] - h[1], d, t_low, t_high)
-    return march_rgb(params, palette, views, cam, count, n, d, candidates, t_low, t_high, t_background, background)
-
-
-@wp.func
-def column_sphere_rgb(
-    params: CameraParams,
-    palette: wp.array(dtype=wp.vec3),
-    views: ViewLists,
-    cam: wp.vec4,
-    count: int,
-    n: int,
-    u: float,
-    v: float,
-    humans: int,
-    meets: int,
-    enter: vec_humans,
-    leave: vec_humans,
-) -> wp.vec3:
-    """sphere_rgb for a pixel of a column (column_crossings): the same bytes, with what the column's rays share
-    worked out once per column."""
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
-    candidates = int(0)
-    t_low = float(BIG)
-    t_high = float(-BIG)
-    for c in range(MAX_HUMANS):  # unrolled, so enter[c] and leave[c] stay in registers
-        if (humans >> c) & 1 != 0:
-            if in_box(views.box[n, c], u, v):
-                candidates = candidates | (1 << c)
-                if (meets >> c) & 1 != 0:
-                    t_low, t_high = clip_interval(enter[c], leave[c], d, t_low, t_high)
-    t_background, background = intersect_background(cam[0], cam[1], d, params.room_half_size)
-    return march_rgb(params, palette, views, cam, count, n, d, candidates, t_low, t_high, t_background, background)
-
-
-@wp.func
-def column_crossings(views: ViewLists, count: int, n: int, cam: wp.vec4, u: float):
-    """For one image column: bit c of ``humans`` set where listed human c's box spans the column, bit c of
-    ``meets`` where the column's rays also cross its bounding cylinder, at depths enter[c] to leave[c]."""
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], 0.0)
-    humans = int(0)
-    meets = int(0)
-    enter = vec_humans()
-    leave = vec_humans()
-    for c in range(MAX_HUMANS):
-        if c < count:
-            box = views.box[n, c]
-            if u >= box[0] and u <= box[1]:
-                humans = humans | (1 << c)
-                h = views.human[n, c]
-                t_in, t_out, crosses = cylinder_crossing(cam[0] - h[0], cam[1] - h[1], d)
-                if crosses:
-                    meets = meets | (1 << c)
-                    enter[c] = t_in
-                    leave[c] = t_out
-    return humans, meets, enter, leave
-
-
-# Thread layouts as in kernels/camera.py: a thread per pixel, per 4 pixels or per column (1-D launches) on the GPU,
-# per row on the CPU.
+# Thread layouts as in kernels/camera.py: a thread per pixel or per 4 pixels (1-D launches) on the GPU, per row
+# on the CPU.
 
 
 @wp.kernel
@@ -318,7 +226,7 @@ def render_sphere_kernel(
     count = views.count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        rgb = sphere_rgb(params, palette, views, views.camera[n], count, n, column_u(params, j), v)
+        rgb = sphere_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -335,30 +243,11 @@ def render_sphere_quad_kernel(
     if count >= 0:
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
-        c0 = sphere_rgb(params, palette, views, cam, count, n, column_u(params, j), v)
-        c1 = sphere_rgb(params, palette, views, cam, count, n, column_u(params, j + 1), v)
-        c2 = sphere_rgb(params, palette, views, cam, count, n, column_u(params, j + 2), v)
-        c3 = sphere_rgb(params, palette, views, cam, count, n, column_u(params, j + 3), v)
+        c0 = sphere_rgb(params, palette, views, cam, count, n, j, v)
+        c1 = sphere_rgb(params, palette, views, cam, count, n, j + 1, v)
+        c2 = sphere_rgb(params, palette, views, cam, count, n, j + 2, v)
+        c3 = sphere_rgb(params, palette, views, cam, count, n, j + 3, v)
         write_quad(words, q, c0, c1, c2, c3)
-
-
-@wp.kernel
-def render_sphere_columns_kernel(
-    params: CameraParams,
-    palette: wp.array(dtype=wp.vec3),
-    views: ViewLists,
-    frames: wp.array(dtype=wp.uint8),
-):
-    n, j, offset = unravel_column(wp.tid(), params)
-    count = views.count[n]
-    if count >= 0:
-        cam = views.camera[n]
-        u = column_u(params, j)
-        humans, meets, enter, leave = column_crossings(views, count, n, cam, u)
-        for i in range(params.height):
-            v = float(i) * params.v_scale + params.v_first
-            rgb = column_sphere_rgb(params, palette, views, cam, count, n, u, v, humans, meets, enter, leave)
-            write_bytes(frames, offset + i * 3 * params.width, rgb)
 
 
 @wp.kernel
@@ -374,5 +263,5 @@ def render_sphere_rows_kernel(
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            rgb = sphere_rgb(params, palette, views, cam, count, n, column_u(params, j), v)
+            rgb = sphere_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)

@@ -37,14 +37,14 @@ def test_sphere_traversal_is_deterministic_and_masked():
 
 
 def test_pixel_quad_column_and_row_layouts_render_the_same_bytes():
-    """The per-pixel, per-4-pixel and per-column (GPU) and per-row (CPU) thread layouts give identical frames,
-    masked too."""
+    """The per-pixel, per-4-pixel and (analytic) per-column (GPU) and per-row (CPU) thread layouts give identical
+    frames, masked too."""
     scene = tensors(*crowded_scenes(8, 3, seed=13))
     mask = torch.tensor([True, False] * 4)
     for traversal in ("analytic", "sphere"):
         rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
         assert (rows != rows[0, 0, 0]).any()
-        for layout in ("pixel", "quad", "column"):
+        for layout in ("pixel", "quad", "column") if traversal == "analytic" else ("pixel", "quad"):
             other = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout=layout)
             assert torch.equal(other.render(*scene), rows), layout
             other.frames.zero_()
@@ -59,8 +59,9 @@ def test_quad_layout_needs_a_width_in_fours():
         CameraRenderer(2, 2, width=30, height=24, layout="quad")
 
 
-def test_layouts_refuse_frames_beyond_32_bit_numbering():
-    """A layout that numbers pixels (or, per column, bytes) in 32-bit ints refuses more, naming the way out."""
+def test_layouts_refuse_what_they_cannot_render():
+    """A layout refuses frames beyond its 32-bit numbering, an unknown name and (column) sphere tracing, naming the
+    way out."""
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' needs 3 * num_envs * height * "
                                                     "width < 2**31; got 3 * 100000 * 96 * 96 (use layout 'row' or "
                                                     "fewer envs)")):
@@ -68,6 +69,9 @@ def test_layouts_refuse_frames_beyond_32_bit_numbering():
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column' "
                                                     "or 'row'; got 'tile'")):
         CameraRenderer(2, 2, layout="tile")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' renders the analytic traversal "
+                                                    "only; got traversal 'sphere' (use layout 'pixel' or 'row')")):
+        CameraRenderer(2, 2, traversal="sphere", layout="column")
 
 
 def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
