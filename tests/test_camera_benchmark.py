@@ -42,3 +42,11 @@ def test_rows_per_traversal_and_size_and_the_step_row():
     expected = listed_humans(robot, forward, humans, tan_half_width).mean()
     assert 0 < expected < 3  # the seed's scenes cull some humans, so a count of all or none would fail
     assert all(r["visible humans/env"] == pytest.approx(expected, abs=1e-6) for r in rows[:4])
+
+
+def test_column_layout_rows_are_analytic_only():
+    """Asked for the pixel and column layouts, the benchmark renders both for the analytic traversal and only the
+    pixel one for sphere tracing, which the column layout does not render."""
+    rows = run(Config(num_envs=[4], sizes=(16,), layouts=("pixel", "column"), step_num_envs=[], min_seconds=0.0))
+    assert [(r["what"], r["layout"]) for r in rows] == [
+        ("render analytic", "pixel"), ("render analytic", "column"), ("render sphere", "pixel")]

@@ -36,7 +36,7 @@ class Config:
     traversals: tuple[str, ...] = ("analytic", "sphere")
     """Traversals to measure."""
     layouts: tuple[str, ...] = ("auto",)
-    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' or 'row')."""
+    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' (analytic only: left out of the sphere rows) or 'row')."""
     num_humans: int = 2
     """Humans per group."""
     step_num_envs: Optional[list[int]] = None
@@ -141,6 +141,8 @@ def run(cfg: Config) -> list[dict]:
     split = cfg.processes > 1 and device.type == "cpu"
     rows = []
     for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
+        if layout == "column" and traversal != "analytic":
+            continue  # CameraRenderer refuses it (the column layout renders the analytic traversal only)
         for size in cfg.sizes:
             for n in num_envs:
                 if split:
