@@ -290,6 +290,22 @@ class CameraRenderer:
         return wp.from_torch(x, dtype=dtype)
 
 
+def set_cuda_fast_math(enabled: bool) -> None:
+    """Compile the camera kernels for CUDA with fast math (approximate division, square root and transcendentals,
+    denormals flushed to zero) or, the default, without.
+
+    Process-wide, like TF32 for the trainer: Warp rebuilds the two camera modules at their next launch. The CPU
+    build ignores it, so CPU frames are the same bytes either way. On an H200 (2026-12-21) it rendered the
+    analytic column layout 1.21x and sphere tracing 1.45x as fast, and changed 2 to 3 pixels in 100,000 (analytic)
+    and 3 in 1,000,000 (sphere) of 16,384 frames, which is why it is not the default: the GPU camera runs of
+    RESULTS.md were trained on the default bytes.
+    """
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"set_cuda_fast_math takes True or False; got {enabled!r}")
+    for module in (kernels, camera_sdf):
+        wp.set_module_options({"fast_math": enabled}, module=module)
+
+
 def describe(x) -> str:
     """A short description of an array-like for error messages: dtype, shape, device."""
     if isinstance(x, torch.Tensor):

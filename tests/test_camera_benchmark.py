@@ -50,3 +50,17 @@ def test_column_layout_rows_are_analytic_only():
     rows = run(Config(num_envs=[4], sizes=(16,), layouts=("pixel", "column"), step_num_envs=[], min_seconds=0.0))
     assert [(r["what"], r["layout"]) for r in rows] == [
         ("render analytic", "pixel"), ("render analytic", "column"), ("render sphere", "pixel")]
+
+
+def test_fast_math_rows_say_so_and_the_next_run_is_back_to_default():
+    """--fast-math names itself in every row's 'what' and a plain run afterwards compiles without it again."""
+    import warp as wp
+
+    from gj_warp.kernels import camera as camera_kernels
+
+    rows = run(Config(num_envs=[2], sizes=(8,), traversals=("analytic",), step_num_envs=[], min_seconds=0.0,
+                      fast_math=True))
+    assert [r["what"] for r in rows] == ["render analytic, fast math"]
+    assert wp.get_module_options(camera_kernels)["fast_math"]
+    rows = run(Config(num_envs=[2], sizes=(8,), traversals=("analytic",), step_num_envs=[], min_seconds=0.0))
+    assert [r["what"] for r in rows] == ["render analytic"] and not wp.get_module_options(camera_kernels)["fast_math"]

@@ -87,3 +87,25 @@ def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
             far &= torch.roll(background, shift, dims=axis)
     assert far.float().mean() > 0.5
     assert torch.equal(sphere[far], analytic[far])
+
+
+def test_cuda_fast_math_is_a_switch_the_cpu_build_ignores():
+    """set_cuda_fast_math sets both camera modules' option and back; CPU frames are the same bytes with it on."""
+    import warp as wp
+
+    from gj_warp.camera import set_cuda_fast_math
+    from gj_warp.kernels import camera as camera_kernels
+    from gj_warp.kernels import camera_sdf
+
+    scene = tensors(*crowded_scenes(4, 2, seed=21))
+    renderer = CameraRenderer(4, 2, width=20, height=16, traversal="sphere")
+    plain = renderer.render(*scene).clone()
+    try:
+        set_cuda_fast_math(True)
+        assert all(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_sdf))
+        assert torch.equal(renderer.render(*scene), plain)
+    finally:
+        set_cuda_fast_math(False)
+    assert not any(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_sdf))
+    with pytest.raises(ConfigError, match=re.escape("set_cuda_fast_math takes True or False; got 'yes'")):
+        set_cuda_fast_math("yes")

@@ -39,6 +39,8 @@ class Config:
     """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' (analytic only: left out of the sphere rows) or 'row')."""
     num_humans: int = 2
     """Humans per group."""
+    fast_math: bool = False
+    """Compile the camera kernels for CUDA with fast math (gj_warp.camera.set_cuda_fast_math; the CPU ignores it)."""
     step_num_envs: Optional[list[int]] = None
     """Batch sizes for env-steps/s in camera mode at 96x96 (default: 16384 on CUDA, 64 256 on the CPU; [] skips)."""
     min_seconds: float = 1.0
@@ -136,8 +138,12 @@ def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
 def run(cfg: Config) -> list[dict]:
     from gj_warp.warp_runtime import resolve_device
 
+    from gj_warp.camera import set_cuda_fast_math
+
     device = resolve_device(cfg.device)
     num_envs, step_envs = _defaults(cfg, device)
+    set_cuda_fast_math(cfg.fast_math)
+    math = ", fast math" if cfg.fast_math else ""
     split = cfg.processes > 1 and device.type == "cpu"
     rows = []
     for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
@@ -150,7 +156,7 @@ def run(cfg: Config) -> list[dict]:
                 else:
                     rate, seconds, visible, cpu_rate, used = _render_rate(traversal, size, n, cfg.num_humans, cfg.seed,
                                                                           str(device), cfg.min_seconds, layout=layout)
-                rows.append({"device": str(device), "what": f"render {traversal}", "layout": used,
+                rows.append({"device": str(device), "what": f"render {traversal}{math}", "layout": used,
                              "size": f"{size}x{size}", "N": n,
                              "processes": cfg.processes if split else 1, "frames/s": rate, "env-steps/s": "",
                              "ms/call": 1e3 * seconds, "per CPU-second": cpu_rate if device.type == "cpu" else "",
@@ -158,7 +164,8 @@ def run(cfg: Config) -> list[dict]:
     for n in step_envs:
         rate, seconds, cpu_rate = _step_rate(cfg, n)
         synchronize(device)
-        rows.append({"device": str(device), "what": "step, obs_mode=camera", "layout": "auto", "size": "96x96", "N": n,
+        rows.append({"device": str(device), "what": f"step, obs_mode=camera{math}", "layout": "auto", "size": "96x96",
+                     "N": n,
                      "processes": 1,
                      "frames/s": "", "env-steps/s": rate, "ms/call": 1e3 * seconds,
                      "per CPU-second": cpu_rate if device.type == "cpu" else "", "visible humans/env": ""})
