@@ -109,3 +109,30 @@ def test_cuda_fast_math_is_a_switch_the_cpu_build_ignores():
     assert not any(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_sdf))
     with pytest.raises(ConfigError, match=re.escape("set_cuda_fast_math takes True or False; got 'yes'")):
         set_cuda_fast_math("yes")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_layouts_and_fast_math_agree_with_the_pixel_kernel():
+    """On CUDA the column and quad layouts, and fast math, change at most 1 pixel in 1,000 of the pixel kernel's
+    frames (they differ only where the compiler rounds differently: 2-6 in 100,000 on an H200)."""
+    from gj_warp.camera import set_cuda_fast_math
+
+    scene = tensors(*crowded_scenes(64, 3, seed=22))
+    scene = [x.cuda() for x in scene]
+
+    def frames(layout: str, traversal: str = "analytic") -> torch.Tensor:
+        return CameraRenderer(64, 3, width=64, height=64, traversal=traversal, device="cuda",
+                              layout=layout).render(*scene).clone()
+
+    def changed(a: torch.Tensor, b: torch.Tensor) -> float:
+        return float((a != b).any(-1).float().mean())
+
+    plain = {t: frames("pixel", t) for t in ("analytic", "sphere")}
+    assert changed(frames("column"), plain["analytic"]) <= 1e-3
+    assert changed(frames("quad", "sphere"), plain["sphere"]) <= 1e-3
+    try:
+        set_cuda_fast_math(True)
+        assert changed(frames("column"), plain["analytic"]) <= 1e-3
+        assert changed(frames("pixel", "sphere"), plain["sphere"]) <= 1e-3
+    finally:
+        set_cuda_fast_math(False)

@@ -36,7 +36,8 @@ class Config:
     traversals: tuple[str, ...] = ("analytic", "sphere")
     """Traversals to measure."""
     layouts: tuple[str, ...] = ("auto",)
-    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' (analytic only: left out of the sphere rows) or 'row')."""
+    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' or 'row'; 'column' renders
+    the analytic traversal only and is left out of the sphere rows)."""
     num_humans: int = 2
     """Humans per group."""
     fast_math: bool = False
@@ -136,9 +137,8 @@ def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
 
 
 def run(cfg: Config) -> list[dict]:
-    from gj_warp.warp_runtime import resolve_device
-
     from gj_warp.camera import set_cuda_fast_math
+    from gj_warp.warp_runtime import resolve_device
 
     device = resolve_device(cfg.device)
     num_envs, step_envs = _defaults(cfg, device)
@@ -164,9 +164,8 @@ def run(cfg: Config) -> list[dict]:
     for n in step_envs:
         rate, seconds, cpu_rate = _step_rate(cfg, n)
         synchronize(device)
-        rows.append({"device": str(device), "what": f"step, obs_mode=camera{math}", "layout": "auto", "size": "96x96",
-                     "N": n,
-                     "processes": 1,
+        rows.append({"device": str(device), "what": f"step, obs_mode=camera{math}", "layout": "auto",
+                     "size": "96x96", "N": n, "processes": 1,
                      "frames/s": "", "env-steps/s": rate, "ms/call": 1e3 * seconds,
                      "per CPU-second": cpu_rate if device.type == "cpu" else "", "visible humans/env": ""})
     return rows
