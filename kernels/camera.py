@@ -214,8 +214,9 @@ def in_box(box: wp.vec4, u: float, v: float) -> bool:
 
 
 @wp.func
-def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
-    """Nearest of floor, walls and sky for a ray from (ox, oy, CAMERA_HEIGHT): returns (t, prim)."""
+def wall_hit(ox: float, oy: float, d: wp.vec3, half: float):
+    """Where a ray from (ox, oy) along d meets the nearer of the wall planes it heads for: (t, prim). It depends on
+    d's horizontal part only, which every ray of an image column shares."""
     tx = BIG
     wall_x = PRIM_WALL_XPOS
     if d[0] > 1.0e-9:
@@ -235,6 +236,12 @@ def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
     if ty < tx:
         t_wall = ty
         wall = wall_y
+    return t_wall, wall
+
+
+@wp.func
+def background_hit(t_wall: float, wall: int, d: wp.vec3):
+    """Nearest of floor, that wall (met at depth t_wall) and sky for a ray along d from CAMERA_HEIGHT: (t, prim)."""
     if d[2] < 0.0:
         t_floor = -CAMERA_HEIGHT / d[2]
         if t_floor < t_wall:
@@ -242,6 +249,13 @@ def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
     if CAMERA_HEIGHT + d[2] * t_wall <= WALL_HEIGHT:
         return t_wall, wall
     return BIG, PRIM_SKY
+
+
+@wp.func
+def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
+    """Nearest of floor, walls and sky for a ray from (ox, oy, CAMERA_HEIGHT): returns (t, prim)."""
+    t_wall, wall = wall_hit(ox, oy, d, half)
+    return background_hit(t_wall, wall, d)
 
 
 @wp.func
@@ -292,6 +306,13 @@ def column_u(params: CameraParams, j: int) -> float:
 
 
 @wp.func
+def column_walls(params: CameraParams, cam: wp.vec4, u: float):
+    """wall_hit for the rays of sideways slope u from camera ``cam``: (t, prim), the same for a whole column."""
+    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], 0.0)
+    return wall_hit(cam[0], cam[1], d, params.room_half_size)
+
+
+@wp.func
 def column_humans(views: ViewLists, count: int, n: int, u: float) -> int:
     """Bit c set for each listed human c whose screen box spans slope u: the only ones a ray of that column
     can meet."""
@@ -314,20 +335,24 @@ def analytic_rgb(
     n: int,
     u: float,
     v: float,
+    t_wall: float,
+    wall: int,
 ) -> wp.vec3:
-    """Colour of the pixel at ray slopes (u, v): closed-form ray intersection with the background and those
-    listed humans of bit mask ``humans`` (-1: all) whose box holds the pixel."""
+    """Colour of the pixel at ray slopes (u, v), whose column meets wall ``wall`` at depth t_wall (column_walls):
+    closed-form ray intersection with the background and those listed humans of bit mask ``humans`` (-1: all)
+    whose box holds the pixel."""
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
-    t_best, prim = intersect_background(cam[0], cam[1], d, params.room_half_size)
+    t_best, prim = background_hit(t_wall, wall, d)
     slot = int(-1)
-    for c in range(count):
-        if (humans >> c) & 1 != 0 and in_box(views.box[n, c], u, v):
-            h = views.human[n, c]
-            t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
-            if p != PRIM_SKY:
-                t_best = t
-                prim = p
-                slot = c
+    if humans != 0:  # most columns meet no human: their rays skip the loop and what it hoists (a division)
+        for c in range(count):
+            if (humans >> c) & 1 != 0 and in_box(views.box[n, c], u, v):
+                h = views.human[n, c]
+                t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
+                if p != PRIM_SKY:
+                    t_best = t
+                    prim = p
+                    slot = c
     if slot < 0:
         return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
     h = views.human[n, slot]
@@ -344,7 +369,7 @@ def analytic_rgb(
 # about as much as the pixel's ray. 'column' (analytic only, see gj_warp/camera.py): one thread per image column
 # over (N, W), walking down its rows, so consecutive threads still write consecutive pixels of a row, while what
 # every pixel of a column shares is done once: unravelling, the env's camera, the ray's sideways slope and which
-# listed humans' boxes span the column (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing
+# listed humans' boxes span the column and where its rays meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing
 # instructions, most of them integer work around the ray, not by memory). 'row': Warp runs a CPU launch
 # serially, where a thread per image row over (N, H) does the same work with a fraction of the per-thread
 # overhead. On the CPU all four give the same bytes; on the GPU the compiler fuses multiply-adds differently per
@@ -390,6 +415,23 @@ def write_quad(words: wp.array(dtype=wp.uint32), q: int, c0: wp.vec3, c1: wp.vec
     words[3 * q + 2] = pack_bytes(c2[2], c3[0], c3[1], c3[2])
 
 
+@wp.func
+def pixel_rgb(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
+    cam: wp.vec4,
+    count: int,
+    n: int,
+    j: int,
+    v: float,
+) -> wp.vec3:
+    """analytic_rgb of pixel column j, every listed human a candidate."""
+    u = column_u(params, j)
+    t_wall, wall = column_walls(params, cam, u)
+    return analytic_rgb(params, palette, views, cam, count, -1, n, u, v, t_wall, wall)
+
+
 @wp.kernel
 def render_analytic_kernel(
     params: CameraParams,
@@ -401,7 +443,7 @@ def render_analytic_kernel(
     count = views.count[n]
     if count >= 0:
         v = float(i) * params.v_scale + params.v_first
-        rgb = analytic_rgb(params, palette, views, views.camera[n], count, -1, n, column_u(params, j), v)
+        rgb = pixel_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -418,10 +460,10 @@ def render_analytic_quad_kernel(
     if count >= 0:
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
-        c0 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j), v)
-        c1 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 1), v)
-        c2 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 2), v)
-        c3 = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j + 3), v)
+        c0 = pixel_rgb(params, palette, views, cam, count, n, j, v)
+        c1 = pixel_rgb(params, palette, views, cam, count, n, j + 1, v)
+        c2 = pixel_rgb(params, palette, views, cam, count, n, j + 2, v)
+        c3 = pixel_rgb(params, palette, views, cam, count, n, j + 3, v)
         write_quad(words, q, c0, c1, c2, c3)
 
 
@@ -438,9 +480,10 @@ def render_analytic_columns_kernel(
         cam = views.camera[n]
         u = column_u(params, j)
         humans = column_humans(views, count, n, u)
+        t_wall, wall = column_walls(params, cam, u)  # its two divisions, once per column instead of once per pixel
         for i in range(params.height):
             v = float(i) * params.v_scale + params.v_first
-            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v)
+            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, t_wall, wall)
             write_bytes(frames, offset + i * 3 * params.width, rgb)
 
 
@@ -457,5 +500,5 @@ def render_analytic_rows_kernel(
         cam = views.camera[n]
         v = float(i) * params.v_scale + params.v_first
         for j in range(params.width):
-            rgb = analytic_rgb(params, palette, views, cam, count, -1, n, column_u(params, j), v)
+            rgb = pixel_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)
