@@ -38,6 +38,13 @@ _PIXEL_KERNELS = {
     ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
 }
 
+
+def renders(traversal: str, layout: str) -> bool:
+    """Whether CameraRenderer draws ``traversal`` in thread layout ``layout`` ('auto' picks one that does): the
+    column layout is for the analytic traversal only."""
+    return layout == "auto" or (traversal, layout) in _PIXEL_KERNELS
+
+
 CAMERA_HEIGHT = 1.0
 """Height of the camera above the floor, metres (SPEC §1)."""
 CAMERA_AHEAD = 0.1
@@ -182,7 +189,7 @@ class CameraRenderer:
         if layout == "quad" and w % 4:
             raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
                               f"(use layout 'pixel')")
-        if layout == "column" and traversal != "analytic":
+        if not renders(traversal, layout):  # the traversal itself was checked by CameraConfig above
             # a sphere-traced column, its cylinder crossings kept per column, ran at under half the 'pixel' rate on
             # an H200 (205 registers a thread): the march, not the set-up, is a traced pixel's cost
             raise ConfigError(f"CameraRenderer layout 'column' renders the analytic traversal only; got traversal "

@@ -306,6 +306,12 @@ def column_u(params: CameraParams, j: int) -> float:
 
 
 @wp.func
+def row_v(params: CameraParams, i: int) -> float:
+    """The ray's upward slope v at pixel row i."""
+    return float(i) * params.v_scale + params.v_first
+
+
+@wp.func
 def column_walls(params: CameraParams, cam: wp.vec4, u: float):
     """wall_hit for the rays of sideways slope u from camera ``cam``: (t, prim), the same for a whole column."""
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], 0.0)
@@ -442,7 +448,7 @@ def render_analytic_kernel(
     n, i, j = unravel_pixel(wp.tid(), params)
     count = views.count[n]
     if count >= 0:
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         rgb = pixel_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
@@ -459,7 +465,7 @@ def render_analytic_quad_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         c0 = pixel_rgb(params, palette, views, cam, count, n, j, v)
         c1 = pixel_rgb(params, palette, views, cam, count, n, j + 1, v)
         c2 = pixel_rgb(params, palette, views, cam, count, n, j + 2, v)
@@ -482,7 +488,7 @@ def render_analytic_columns_kernel(
         humans = column_humans(views, count, n, u)
         t_wall, wall = column_walls(params, cam, u)  # its two divisions, once per column instead of once per pixel
         for i in range(params.height):
-            v = float(i) * params.v_scale + params.v_first
+            v = row_v(params, i)
             rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, t_wall, wall)
             write_bytes(frames, offset + i * 3 * params.width, rgb)
 
@@ -498,7 +504,7 @@ def render_analytic_rows_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         for j in range(params.width):
             rgb = pixel_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)

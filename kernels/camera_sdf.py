@@ -33,8 +33,10 @@ from .camera import (
     WALL_HEIGHT,
     CameraParams,
     ViewLists,
+    column_u,
     in_box,
     intersect_background,
+    row_v,
     unravel_pixel,
     shade_hit,
     write_pixel,
@@ -123,7 +125,7 @@ def sphere_rgb(
     """Colour of pixel column j at ray slope v: sphere tracing of min(floor, walls, listed humans) where the ray
     is inside a listed human's bounding cylinder, then shading of the nearest primitive; the background in
     closed form elsewhere."""
-    u = float(j) * params.u_scale + params.u_first
+    u = column_u(params, j)
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
     inv_len = 1.0 / wp.length(d)
     # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
@@ -225,7 +227,7 @@ def render_sphere_kernel(
     n, i, j = unravel_pixel(wp.tid(), params)
     count = views.count[n]
     if count >= 0:
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         rgb = sphere_rgb(params, palette, views, views.camera[n], count, n, j, v)
         write_pixel(frames, n, i, j, rgb)
 
@@ -242,7 +244,7 @@ def render_sphere_quad_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         c0 = sphere_rgb(params, palette, views, cam, count, n, j, v)
         c1 = sphere_rgb(params, palette, views, cam, count, n, j + 1, v)
         c2 = sphere_rgb(params, palette, views, cam, count, n, j + 2, v)
@@ -261,7 +263,7 @@ def render_sphere_rows_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        v = float(i) * params.v_scale + params.v_first
+        v = row_v(params, i)
         for j in range(params.width):
             rgb = sphere_rgb(params, palette, views, cam, count, n, j, v)
             write_pixel(frames, n, i, j, rgb)

@@ -137,7 +137,7 @@ def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
 
 
 def run(cfg: Config) -> list[dict]:
-    from gj_warp.camera import set_cuda_fast_math
+    from gj_warp.camera import renders, set_cuda_fast_math
     from gj_warp.warp_runtime import resolve_device
 
     device = resolve_device(cfg.device)
@@ -147,7 +147,7 @@ def run(cfg: Config) -> list[dict]:
     split = cfg.processes > 1 and device.type == "cpu"
     rows = []
     for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
-        if layout == "column" and traversal != "analytic":
+        if not renders(traversal, layout):
             continue  # CameraRenderer refuses it (the column layout renders the analytic traversal only)
         for size in cfg.sizes:
             for n in num_envs:
