@@ -26,12 +26,13 @@ from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
-Layout = Literal["auto", "pixel", "quad", "column", "row"]
+Layout = Literal["auto", "pixel", "quad", "column", "strip", "row"]
 
 _PIXEL_KERNELS = {
     ("analytic", "pixel"): kernels.render_analytic_kernel,
     ("analytic", "quad"): kernels.render_analytic_quad_kernel,
     ("analytic", "column"): kernels.render_analytic_columns_kernel,
+    ("analytic", "strip"): kernels.render_analytic_strips_kernel,
     ("analytic", "row"): kernels.render_analytic_rows_kernel,
     ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
     ("sphere", "quad"): camera_sdf.render_sphere_quad_kernel,
@@ -41,7 +42,7 @@ _PIXEL_KERNELS = {
 
 def renders(traversal: str, layout: str) -> bool:
     """Whether CameraRenderer draws ``traversal`` in thread layout ``layout`` ('auto' picks one that does): the
-    column layout is for the analytic traversal only."""
+    column and strip layouts are for the analytic traversal only."""
     return layout == "auto" or (traversal, layout) in _PIXEL_KERNELS
 
 
@@ -172,27 +173,28 @@ class CameraRenderer:
         self.config = CameraConfig(width=width, height=height, fov_deg=fov_deg, traversal=traversal,
                                    room_half_size=room_half_size, max_steps=max_steps, hit_fraction=hit_fraction,
                                    relaxation=relaxation)
-        if layout not in ("auto", "pixel", "quad", "column", "row"):
-            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column' or 'row'; got "
-                              f"{layout!r}")
+        if layout not in ("auto", "pixel", "quad", "column", "strip", "row"):
+            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column', 'strip' or 'row'; "
+                              f"got {layout!r}")
         n, k, h, w = num_envs, num_humans, height, width
         # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
-        # The pixel, quad and column layouts number pixels (column: bytes) with 32-bit ints; beyond that, rows are
-        # the fallback.
+        # The pixel, quad, strip and column layouts number pixels (column: bytes) with 32-bit ints; beyond that,
+        # rows are the fallback.
         fits = n * h * w < 2**31
-        if layout in ("pixel", "quad") and not fits:
+        if layout in ("pixel", "quad", "strip") and not fits:
             raise ConfigError(f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got "
                               f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
         if layout == "column" and 3 * n * h * w >= 2**31:
             raise ConfigError(f"CameraRenderer layout 'column' needs 3 * num_envs * height * width < 2**31; got "
                               f"3 * {n} * {h} * {w} (use layout 'row' or fewer envs)")
-        if layout == "quad" and w % 4:
-            raise ConfigError(f"CameraRenderer layout 'quad' needs a width that is a multiple of 4; got {w} "
-                              f"(use layout 'pixel')")
+        if layout in ("quad", "strip") and w % 4:
+            way_out = "pixel" if layout == "quad" else "column"
+            raise ConfigError(f"CameraRenderer layout {layout!r} needs a width that is a multiple of 4; got {w} "
+                              f"(use layout {way_out!r})")
         if not renders(traversal, layout):  # the traversal itself was checked by CameraConfig above
             # a sphere-traced column, its cylinder crossings kept per column, ran at under half the 'pixel' rate on
             # an H200 (205 registers a thread): the march, not the set-up, is a traced pixel's cost
-            raise ConfigError(f"CameraRenderer layout 'column' renders the analytic traversal only; got traversal "
+            raise ConfigError(f"CameraRenderer layout {layout!r} renders the analytic traversal only; got traversal "
                               f"{traversal!r} (use layout 'pixel' or 'row')")
         init_warp()
         self.device = resolve_device(device)
@@ -216,9 +218,10 @@ class CameraRenderer:
         self._params = make_params(self.config)
         self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
-        self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "row": (n, h)}[self.layout]
-        # The quad layout writes the frames as 32-bit words, the column layout as bytes: the same memory.
-        if self.layout == "quad":
+        self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
+                           "row": (n, h)}[self.layout]
+        # The quad and strip layouts write the frames as 32-bit words, the column layout as bytes: the same memory.
+        if self.layout in ("quad", "strip"):
             self._pixel_out = wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
         elif self.layout == "column":
             self._pixel_out = wp.from_torch(self.frames.view(-1))

@@ -240,13 +240,21 @@ def wall_hit(ox: float, oy: float, d: wp.vec3, half: float):
 
 
 @wp.func
-def background_hit(t_wall: float, wall: int, d: wp.vec3):
-    """Nearest of floor, that wall (met at depth t_wall) and sky for a ray along d from CAMERA_HEIGHT: (t, prim)."""
-    if d[2] < 0.0:
-        t_floor = -CAMERA_HEIGHT / d[2]
-        if t_floor < t_wall:
-            return t_floor, PRIM_FLOOR
-    if CAMERA_HEIGHT + d[2] * t_wall <= WALL_HEIGHT:
+def floor_depth(v: float) -> float:
+    """Depth at which a ray of upward slope v from CAMERA_HEIGHT meets the floor, BIG where it does not head down.
+    It depends on v only, which every ray of an image row shares."""
+    if v < 0.0:
+        return -CAMERA_HEIGHT / v
+    return BIG
+
+
+@wp.func
+def background_hit(t_floor: float, t_wall: float, wall: int, v: float):
+    """Nearest of floor (met at depth t_floor, floor_depth), that wall (at depth t_wall, wall_hit) and sky for a ray
+    of upward slope v from CAMERA_HEIGHT: (t, prim)."""
+    if t_floor < t_wall:  # t_wall < BIG: a ray's horizontal part is never 0
+        return t_floor, PRIM_FLOOR
+    if CAMERA_HEIGHT + v * t_wall <= WALL_HEIGHT:
         return t_wall, wall
     return BIG, PRIM_SKY
 
@@ -255,7 +263,7 @@ def background_hit(t_wall: float, wall: int, d: wp.vec3):
 def intersect_background(ox: float, oy: float, d: wp.vec3, half: float):
     """Nearest of floor, walls and sky for a ray from (ox, oy, CAMERA_HEIGHT): returns (t, prim)."""
     t_wall, wall = wall_hit(ox, oy, d, half)
-    return background_hit(t_wall, wall, d)
+    return background_hit(floor_depth(d[2]), t_wall, wall, d[2])
 
 
 @wp.func
@@ -341,14 +349,15 @@ def analytic_rgb(
     n: int,
     u: float,
     v: float,
+    t_floor: float,
     t_wall: float,
     wall: int,
 ) -> wp.vec3:
-    """Colour of the pixel at ray slopes (u, v), whose column meets wall ``wall`` at depth t_wall (column_walls):
-    closed-form ray intersection with the background and those listed humans of bit mask ``humans`` (-1: all)
-    whose box holds the pixel."""
+    """Colour of the pixel at ray slopes (u, v), whose row meets the floor at depth t_floor (floor_depth) and whose
+    column meets wall ``wall`` at depth t_wall (column_walls): closed-form ray intersection with the background and
+    those listed humans of bit mask ``humans`` (-1: all) whose box holds the pixel."""
     d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
-    t_best, prim = background_hit(t_wall, wall, d)
+    t_best, prim = background_hit(t_floor, t_wall, wall, v)
     slot = int(-1)
     if humans != 0:  # most columns meet no human: their rays skip the loop and what it hoists (a division)
         for c in range(count):
@@ -367,19 +376,22 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Four thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive
-# pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a
-# row (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work
-# (unravelling, the env's camera and culled list) and the store instructions are shared by 4 pixels. Both launch
-# 1-D and unravel in 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU
-# about as much as the pixel's ray. 'column' (analytic only, see gj_warp/camera.py): one thread per image column
-# over (N, W), walking down its rows, so consecutive threads still write consecutive pixels of a row, while what
-# every pixel of a column shares is done once: unravelling, the env's camera, the ray's sideways slope and which
-# listed humans' boxes span the column and where its rays meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing
-# instructions, most of them integer work around the ray, not by memory). 'row': Warp runs a CPU launch
-# serially, where a thread per image row over (N, H) does the same work with a fraction of the per-thread
-# overhead. On the CPU all four give the same bytes; on the GPU the compiler fuses multiply-adds differently per
-# kernel, and 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
+# Five thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive
+# pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a row
+# (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work (unravelling, the
+# env's camera and culled list) and the store instructions are shared by 4 pixels. Both launch 1-D and unravel in
+# 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU about as much as the
+# pixel's ray. 'column' (analytic only, see gj_warp/camera.py): one thread per image column over (N, W), walking down
+# its rows, so consecutive threads still write consecutive pixels of a row, while what every pixel of a column shares
+# is done once: unravelling, the env's camera, the ray's sideways slope, which listed humans' boxes span the column
+# and where its rays meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing instructions,
+# most of them integer work around the ray, not by memory). 'strip' (analytic only): one thread per 4 adjacent columns
+# over (N, W / 4), walking down its rows as 'column' does, so each row's floor depth (a division) is shared by 4
+# pixels and each row's 12 bytes go out as three 32-bit words as in 'quad', where 'column' stores 3 bytes a pixel,
+# each about 9 instructions in its PTX (Warp's index wrap and a 64-bit stride). 'row': Warp runs a CPU launch
+# serially, where a thread per image row over (N, H) does the same work with a fraction of the per-thread overhead. On
+# the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds differently per kernel, and
+# 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
 
 
 @wp.func
@@ -397,6 +409,16 @@ def unravel_column(t: int, params: CameraParams):
     n = t // params.width
     j = t - n * params.width
     return n, j, 3 * (n * params.pixels_per_env + j)
+
+
+@wp.func
+def unravel_strip(t: int, params: CameraParams):
+    """(n, j) of the t-th strip of 4 image columns (j its first; the width a multiple of 4) of the (N, H, W)
+    frames, and the number of its top row's 4-pixel quad."""
+    strips = params.width // 4
+    n = t // strips
+    j = 4 * (t - n * strips)
+    return n, j, (n * params.pixels_per_env + j) // 4
 
 
 @wp.func
@@ -431,11 +453,12 @@ def pixel_rgb(
     n: int,
     j: int,
     v: float,
+    t_floor: float,
 ) -> wp.vec3:
     """analytic_rgb of pixel column j, every listed human a candidate."""
     u = column_u(params, j)
     t_wall, wall = column_walls(params, cam, u)
-    return analytic_rgb(params, palette, views, cam, count, -1, n, u, v, t_wall, wall)
+    return analytic_rgb(params, palette, views, cam, count, -1, n, u, v, t_floor, t_wall, wall)
 
 
 @wp.kernel
@@ -449,7 +472,7 @@ def render_analytic_kernel(
     count = views.count[n]
     if count >= 0:
         v = row_v(params, i)
-        rgb = pixel_rgb(params, palette, views, views.camera[n], count, n, j, v)
+        rgb = pixel_rgb(params, palette, views, views.camera[n], count, n, j, v, floor_depth(v))
         write_pixel(frames, n, i, j, rgb)
 
 
@@ -466,10 +489,11 @@ def render_analytic_quad_kernel(
     if count >= 0:
         cam = views.camera[n]
         v = row_v(params, i)
-        c0 = pixel_rgb(params, palette, views, cam, count, n, j, v)
-        c1 = pixel_rgb(params, palette, views, cam, count, n, j + 1, v)
-        c2 = pixel_rgb(params, palette, views, cam, count, n, j + 2, v)
-        c3 = pixel_rgb(params, palette, views, cam, count, n, j + 3, v)
+        t_floor = floor_depth(v)
+        c0 = pixel_rgb(params, palette, views, cam, count, n, j, v, t_floor)
+        c1 = pixel_rgb(params, palette, views, cam, count, n, j + 1, v, t_floor)
+        c2 = pixel_rgb(params, palette, views, cam, count, n, j + 2, v, t_floor)
+        c3 = pixel_rgb(params, palette, views, cam, count, n, j + 3, v, t_floor)
         write_quad(words, q, c0, c1, c2, c3)
 
 
@@ -489,8 +513,42 @@ def render_analytic_columns_kernel(
         t_wall, wall = column_walls(params, cam, u)  # its two divisions, once per column instead of once per pixel
         for i in range(params.height):
             v = row_v(params, i)
-            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, t_wall, wall)
+            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, floor_depth(v), t_wall, wall)
             write_bytes(frames, offset + i * 3 * params.width, rgb)
+
+
+@wp.kernel
+def render_analytic_strips_kernel(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
+    words: wp.array(dtype=wp.uint32),
+):
+    n, j, quad = unravel_strip(wp.tid(), params)
+    count = views.count[n]
+    if count >= 0:
+        cam = views.camera[n]
+        u0 = column_u(params, j)
+        u1 = column_u(params, j + 1)
+        u2 = column_u(params, j + 2)
+        u3 = column_u(params, j + 3)
+        h0 = column_humans(views, count, n, u0)
+        h1 = column_humans(views, count, n, u1)
+        h2 = column_humans(views, count, n, u2)
+        h3 = column_humans(views, count, n, u3)
+        t0, w0 = column_walls(params, cam, u0)
+        t1, w1 = column_walls(params, cam, u1)
+        t2, w2 = column_walls(params, cam, u2)
+        t3, w3 = column_walls(params, cam, u3)
+        quads_per_row = params.width // 4
+        for i in range(params.height):
+            v = row_v(params, i)
+            t_floor = floor_depth(v)  # once per row of the strip: a division
+            c0 = analytic_rgb(params, palette, views, cam, count, h0, n, u0, v, t_floor, t0, w0)
+            c1 = analytic_rgb(params, palette, views, cam, count, h1, n, u1, v, t_floor, t1, w1)
+            c2 = analytic_rgb(params, palette, views, cam, count, h2, n, u2, v, t_floor, t2, w2)
+            c3 = analytic_rgb(params, palette, views, cam, count, h3, n, u3, v, t_floor, t3, w3)
+            write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
 @wp.kernel
@@ -505,6 +563,7 @@ def render_analytic_rows_kernel(
     if count >= 0:
         cam = views.camera[n]
         v = row_v(params, i)
+        t_floor = floor_depth(v)
         for j in range(params.width):
-            rgb = pixel_rgb(params, palette, views, cam, count, n, j, v)
+            rgb = pixel_rgb(params, palette, views, cam, count, n, j, v, t_floor)
             write_pixel(frames, n, i, j, rgb)

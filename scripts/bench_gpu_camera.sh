@@ -19,7 +19,7 @@ for step in "${steps[@]}"; do
   case $step in
     camera)
       run 90 "$naive" 16384
-      run 240 scripts/bench.py camera --device cuda --layouts pixel column --record
+      run 240 scripts/bench.py camera --device cuda --layouts pixel column strip --record
       run 90 "$naive" 16384 ;;
     sae) run 420 scripts/bench.py sae --device cuda --explore --cudnn-benchmark --compile --record ;;
     train)  # both encoder layouts, eager and compiled, the update eager and as CUDA graphs: 16 rows (~350 s on an H100)

@@ -29,7 +29,7 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
     assert "unknown step nope (camera sae train profile)" in done.stdout
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
         "naive 16384",
-        "camera --device cuda --layouts pixel column --record",
+        "camera --device cuda --layouts pixel column strip --record",
         "naive 16384",
         "sae --device cuda --explore --cudnn-benchmark --compile --record",
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms eager compiled "

@@ -44,12 +44,14 @@ def test_rows_per_traversal_and_size_and_the_step_row():
     assert all(r["visible humans/env"] == pytest.approx(expected, abs=1e-6) for r in rows[:4])
 
 
-def test_column_layout_rows_are_analytic_only():
-    """Asked for the pixel and column layouts, the benchmark renders both for the analytic traversal and only the
-    pixel one for sphere tracing, which the column layout does not render."""
-    rows = run(Config(num_envs=[4], sizes=(16,), layouts=("pixel", "column"), step_num_envs=[], min_seconds=0.0))
+def test_column_and_strip_layout_rows_are_analytic_only():
+    """Asked for the pixel, column and strip layouts, the benchmark renders all three for the analytic traversal and
+    only the pixel one for sphere tracing, which the column and strip layouts do not render."""
+    rows = run(Config(num_envs=[4], sizes=(16,), layouts=("pixel", "column", "strip"), step_num_envs=[],
+                      min_seconds=0.0))
     assert [(r["what"], r["layout"]) for r in rows] == [
-        ("render analytic", "pixel"), ("render analytic", "column"), ("render sphere", "pixel")]
+        ("render analytic", "pixel"), ("render analytic", "column"), ("render analytic", "strip"),
+        ("render sphere", "pixel")]
 
 
 def test_fast_math_rows_say_so_and_the_next_run_is_back_to_default():

@@ -36,15 +36,15 @@ def test_sphere_traversal_is_deterministic_and_masked():
     assert torch.equal(r.frames[[0, 3]], first[[0, 3]]) and (r.frames[[1, 2]] == 0).all()
 
 
-def test_pixel_quad_column_and_row_layouts_render_the_same_bytes():
-    """The per-pixel, per-4-pixel and (analytic) per-column (GPU) and per-row (CPU) thread layouts give identical
-    frames, masked too."""
+def test_pixel_quad_column_strip_and_row_layouts_render_the_same_bytes():
+    """The per-pixel, per-4-pixel, (analytic) per-column and per-4-column (GPU) and per-row (CPU) thread layouts give
+    identical frames, masked too."""
     scene = tensors(*crowded_scenes(8, 3, seed=13))
     mask = torch.tensor([True, False] * 4)
     for traversal in ("analytic", "sphere"):
         rows = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout="row").render(*scene)
         assert (rows != rows[0, 0, 0]).any()
-        for layout in ("pixel", "quad", "column") if traversal == "analytic" else ("pixel", "quad"):
+        for layout in ("pixel", "quad", "column", "strip") if traversal == "analytic" else ("pixel", "quad"):
             other = CameraRenderer(8, 3, width=40, height=24, traversal=traversal, layout=layout)
             assert torch.equal(other.render(*scene), rows), layout
             other.frames.zero_()
@@ -52,26 +52,35 @@ def test_pixel_quad_column_and_row_layouts_render_the_same_bytes():
             assert torch.equal(other.frames[mask], rows[mask]) and (other.frames[~mask] == 0).all(), layout
 
 
-def test_quad_layout_needs_a_width_in_fours():
-    """The quad layout refuses a width that is not a multiple of 4, naming the width and the way out."""
+def test_quad_and_strip_layouts_need_a_width_in_fours():
+    """The quad and strip layouts refuse a width that is not a multiple of 4, naming the width and the way out."""
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'quad' needs a width that is a multiple "
                                                     "of 4; got 30 (use layout 'pixel')")):
         CameraRenderer(2, 2, width=30, height=24, layout="quad")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'strip' needs a width that is a multiple "
+                                                    "of 4; got 30 (use layout 'column')")):
+        CameraRenderer(2, 2, width=30, height=24, layout="strip")
 
 
 def test_layouts_refuse_what_they_cannot_render():
-    """A layout refuses frames beyond its 32-bit numbering, an unknown name and (column) sphere tracing, naming the
-    way out."""
+    """A layout refuses frames beyond its 32-bit numbering, an unknown name and (column, strip) sphere tracing, naming
+    the way out."""
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' needs 3 * num_envs * height * "
                                                     "width < 2**31; got 3 * 100000 * 96 * 96 (use layout 'row' or "
                                                     "fewer envs)")):
         CameraRenderer(100000, 2, width=96, height=96, layout="column")
-    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column' "
-                                                    "or 'row'; got 'tile'")):
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'strip' needs num_envs * height * width < "
+                                                    "2**31; got 300000 * 96 * 96 (use layout 'row' or fewer envs)")):
+        CameraRenderer(300000, 2, width=96, height=96, layout="strip")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column', "
+                                                    "'strip' or 'row'; got 'tile'")):
         CameraRenderer(2, 2, layout="tile")
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' renders the analytic traversal "
                                                     "only; got traversal 'sphere' (use layout 'pixel' or 'row')")):
         CameraRenderer(2, 2, traversal="sphere", layout="column")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'strip' renders the analytic traversal "
+                                                    "only; got traversal 'sphere' (use layout 'pixel' or 'row')")):
+        CameraRenderer(2, 2, traversal="sphere", layout="strip")
 
 
 def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
@@ -113,7 +122,7 @@ def test_cuda_fast_math_is_a_switch_the_cpu_build_ignores():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_layouts_and_fast_math_agree_with_the_pixel_kernel():
-    """On CUDA the column and quad layouts, and fast math, change at most 1 pixel in 1,000 of the pixel kernel's
+    """On CUDA the column, strip and quad layouts, and fast math, change at most 1 pixel in 1,000 of the pixel kernel's
     frames (they differ only where the compiler rounds differently: 2-6 in 100,000 on an H200)."""
     from gj_warp.camera import set_cuda_fast_math
 
@@ -129,10 +138,12 @@ def test_cuda_layouts_and_fast_math_agree_with_the_pixel_kernel():
 
     plain = {t: frames("pixel", t) for t in ("analytic", "sphere")}
     assert changed(frames("column"), plain["analytic"]) <= 1e-3
+    assert changed(frames("strip"), plain["analytic"]) <= 1e-3
     assert changed(frames("quad", "sphere"), plain["sphere"]) <= 1e-3
     try:
         set_cuda_fast_math(True)
         assert changed(frames("column"), plain["analytic"]) <= 1e-3
+        assert changed(frames("strip"), plain["analytic"]) <= 1e-3
         assert changed(frames("pixel", "sphere"), plain["sphere"]) <= 1e-3
     finally:
         set_cuda_fast_math(False)

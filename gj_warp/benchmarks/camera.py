@@ -36,8 +36,8 @@ class Config:
     traversals: tuple[str, ...] = ("analytic", "sphere")
     """Traversals to measure."""
     layouts: tuple[str, ...] = ("auto",)
-    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column' or 'row'; 'column' renders
-    the analytic traversal only and is left out of the sphere rows)."""
+    """Thread layouts to measure ('auto': the renderer's choice; 'pixel', 'quad', 'column', 'strip' or 'row'; 'column'
+    and 'strip' render the analytic traversal only and are left out of the sphere rows)."""
     num_humans: int = 2
     """Humans per group."""
     fast_math: bool = False
@@ -148,7 +148,7 @@ def run(cfg: Config) -> list[dict]:
     rows = []
     for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
         if not renders(traversal, layout):
-            continue  # CameraRenderer refuses it (the column layout renders the analytic traversal only)
+            continue  # CameraRenderer refuses it (the column and strip layouts render the analytic traversal only)
         for size in cfg.sizes:
             for n in num_envs:
                 if split:
