@@ -216,7 +216,7 @@ class CameraRenderer:
         self._views.index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
-        self.layout = ("pixel" if self.device.type == "cuda" and fits else "row") if layout == "auto" else layout
+        self.layout = self._auto_layout(traversal, fits) if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
                            "row": (n, h)}[self.layout]
@@ -227,6 +227,20 @@ class CameraRenderer:
             self._pixel_out = wp.from_torch(self.frames.view(-1))
         else:
             self._pixel_out = self.frames_wp
+
+    def _auto_layout(self, traversal: str, fits: bool) -> str:
+        """The thread layout 'auto' renders: on CUDA a thread per pixel, whose GPU bytes the recorded camera runs
+        were trained on (the other layouts change a few pixels in 100,000 there); on the CPU, where every layout
+        gives the same bytes, the fastest this 2-core host measured (bench.py camera, 2026-12-22: for the analytic
+        traversal 'strip' 1.5x 'row' at 24², 64² and 96², 'column' 1.3x) and 'row' where the others cannot go."""
+        h, w = self.config.height, self.config.width
+        if self.device.type == "cuda":
+            return "pixel" if fits else "row"
+        if traversal == "analytic" and fits and w % 4 == 0:
+            return "strip"
+        if traversal == "analytic" and 3 * self.num_envs * h * w < 2**31:
+            return "column"
+        return "row"
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:

@@ -35,7 +35,8 @@ def test_rows_per_traversal_and_size_and_the_step_row():
     assert [(r["what"], r["size"]) for r in rows] == [
         ("render analytic", "16x16"), ("render analytic", "24x24"), ("render sphere", "16x16"),
         ("render sphere", "24x24"), ("step, obs_mode=camera", "96x96")]
-    assert all(r["N"] == 6 and r["frames/s"] > 0 and r["layout"] == "row" for r in rows[:4])
+    assert all(r["N"] == 6 and r["frames/s"] > 0 for r in rows[:4])
+    assert [r["layout"] for r in rows[:4]] == ["strip", "strip", "row", "row"]  # 'auto' on the CPU
     assert rows[4]["N"] == 4 and rows[4]["env-steps/s"] > 0 and rows[4]["frames/s"] == ""
     robot, forward, humans, _ = (t.numpy().astype(np.float64) for t in reset_like_scenes(6, 3, 2, "cpu"))
     tan_half_width = CameraRenderer(1, 3, width=16, height=16)._params.tan_half_width

@@ -112,7 +112,7 @@ def test_vector_mode_never_launches_the_camera_kernels(monkeypatch):
     camera_env = make_env("camera", episode_steps=2)
     camera_env.reset(seed=1)
     camera_env.step(torch.zeros(6, 2))
-    assert {"view_setup_kernel", "render_analytic_rows_kernel"} <= set(launched)
+    assert {"view_setup_kernel", "render_analytic_strips_kernel"} <= set(launched)
 
 
 def test_render_camera_in_vector_mode():

@@ -52,6 +52,14 @@ def test_pixel_quad_column_strip_and_row_layouts_render_the_same_bytes():
             assert torch.equal(other.frames[mask], rows[mask]) and (other.frames[~mask] == 0).all(), layout
 
 
+def test_auto_layout_on_the_cpu_is_the_fastest_that_renders_the_frames():
+    """On the CPU 'auto' is a thread per 4 columns for the analytic traversal at widths in fours, a thread per column
+    at other widths and a thread per row for sphere tracing, which the column layouts do not render."""
+    assert CameraRenderer(2, 2, width=24, height=16).layout == "strip"
+    assert CameraRenderer(2, 2, width=30, height=16).layout == "column"
+    assert CameraRenderer(2, 2, width=24, height=16, traversal="sphere").layout == "row"
+
+
 def test_quad_and_strip_layouts_need_a_width_in_fours():
     """The quad and strip layouts refuse a width that is not a multiple of 4, naming the width and the way out."""
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'quad' needs a width that is a multiple "
