@@ -339,6 +339,14 @@ def column_humans(views: ViewLists, count: int, n: int, u: float) -> int:
 
 
 @wp.func
+def column_rays(params: CameraParams, views: ViewLists, cam: wp.vec4, count: int, n: int, j: int):
+    """What every ray of pixel column j shares: its sideways slope u, column_humans and column_walls."""
+    u = column_u(params, j)
+    t_wall, wall = column_walls(params, cam, u)
+    return u, column_humans(views, count, n, u), t_wall, wall
+
+
+@wp.func
 def analytic_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
@@ -508,9 +516,7 @@ def render_analytic_columns_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        u = column_u(params, j)
-        humans = column_humans(views, count, n, u)
-        t_wall, wall = column_walls(params, cam, u)  # its two divisions, once per column instead of once per pixel
+        u, humans, t_wall, wall = column_rays(params, views, cam, count, n, j)  # once per column, not per pixel
         for i in range(params.height):
             v = row_v(params, i)
             rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, floor_depth(v), t_wall, wall)
@@ -528,18 +534,10 @@ def render_analytic_strips_kernel(
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
-        u0 = column_u(params, j)
-        u1 = column_u(params, j + 1)
-        u2 = column_u(params, j + 2)
-        u3 = column_u(params, j + 3)
-        h0 = column_humans(views, count, n, u0)
-        h1 = column_humans(views, count, n, u1)
-        h2 = column_humans(views, count, n, u2)
-        h3 = column_humans(views, count, n, u3)
-        t0, w0 = column_walls(params, cam, u0)
-        t1, w1 = column_walls(params, cam, u1)
-        t2, w2 = column_walls(params, cam, u2)
-        t3, w3 = column_walls(params, cam, u3)
+        u0, h0, t0, w0 = column_rays(params, views, cam, count, n, j)
+        u1, h1, t1, w1 = column_rays(params, views, cam, count, n, j + 1)
+        u2, h2, t2, w2 = column_rays(params, views, cam, count, n, j + 2)
+        u3, h3, t3, w3 = column_rays(params, views, cam, count, n, j + 3)
         quads_per_row = params.width // 4
         for i in range(params.height):
             v = row_v(params, i)
