@@ -1,7 +1,7 @@
 """The first-person camera on the host: configuration, the batched renderer, and the pinhole geometry.
 
 ``CameraRenderer`` owns one uint8 (N, H, W, 3) torch tensor, ``frames``, and every other buffer it needs;
-``render()`` only launches two kernels (per-env view setup with frustum culling, then one thread per pixel)
+``render()`` only launches two kernels (per-env view setup with frustum culling, then the pixels' colours)
 that write straight into that tensor through a zero-copy Warp view. ``to_network`` turns frames into the
 canonical network input, and ``project_points`` maps world points to the pixels the renderer draws them at.
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 import torch
@@ -27,6 +27,7 @@ from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
 Layout = Literal["auto", "pixel", "quad", "column", "strip", "row"]
+LAYOUTS: tuple[str, ...] = get_args(Layout)
 
 _PIXEL_KERNELS = {
     ("analytic", "pixel"): kernels.render_analytic_kernel,
@@ -44,6 +45,29 @@ def renders(traversal: str, layout: str) -> bool:
     """Whether CameraRenderer draws ``traversal`` in thread layout ``layout`` ('auto' picks one that does): the
     column and strip layouts are for the analytic traversal only."""
     return layout == "auto" or (traversal, layout) in _PIXEL_KERNELS
+
+
+def _layout_refusal(layout: str, traversal: str, n: int, h: int, w: int) -> str | None:
+    """Why CameraRenderer cannot draw ``traversal`` into (n, h, w) frames in thread layout ``layout`` (not 'auto'),
+    naming the way out; None when it can. The explicit choice is refused with it, and 'auto' passes over it."""
+    # The pixel, quad, strip and column layouts number pixels (column: bytes) with 32-bit ints; beyond that, rows
+    # are the fallback.
+    if layout in ("pixel", "quad", "strip") and n * h * w >= 2**31:
+        return (f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got {n} * {h} * {w} "
+                f"(use layout 'row' or fewer envs)")
+    if layout == "column" and 3 * n * h * w >= 2**31:
+        return (f"CameraRenderer layout 'column' needs 3 * num_envs * height * width < 2**31; got 3 * {n} * {h} * "
+                f"{w} (use layout 'row' or fewer envs)")
+    if layout in ("quad", "strip") and w % 4:
+        way_out = "pixel" if layout == "quad" else "column"
+        return (f"CameraRenderer layout {layout!r} needs a width that is a multiple of 4; got {w} (use layout "
+                f"{way_out!r})")
+    if not renders(traversal, layout):  # the traversal itself was checked by CameraConfig
+        # a sphere-traced column, its cylinder crossings kept per column, ran at under half the 'pixel' rate on an
+        # H200 (205 registers a thread): the march, not the set-up, is a traced pixel's cost
+        return (f"CameraRenderer layout {layout!r} renders the analytic traversal only; got traversal {traversal!r} "
+                f"(use layout 'pixel' or 'row')")
+    return None
 
 
 CAMERA_HEIGHT = 1.0
@@ -173,29 +197,12 @@ class CameraRenderer:
         self.config = CameraConfig(width=width, height=height, fov_deg=fov_deg, traversal=traversal,
                                    room_half_size=room_half_size, max_steps=max_steps, hit_fraction=hit_fraction,
                                    relaxation=relaxation)
-        if layout not in ("auto", "pixel", "quad", "column", "strip", "row"):
-            raise ConfigError(f"CameraRenderer layout must be 'auto', 'pixel', 'quad', 'column', 'strip' or 'row'; "
-                              f"got {layout!r}")
+        if layout not in LAYOUTS:
+            names = ", ".join(repr(name) for name in LAYOUTS[:-1])
+            raise ConfigError(f"CameraRenderer layout must be {names} or {LAYOUTS[-1]!r}; got {layout!r}")
         n, k, h, w = num_envs, num_humans, height, width
-        # A thread per pixel on the GPU; Warp runs CPU launches serially, where a thread per row is cheaper.
-        # The pixel, quad, strip and column layouts number pixels (column: bytes) with 32-bit ints; beyond that,
-        # rows are the fallback.
-        fits = n * h * w < 2**31
-        if layout in ("pixel", "quad", "strip") and not fits:
-            raise ConfigError(f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got "
-                              f"{n} * {h} * {w} (use layout 'row' or fewer envs)")
-        if layout == "column" and 3 * n * h * w >= 2**31:
-            raise ConfigError(f"CameraRenderer layout 'column' needs 3 * num_envs * height * width < 2**31; got "
-                              f"3 * {n} * {h} * {w} (use layout 'row' or fewer envs)")
-        if layout in ("quad", "strip") and w % 4:
-            way_out = "pixel" if layout == "quad" else "column"
-            raise ConfigError(f"CameraRenderer layout {layout!r} needs a width that is a multiple of 4; got {w} "
-                              f"(use layout {way_out!r})")
-        if not renders(traversal, layout):  # the traversal itself was checked by CameraConfig above
-            # a sphere-traced column, its cylinder crossings kept per column, ran at under half the 'pixel' rate on
-            # an H200 (205 registers a thread): the march, not the set-up, is a traced pixel's cost
-            raise ConfigError(f"CameraRenderer layout {layout!r} renders the analytic traversal only; got traversal "
-                              f"{traversal!r} (use layout 'pixel' or 'row')")
+        if layout != "auto" and (why := _layout_refusal(layout, traversal, n, h, w)):
+            raise ConfigError(why)
         init_warp()
         self.device = resolve_device(device)
         self.num_envs, self.num_humans = num_envs, num_humans
@@ -216,7 +223,7 @@ class CameraRenderer:
         self._views.index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
-        self.layout = self._auto_layout(traversal, fits) if layout == "auto" else layout
+        self.layout = self._auto_layout(traversal) if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
                            "row": (n, h)}[self.layout]
@@ -228,19 +235,15 @@ class CameraRenderer:
         else:
             self._pixel_out = self.frames_wp
 
-    def _auto_layout(self, traversal: str, fits: bool) -> str:
-        """The thread layout 'auto' renders: on CUDA a thread per pixel, whose GPU bytes the recorded camera runs
-        were trained on (the other layouts change a few pixels in 100,000 there); on the CPU, where every layout
-        gives the same bytes, the fastest this 2-core host measured (bench.py camera, 2026-12-22: for the analytic
-        traversal 'strip' 1.5x 'row' at 24², 64² and 96², 'column' 1.3x) and 'row' where the others cannot go."""
+    def _auto_layout(self, traversal: str) -> str:
+        """The thread layout 'auto' renders, the first of these that can: on CUDA a thread per pixel, whose GPU bytes
+        the recorded camera runs were trained on (the other layouts change a few pixels in 100,000 there); on the
+        CPU, where every layout gives the same bytes, the fastest this 2-core host measured (bench.py camera,
+        2026-12-22: for the analytic traversal 'strip' 1.5x 'row' at 24², 64² and 96², 'column' 1.3x); 'row' always
+        can."""
+        order = ("pixel", "row") if self.device.type == "cuda" else ("strip", "column", "row")
         h, w = self.config.height, self.config.width
-        if self.device.type == "cuda":
-            return "pixel" if fits else "row"
-        if traversal == "analytic" and fits and w % 4 == 0:
-            return "strip"
-        if traversal == "analytic" and 3 * self.num_envs * h * w < 2**31:
-            return "column"
-        return "row"
+        return next(layout for layout in order if _layout_refusal(layout, traversal, self.num_envs, h, w) is None)
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:
