@@ -320,10 +320,16 @@ def row_v(params: CameraParams, i: int) -> float:
 
 
 @wp.func
+def ray_direction(cam: wp.vec4, u: float, v: float) -> wp.vec3:
+    """The unnormalised ray f + u s + v z at slopes (u, v) from camera ``cam`` (x, y, forward x, forward y), s the
+    forward vector turned right."""
+    return wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
+
+
+@wp.func
 def column_walls(params: CameraParams, cam: wp.vec4, u: float):
     """wall_hit for the rays of sideways slope u from camera ``cam``: (t, prim), the same for a whole column."""
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], 0.0)
-    return wall_hit(cam[0], cam[1], d, params.room_half_size)
+    return wall_hit(cam[0], cam[1], ray_direction(cam, u, 0.0), params.room_half_size)
 
 
 @wp.func
@@ -364,7 +370,7 @@ def analytic_rgb(
     """Colour of the pixel at ray slopes (u, v), whose row meets the floor at depth t_floor (floor_depth) and whose
     column meets wall ``wall`` at depth t_wall (column_walls): closed-form ray intersection with the background and
     those listed humans of bit mask ``humans`` (-1: all) whose box holds the pixel."""
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)  # f + u s + v z
+    d = ray_direction(cam, u, v)
     t_best, prim = background_hit(t_floor, t_wall, wall, v)
     slot = int(-1)
     if humans != 0:  # most columns meet no human: their rays skip the loop and what it hoists (a division)

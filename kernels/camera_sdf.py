@@ -36,6 +36,7 @@ from .camera import (
     column_u,
     in_box,
     intersect_background,
+    ray_direction,
     row_v,
     unravel_pixel,
     shade_hit,
@@ -126,7 +127,7 @@ def sphere_rgb(
     is inside a listed human's bounding cylinder, then shading of the nearest primitive; the background in
     closed form elsewhere."""
     u = column_u(params, j)
-    d = wp.vec3(cam[2] + u * cam[3], cam[3] - u * cam[2], v)
+    d = ray_direction(cam, u, v)
     inv_len = 1.0 / wp.length(d)
     # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
     candidates = int(0)
