@@ -37,8 +37,8 @@ def test_sphere_traversal_is_deterministic_and_masked():
 
 
 def test_pixel_quad_column_strip_and_row_layouts_render_the_same_bytes():
-    """The per-pixel, per-4-pixel, (analytic) per-column and per-4-column (GPU) and per-row (CPU) thread layouts give
-    identical frames, masked too."""
+    """The per-pixel, per-4-pixel, (analytic) per-column and per-4-column and per-row thread layouts give identical CPU
+    frames, masked too."""
     scene = tensors(*crowded_scenes(8, 3, seed=13))
     mask = torch.tensor([True, False] * 4)
     for traversal in ("analytic", "sphere"):
