@@ -353,6 +353,32 @@ def column_rays(params: CameraParams, views: ViewLists, cam: wp.vec4, count: int
 
 
 @wp.func
+def row_humans(views: ViewLists, humans: int, count: int, n: int, v: float) -> int:
+    """Those humans of bit mask ``humans`` whose screen box spans upward slope v. Given a column's column_humans, these
+    are the humans whose box holds the pixel of slope v in that column, so its ray tests no box."""
+    rows = int(0)
+    if humans != 0:
+        for c in range(count):
+            if (humans >> c) & 1 != 0:
+                box = views.box[n, c]
+                if v >= box[2] and v <= box[3]:
+                    rows = rows | (1 << c)
+    return rows
+
+
+@wp.func
+def nearer_human(
+    views: ViewLists, cam: wp.vec4, n: int, c: int, d: wp.vec3, t_best: float, prim: int, slot: int
+):
+    """(t_best, prim, slot) updated with listed human c, should the ray along d from camera ``cam`` meet it nearer."""
+    h = views.human[n, c]
+    t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
+    if p != PRIM_SKY:
+        return t, p, c
+    return t_best, prim, slot
+
+
+@wp.func
 def analytic_rgb(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
@@ -369,19 +395,19 @@ def analytic_rgb(
 ) -> wp.vec3:
     """Colour of the pixel at ray slopes (u, v), whose row meets the floor at depth t_floor (floor_depth) and whose
     column meets wall ``wall`` at depth t_wall (column_walls): closed-form ray intersection with the background and
-    those listed humans of bit mask ``humans`` (-1: all) whose box holds the pixel."""
+    the listed humans whose box holds the pixel, given as bit mask ``humans`` (column_humans & row_humans) or, -1,
+    found here."""
     d = ray_direction(cam, u, v)
     t_best, prim = background_hit(t_floor, t_wall, wall, v)
     slot = int(-1)
-    if humans != 0:  # most columns meet no human: their rays skip the loop and what it hoists (a division)
+    if humans < 0:
         for c in range(count):
-            if (humans >> c) & 1 != 0 and in_box(views.box[n, c], u, v):
-                h = views.human[n, c]
-                t, p = intersect_human(cam[0] - h[0], cam[1] - h[1], d, t_best)
-                if p != PRIM_SKY:
-                    t_best = t
-                    prim = p
-                    slot = c
+            if in_box(views.box[n, c], u, v):
+                t_best, prim, slot = nearer_human(views, cam, n, c, d, t_best, prim, slot)
+    elif humans != 0:  # most pixels' boxes hold no human: their rays skip the loop and what it hoists (a division)
+        for c in range(count):
+            if (humans >> c) & 1 != 0:
+                t_best, prim, slot = nearer_human(views, cam, n, c, d, t_best, prim, slot)
     if slot < 0:
         return shade_hit(prim, wp.vec3(), wp.vec2(), wp.vec3(), params)
     h = views.human[n, slot]
@@ -390,22 +416,22 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Five thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive
-# pixels of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a row
-# (W a multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work (unravelling, the
-# env's camera and culled list) and the store instructions are shared by 4 pixels. Both launch 1-D and unravel in
-# 32-bit ints, because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU about as much as the
-# pixel's ray. 'column' (analytic only, see gj_warp/camera.py): one thread per image column over (N, W), walking down
-# its rows, so consecutive threads still write consecutive pixels of a row, while what every pixel of a column shares
-# is done once: unravelling, the env's camera, the ray's sideways slope, which listed humans' boxes span the column
-# and where its rays meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing instructions,
-# most of them integer work around the ray, not by memory). 'strip' (analytic only): one thread per 4 adjacent columns
-# over (N, W / 4), walking down its rows as 'column' does, so each row's floor depth (a division) is shared by 4
-# pixels and each row's 12 bytes go out as three 32-bit words as in 'quad', where 'column' stores 3 bytes a pixel,
-# each about 9 instructions in its PTX (Warp's index wrap and a 64-bit stride). 'row': Warp runs a CPU launch
-# serially, where a thread per image row over (N, H) does the same work with a fraction of the per-thread overhead. On
-# the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds differently per kernel, and
-# 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
+# Five thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive pixels
+# of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a row (W a
+# multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work (unravelling, the env's
+# camera and culled list) and the store instructions are shared by 4 pixels. Both launch 1-D and unravel in 32-bit ints,
+# because Warp unravels a 3-D launch with 64-bit divisions, which cost the GPU about as much as the pixel's ray.
+# 'column' (analytic only, see gj_warp/camera.py): one thread per image column over (N, W), walking down its rows, so
+# consecutive threads still write consecutive pixels of a row, while what every pixel of a column shares is done once:
+# unravelling, the env's camera, the ray's sideways slope, which listed humans' boxes span the column and where its rays
+# meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing instructions, most of them integer
+# work around the ray, not by memory). 'strip' (analytic only): one thread per 4 adjacent columns over (N, W / 4),
+# walking down its rows as 'column' does, so each row's floor depth (a division) and the loads of the boxes that span
+# its columns (row_humans) are shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad',
+# where 'column' stores 3 bytes a pixel, each about 9 instructions in its PTX (Warp's index wrap and a 64-bit stride).
+# 'row': Warp runs a CPU launch serially, where a thread per image row over (N, H) does the same work with a fraction of
+# the per-thread overhead. On the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds
+# differently per kernel, and 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
 
 
 @wp.func
@@ -525,7 +551,8 @@ def render_analytic_columns_kernel(
         u, humans, t_wall, wall = column_rays(params, views, cam, count, n, j)  # once per column, not per pixel
         for i in range(params.height):
             v = row_v(params, i)
-            rgb = analytic_rgb(params, palette, views, cam, count, humans, n, u, v, floor_depth(v), t_wall, wall)
+            rows = row_humans(views, humans, count, n, v)
+            rgb = analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall)
             write_bytes(frames, offset + i * 3 * params.width, rgb)
 
 
@@ -544,14 +571,16 @@ def render_analytic_strips_kernel(
         u1, h1, t1, w1 = column_rays(params, views, cam, count, n, j + 1)
         u2, h2, t2, w2 = column_rays(params, views, cam, count, n, j + 2)
         u3, h3, t3, w3 = column_rays(params, views, cam, count, n, j + 3)
+        strip = h0 | h1 | h2 | h3
         quads_per_row = params.width // 4
         for i in range(params.height):
             v = row_v(params, i)
             t_floor = floor_depth(v)  # once per row of the strip: a division
-            c0 = analytic_rgb(params, palette, views, cam, count, h0, n, u0, v, t_floor, t0, w0)
-            c1 = analytic_rgb(params, palette, views, cam, count, h1, n, u1, v, t_floor, t1, w1)
-            c2 = analytic_rgb(params, palette, views, cam, count, h2, n, u2, v, t_floor, t2, w2)
-            c3 = analytic_rgb(params, palette, views, cam, count, h3, n, u3, v, t_floor, t3, w3)
+            rows = row_humans(views, strip, count, n, v)  # and the box loads, once per row, not per pixel
+            c0 = analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0)
+            c1 = analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1)
+            c2 = analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2)
+            c3 = analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3)
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
