@@ -18,7 +18,7 @@ NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.ar
 
 
 def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
-    """camera: naive, render rows, naive; sae, train (its own section), profile: their flags; an unknown step named."""
+    """camera: naive, render rows, fast-math rows, naive; sae, train (own section), profile: their flags; bad step."""
     repo, out = tmp_path / "repo", tmp_path / "out"
     (repo / "scripts").mkdir(parents=True)
     (repo / "scripts" / "bench.py").write_text(BENCH)
@@ -30,6 +30,8 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
         "naive 16384",
         "camera --device cuda --layouts pixel column strip --record",
+        "camera --device cuda --layouts pixel column strip --fast-math --step-num-envs "
+        "--record-as camera-cuda-fast-math",
         "naive 16384",
         "sae --device cuda --explore --cudnn-benchmark --compile --record",
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms eager compiled "
