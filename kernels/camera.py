@@ -353,6 +353,55 @@ def column_rays(params: CameraParams, views: ViewLists, cam: wp.vec4, count: int
 
 
 @wp.func
+def background_prim(params: CameraParams, t_wall: float, wall: int, i: int) -> int:
+    """What the rays of pixel row i meet in a column whose rays meet wall ``wall`` at depth t_wall, humans aside."""
+    v = row_v(params, i)
+    t, prim = background_hit(floor_depth(v), t_wall, wall, v)
+    return prim
+
+
+@wp.func
+def first_row_of(params: CameraParams, t_wall: float, wall: int, floor: bool) -> int:
+    """The first pixel row of such a column whose background is the floor (``floor``) or is not the sky, or
+    params.height where none is. Down the rows the upward slope falls, and with it, correctly rounded, the floor's
+    depth and a ray's height at the wall, so rows of each kind are all those below one row: a binary search
+    finds it, with the same arithmetic as background_hit, in log2(height) of its divisions instead of one a row."""
+    low = int(0)
+    high = params.height
+    while low < high:
+        mid = (low + high) // 2
+        prim = background_prim(params, t_wall, wall, mid)
+        below = prim != PRIM_SKY
+        if floor:
+            below = prim == PRIM_FLOOR
+        if below:
+            high = mid
+        else:
+            low = mid + 1
+    return low
+
+
+@wp.func
+def column_background(params: CameraParams, t_wall: float, wall: int):
+    """What a column's rays meet where no listed human's box holds them: (first floor row, first row that is not
+    sky, the wall's colour) for background_rgb."""
+    floor_row = first_row_of(params, t_wall, wall, True)
+    ground_row = first_row_of(params, t_wall, wall, False)
+    return floor_row, ground_row, shade_hit(wall, wp.vec3(), wp.vec2(), wp.vec3(), params)
+
+
+@wp.func
+def background_rgb(params: CameraParams, i: int, floor_row: int, ground_row: int, wall_rgb: wp.vec3) -> wp.vec3:
+    """analytic_rgb of a pixel of row i whose box holds no listed human, from its column's column_background: the
+    same colour, without the row's ray, division or shading."""
+    if i >= floor_row:
+        return params.floor_rgb
+    if i >= ground_row:
+        return wall_rgb
+    return params.sky_rgb
+
+
+@wp.func
 def row_humans(views: ViewLists, humans: int, count: int, n: int, v: float) -> int:
     """Those humans of bit mask ``humans`` whose screen box spans upward slope v. Given a column's column_humans, these
     are the humans whose box holds the pixel of slope v in that column, so its ray tests no box."""
@@ -425,9 +474,11 @@ def analytic_rgb(
 # consecutive threads still write consecutive pixels of a row, while what every pixel of a column shares is done once:
 # unravelling, the env's camera, the ray's sideways slope, which listed humans' boxes span the column and where its rays
 # meet the walls (Nsight Compute on an H200 found the 'pixel' kernel bound by issuing instructions, most of them integer
-# work around the ray, not by memory). 'strip' (analytic only): one thread per 4 adjacent columns over (N, W / 4),
-# walking down its rows as 'column' does, so each row's floor depth (a division) and the loads of the boxes that span
-# its columns (row_humans) are shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad',
+# work around the ray, not by memory), and the rows where its background turns from sky to wall to floor
+# (column_background), so a pixel whose box holds no listed human is coloured without its ray, division or shading.
+# 'strip' (analytic only): one thread per 4 adjacent columns over (N, W / 4), walking down its rows as 'column' does,
+# so each row's floor depth (where a ray is traced) and the loads of the boxes that span its columns (row_humans) are
+# shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad',
 # where 'column' stores 3 bytes a pixel, each about 9 instructions in its PTX (Warp's index wrap and a 64-bit stride).
 # 'row': Warp runs a CPU launch serially, where a thread per image row over (N, H) does the same work with a fraction of
 # the per-thread overhead. On the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds
@@ -549,10 +600,13 @@ def render_analytic_columns_kernel(
     if count >= 0:
         cam = views.camera[n]
         u, humans, t_wall, wall = column_rays(params, views, cam, count, n, j)  # once per column, not per pixel
+        floor_row, ground_row, wall_rgb = column_background(params, t_wall, wall)
         for i in range(params.height):
             v = row_v(params, i)
             rows = row_humans(views, humans, count, n, v)
-            rgb = analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall)
+            rgb = background_rgb(params, i, floor_row, ground_row, wall_rgb)
+            if rows != 0:  # only pixels whose box holds a listed human trace their ray
+                rgb = analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall)
             write_bytes(frames, offset + i * 3 * params.width, rgb)
 
 
@@ -571,16 +625,29 @@ def render_analytic_strips_kernel(
         u1, h1, t1, w1 = column_rays(params, views, cam, count, n, j + 1)
         u2, h2, t2, w2 = column_rays(params, views, cam, count, n, j + 2)
         u3, h3, t3, w3 = column_rays(params, views, cam, count, n, j + 3)
+        f0, g0, r0 = column_background(params, t0, w0)
+        f1, g1, r1 = column_background(params, t1, w1)
+        f2, g2, r2 = column_background(params, t2, w2)
+        f3, g3, r3 = column_background(params, t3, w3)
         strip = h0 | h1 | h2 | h3
         quads_per_row = params.width // 4
         for i in range(params.height):
             v = row_v(params, i)
-            t_floor = floor_depth(v)  # once per row of the strip: a division
-            rows = row_humans(views, strip, count, n, v)  # and the box loads, once per row, not per pixel
-            c0 = analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0)
-            c1 = analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1)
-            c2 = analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2)
-            c3 = analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3)
+            rows = row_humans(views, strip, count, n, v)  # the box loads, once per row, not per pixel
+            c0 = background_rgb(params, i, f0, g0, r0)
+            c1 = background_rgb(params, i, f1, g1, r1)
+            c2 = background_rgb(params, i, f2, g2, r2)
+            c3 = background_rgb(params, i, f3, g3, r3)
+            if rows != 0:  # only pixels whose box holds a listed human trace their ray
+                t_floor = floor_depth(v)  # once per row of the strip: a division
+                if h0 & rows != 0:
+                    c0 = analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0)
+                if h1 & rows != 0:
+                    c1 = analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1)
+                if h2 & rows != 0:
+                    c2 = analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2)
+                if h3 & rows != 0:
+                    c3 = analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3)
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 

@@ -52,6 +52,26 @@ def test_pixel_quad_column_strip_and_row_layouts_render_the_same_bytes():
             assert torch.equal(other.frames[mask], rows[mask]) and (other.frames[~mask] == 0).all(), layout
 
 
+def test_column_and_strip_layouts_find_each_columns_sky_wall_and_floor_rows_exactly():
+    """With no human in view the column layouts' per-column search for where the wall and the floor begin gives the
+    per-pixel kernel's bytes, for cameras far from and close to walls and corners (the rows it lands on vary)."""
+    rng = np.random.default_rng(15)
+    n = 48
+    robot = np.concatenate([rng.uniform(-24.0, 24.0, (n // 2, 2)),  # anywhere, some close to a wall
+                            np.array([24.0, -24.0]) * rng.choice([-1.0, 1.0], (n // 2, 2)) * rng.uniform(0.6, 0.99, (n // 2, 1))])
+    angle = rng.uniform(-np.pi, np.pi, n)
+    forward = np.stack([np.cos(angle), np.sin(angle)], -1)
+    human = robot[:, None] - 3.0 * forward[:, None]  # behind the camera: culled, so every pixel is background
+    scene = tensors(robot, forward, human, np.zeros((n, 1)))
+    for height in (37, 64):
+        pixel = CameraRenderer(n, 1, width=24, height=height, layout="pixel").render(*scene).numpy()
+        changes = np.nonzero((pixel[:, 1:] != pixel[:, :-1]).any(-1))[1] + 1  # rows where a column's background changes
+        assert len(set(changes.tolist())) >= height // 3, height
+        for layout in ("column", "strip"):
+            other = CameraRenderer(n, 1, width=24, height=height, layout=layout).render(*scene).numpy()
+            assert np.array_equal(other, pixel), (layout, height)
+
+
 def test_auto_layout_on_the_cpu_is_the_fastest_that_renders_the_frames():
     """On the CPU 'auto' is a thread per 4 columns for the analytic traversal at widths in fours, a thread per column
     at other widths and a thread per row for sphere tracing, which the column layouts do not render."""
