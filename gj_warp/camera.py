@@ -227,11 +227,11 @@ class CameraRenderer:
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
                            "row": (n, h)}[self.layout]
-        # The quad and strip layouts write the frames as 32-bit words, the column layout as bytes: the same memory.
+        # The quad and strip layouts write the frames as 32-bit words, the column layout as 3-byte pixels: the same memory.
         if self.layout in ("quad", "strip"):
             self._pixel_out = wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
         elif self.layout == "column":
-            self._pixel_out = wp.from_torch(self.frames.view(-1))
+            self._pixel_out = wp.from_torch(self.frames.view(-1, 3), dtype=wp.vec3ub)
         else:
             self._pixel_out = self.frames_wp
 

@@ -199,6 +199,11 @@ def to_byte(x: float) -> wp.uint8:
 
 
 @wp.func
+def to_bytes(rgb: wp.vec3) -> wp.vec3ub:
+    return wp.vec3ub(to_byte(rgb[0]), to_byte(rgb[1]), to_byte(rgb[2]))
+
+
+@wp.func
 def write_pixel(frames: wp.array4d(dtype=wp.uint8), n: int, i: int, j: int, rgb: wp.vec3):
     frames[n, i, j, 0] = to_byte(rgb[0])
     frames[n, i, j, 1] = to_byte(rgb[1])
@@ -383,22 +388,25 @@ def first_row_of(params: CameraParams, t_wall: float, wall: int, floor: bool) ->
 
 @wp.func
 def column_background(params: CameraParams, t_wall: float, wall: int):
-    """What a column's rays meet where no listed human's box holds them: (first floor row, first row that is not
-    sky, the wall's colour) for background_rgb."""
+    """What a column's rays meet where no listed human's box holds them, for background_bytes: (first floor row, first
+    row that is not sky, the bytes of sky, wall and floor)."""
     floor_row = first_row_of(params, t_wall, wall, True)
     ground_row = first_row_of(params, t_wall, wall, False)
-    return floor_row, ground_row, shade_hit(wall, wp.vec3(), wp.vec2(), wp.vec3(), params)
+    wall_rgb = shade_hit(wall, wp.vec3(), wp.vec2(), wp.vec3(), params)
+    return floor_row, ground_row, to_bytes(params.sky_rgb), to_bytes(wall_rgb), to_bytes(params.floor_rgb)
 
 
 @wp.func
-def background_rgb(params: CameraParams, i: int, floor_row: int, ground_row: int, wall_rgb: wp.vec3) -> wp.vec3:
-    """analytic_rgb of a pixel of row i whose box holds no listed human, from its column's column_background: the
-    same colour, without the row's ray, division or shading."""
+def background_bytes(
+    i: int, floor_row: int, ground_row: int, sky: wp.vec3ub, wall: wp.vec3ub, floor: wp.vec3ub
+) -> wp.vec3ub:
+    """to_bytes(analytic_rgb) of a pixel of row i whose box holds no listed human, from its column's
+    column_background: the same bytes, without the row's ray, division, shading or conversion."""
     if i >= floor_row:
-        return params.floor_rgb
+        return floor
     if i >= ground_row:
-        return wall_rgb
-    return params.sky_rgb
+        return wall
+    return sky
 
 
 @wp.func
@@ -479,7 +487,8 @@ def analytic_rgb(
 # 'strip' (analytic only): one thread per 4 adjacent columns over (N, W / 4), walking down its rows as 'column' does,
 # so each row's floor depth (where a ray is traced) and the loads of the boxes that span its columns (row_humans) are
 # shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad',
-# where 'column' stores 3 bytes a pixel, each about 9 instructions in its PTX (Warp's index wrap and a 64-bit stride).
+# where 'column' stores a pixel's 3 bytes at one address (an array of vec3ub: Warp's index wrap and 64-bit stride
+# multiply, about 6 instructions in the PTX, once a pixel instead of once a byte).
 # 'row': Warp runs a CPU launch serially, where a thread per image row over (N, H) does the same work with a fraction of
 # the per-thread overhead. On the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds
 # differently per kernel, and 'pixel' differs from the others on 2 to 6 pixels in 100,000 (an H200, 2026-12-21).
@@ -496,10 +505,10 @@ def unravel_pixel(t: int, params: CameraParams):
 
 @wp.func
 def unravel_column(t: int, params: CameraParams):
-    """(n, j) of the t-th image column of the (N, H, W) frames, and the offset of its top pixel's first byte."""
+    """(n, j) of the t-th image column of the (N, H, W) frames, and the index of its top pixel among the N·H·W."""
     n = t // params.width
     j = t - n * params.width
-    return n, j, 3 * (n * params.pixels_per_env + j)
+    return n, j, n * params.pixels_per_env + j
 
 
 @wp.func
@@ -513,21 +522,13 @@ def unravel_strip(t: int, params: CameraParams):
 
 
 @wp.func
-def write_bytes(frames: wp.array(dtype=wp.uint8), offset: int, rgb: wp.vec3):
-    frames[offset] = to_byte(rgb[0])
-    frames[offset + 1] = to_byte(rgb[1])
-    frames[offset + 2] = to_byte(rgb[2])
+def pack_bytes(a: wp.uint8, b: wp.uint8, c: wp.uint8, d: wp.uint8) -> wp.uint32:
+    """Four bytes as one little-endian word: a in the lowest byte (CPUs and GPUs alike)."""
+    return wp.uint32(a) | (wp.uint32(b) << wp.uint32(8)) | (wp.uint32(c) << wp.uint32(16)) | (wp.uint32(d) << wp.uint32(24))
 
 
 @wp.func
-def pack_bytes(a: float, b: float, c: float, d: float) -> wp.uint32:
-    """Four channel values as one little-endian word: a in the lowest byte (CPUs and GPUs alike)."""
-    return (wp.uint32(to_byte(a)) | (wp.uint32(to_byte(b)) << wp.uint32(8)) | (wp.uint32(to_byte(c)) << wp.uint32(16))
-            | (wp.uint32(to_byte(d)) << wp.uint32(24)))
-
-
-@wp.func
-def write_quad(words: wp.array(dtype=wp.uint32), q: int, c0: wp.vec3, c1: wp.vec3, c2: wp.vec3, c3: wp.vec3):
+def write_quad(words: wp.array(dtype=wp.uint32), q: int, c0: wp.vec3ub, c1: wp.vec3ub, c2: wp.vec3ub, c3: wp.vec3ub):
     """Pixels 4q .. 4q+3 (RGB bytes 12q .. 12q+11 of the frames) as three 32-bit words."""
     words[3 * q] = pack_bytes(c0[0], c0[1], c0[2], c1[0])
     words[3 * q + 1] = pack_bytes(c1[1], c1[2], c2[0], c2[1])
@@ -585,7 +586,7 @@ def render_analytic_quad_kernel(
         c1 = pixel_rgb(params, palette, views, cam, count, n, j + 1, v, t_floor)
         c2 = pixel_rgb(params, palette, views, cam, count, n, j + 2, v, t_floor)
         c3 = pixel_rgb(params, palette, views, cam, count, n, j + 3, v, t_floor)
-        write_quad(words, q, c0, c1, c2, c3)
+        write_quad(words, q, to_bytes(c0), to_bytes(c1), to_bytes(c2), to_bytes(c3))
 
 
 @wp.kernel
@@ -593,21 +594,21 @@ def render_analytic_columns_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     views: ViewLists,
-    frames: wp.array(dtype=wp.uint8),
+    frames: wp.array(dtype=wp.vec3ub),
 ):
-    n, j, offset = unravel_column(wp.tid(), params)
+    n, j, top = unravel_column(wp.tid(), params)
     count = views.count[n]
     if count >= 0:
         cam = views.camera[n]
         u, humans, t_wall, wall = column_rays(params, views, cam, count, n, j)  # once per column, not per pixel
-        floor_row, ground_row, wall_rgb = column_background(params, t_wall, wall)
+        floor_row, ground_row, sky, wall_bytes, floor = column_background(params, t_wall, wall)
         for i in range(params.height):
             v = row_v(params, i)
             rows = row_humans(views, humans, count, n, v)
-            rgb = background_rgb(params, i, floor_row, ground_row, wall_rgb)
+            rgb = background_bytes(i, floor_row, ground_row, sky, wall_bytes, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
-                rgb = analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall)
-            write_bytes(frames, offset + i * 3 * params.width, rgb)
+                rgb = to_bytes(analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall))
+            frames[top + i * params.width] = rgb  # one pixel's 3 bytes at one address
 
 
 @wp.kernel
@@ -625,29 +626,29 @@ def render_analytic_strips_kernel(
         u1, h1, t1, w1 = column_rays(params, views, cam, count, n, j + 1)
         u2, h2, t2, w2 = column_rays(params, views, cam, count, n, j + 2)
         u3, h3, t3, w3 = column_rays(params, views, cam, count, n, j + 3)
-        f0, g0, r0 = column_background(params, t0, w0)
-        f1, g1, r1 = column_background(params, t1, w1)
-        f2, g2, r2 = column_background(params, t2, w2)
-        f3, g3, r3 = column_background(params, t3, w3)
+        f0, g0, sky, r0, floor = column_background(params, t0, w0)
+        f1, g1, sky, r1, floor = column_background(params, t1, w1)
+        f2, g2, sky, r2, floor = column_background(params, t2, w2)
+        f3, g3, sky, r3, floor = column_background(params, t3, w3)
         strip = h0 | h1 | h2 | h3
         quads_per_row = params.width // 4
         for i in range(params.height):
             v = row_v(params, i)
             rows = row_humans(views, strip, count, n, v)  # the box loads, once per row, not per pixel
-            c0 = background_rgb(params, i, f0, g0, r0)
-            c1 = background_rgb(params, i, f1, g1, r1)
-            c2 = background_rgb(params, i, f2, g2, r2)
-            c3 = background_rgb(params, i, f3, g3, r3)
+            c0 = background_bytes(i, f0, g0, sky, r0, floor)
+            c1 = background_bytes(i, f1, g1, sky, r1, floor)
+            c2 = background_bytes(i, f2, g2, sky, r2, floor)
+            c3 = background_bytes(i, f3, g3, sky, r3, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
                 t_floor = floor_depth(v)  # once per row of the strip: a division
                 if h0 & rows != 0:
-                    c0 = analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0)
+                    c0 = to_bytes(analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0))
                 if h1 & rows != 0:
-                    c1 = analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1)
+                    c1 = to_bytes(analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1))
                 if h2 & rows != 0:
-                    c2 = analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2)
+                    c2 = to_bytes(analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2))
                 if h3 & rows != 0:
-                    c3 = analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3)
+                    c3 = to_bytes(analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3))
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 

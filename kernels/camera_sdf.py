@@ -41,6 +41,7 @@ from .camera import (
     unravel_pixel,
     shade_hit,
     write_pixel,
+    to_bytes,
     write_quad,
 )
 
@@ -250,7 +251,7 @@ def render_sphere_quad_kernel(
         c1 = sphere_rgb(params, palette, views, cam, count, n, j + 1, v)
         c2 = sphere_rgb(params, palette, views, cam, count, n, j + 2, v)
         c3 = sphere_rgb(params, palette, views, cam, count, n, j + 3, v)
-        write_quad(words, q, c0, c1, c2, c3)
+        write_quad(words, q, to_bytes(c0), to_bytes(c1), to_bytes(c2), to_bytes(c3))
 
 
 @wp.kernel
