@@ -227,13 +227,15 @@ class CameraRenderer:
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
                            "row": (n, h)}[self.layout]
-        # The quad and strip layouts write the frames as 32-bit words, the column layout as 3-byte pixels: the same memory.
+        # The same memory three ways: the quad and strip layouts write 32-bit words, the pixel and column layouts 3-byte
+        # pixels, each pixel's bytes at one address (its 4-D index costs the pixel kernel three 64-bit multiplies), and
+        # the row layout indexes the 4-D frames, which a thread walking along a row steps through as fast (this CPU).
         if self.layout in ("quad", "strip"):
             self._pixel_out = wp.from_torch(self.frames.view(-1).view(torch.int32), dtype=wp.uint32)
-        elif self.layout == "column":
-            self._pixel_out = wp.from_torch(self.frames.view(-1, 3), dtype=wp.vec3ub)
-        else:
+        elif self.layout == "row":
             self._pixel_out = self.frames_wp
+        else:
+            self._pixel_out = wp.from_torch(self.frames.view(-1, 3), dtype=wp.vec3ub)
 
     def _auto_layout(self, traversal: str) -> str:
         """The thread layout 'auto' renders, the first of these that can: on CUDA a thread per pixel, whose GPU bytes

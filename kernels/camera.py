@@ -558,14 +558,15 @@ def render_analytic_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     views: ViewLists,
-    frames: wp.array4d(dtype=wp.uint8),
+    frames: wp.array(dtype=wp.vec3ub),
 ):
-    n, i, j = unravel_pixel(wp.tid(), params)
+    t = wp.tid()
+    n, i, j = unravel_pixel(t, params)
     count = views.count[n]
     if count >= 0:
         v = row_v(params, i)
         rgb = pixel_rgb(params, palette, views, views.camera[n], count, n, j, v, floor_depth(v))
-        write_pixel(frames, n, i, j, rgb)
+        frames[t] = to_bytes(rgb)
 
 
 @wp.kernel

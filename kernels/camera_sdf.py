@@ -40,8 +40,8 @@ from .camera import (
     row_v,
     unravel_pixel,
     shade_hit,
-    write_pixel,
     to_bytes,
+    write_pixel,
     write_quad,
 )
 
@@ -224,14 +224,14 @@ def render_sphere_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
     views: ViewLists,
-    frames: wp.array4d(dtype=wp.uint8),
+    frames: wp.array(dtype=wp.vec3ub),
 ):
-    n, i, j = unravel_pixel(wp.tid(), params)
+    t = wp.tid()
+    n, i, j = unravel_pixel(t, params)
     count = views.count[n]
     if count >= 0:
         v = row_v(params, i)
-        rgb = sphere_rgb(params, palette, views, views.camera[n], count, n, j, v)
-        write_pixel(frames, n, i, j, rgb)
+        frames[t] = to_bytes(sphere_rgb(params, palette, views, views.camera[n], count, n, j, v))
 
 
 @wp.kernel
