@@ -50,14 +50,10 @@ def renders(traversal: str, layout: str) -> bool:
 def _layout_refusal(layout: str, traversal: str, n: int, h: int, w: int) -> str | None:
     """Why CameraRenderer cannot draw ``traversal`` into (n, h, w) frames in thread layout ``layout`` (not 'auto'),
     naming the way out; None when it can. The explicit choice is refused with it, and 'auto' passes over it."""
-    # The pixel, quad, strip and column layouts number pixels (column: bytes) with 32-bit ints; beyond that, rows
-    # are the fallback.
-    if layout in ("pixel", "quad", "strip") and n * h * w >= 2**31:
+    # The pixel, quad, strip and column layouts number pixels with 32-bit ints; beyond that, rows are the fallback.
+    if layout in ("pixel", "quad", "strip", "column") and n * h * w >= 2**31:
         return (f"CameraRenderer layout {layout!r} needs num_envs * height * width < 2**31; got {n} * {h} * {w} "
                 f"(use layout 'row' or fewer envs)")
-    if layout == "column" and 3 * n * h * w >= 2**31:
-        return (f"CameraRenderer layout 'column' needs 3 * num_envs * height * width < 2**31; got 3 * {n} * {h} * "
-                f"{w} (use layout 'row' or fewer envs)")
     if layout in ("quad", "strip") and w % 4:
         way_out = "pixel" if layout == "quad" else "column"
         return (f"CameraRenderer layout {layout!r} needs a width that is a multiple of 4; got {w} (use layout "

@@ -93,10 +93,9 @@ def test_quad_and_strip_layouts_need_a_width_in_fours():
 def test_layouts_refuse_what_they_cannot_render():
     """A layout refuses frames beyond its 32-bit numbering, an unknown name and (column, strip) sphere tracing, naming
     the way out."""
-    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' needs 3 * num_envs * height * "
-                                                    "width < 2**31; got 3 * 100000 * 96 * 96 (use layout 'row' or "
-                                                    "fewer envs)")):
-        CameraRenderer(100000, 2, width=96, height=96, layout="column")
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'column' needs num_envs * height * width < "
+                                                    "2**31; got 300000 * 96 * 96 (use layout 'row' or fewer envs)")):
+        CameraRenderer(300000, 2, width=96, height=96, layout="column")
     with pytest.raises(ConfigError, match=re.escape("CameraRenderer layout 'strip' needs num_envs * height * width < "
                                                     "2**31; got 300000 * 96 * 96 (use layout 'row' or fewer envs)")):
         CameraRenderer(300000, 2, width=96, height=96, layout="strip")
