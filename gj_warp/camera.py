@@ -236,9 +236,9 @@ class CameraRenderer:
     def _auto_layout(self, traversal: str) -> str:
         """The thread layout 'auto' renders, the first of these that can: on CUDA a thread per pixel, whose GPU bytes
         the recorded camera runs were trained on (the other layouts change a few pixels in 100,000 there); on the
-        CPU, where every layout gives the same bytes, the fastest this 2-core host measured (bench.py camera,
-        2026-12-22: for the analytic traversal 'strip' 1.5x 'row' at 24², 64² and 96², 'column' 1.3x); 'row' always
-        can."""
+        CPU, where every layout gives the same bytes, the fastest this 2-core host measured (bench.py camera: for the
+        analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md camera-cpu at 805289d; 'column'
+        1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always can."""
         order = ("pixel", "row") if self.device.type == "cuda" else ("strip", "column", "row")
         h, w = self.config.height, self.config.width
         return next(layout for layout in order if _layout_refusal(layout, traversal, self.num_envs, h, w) is None)
