@@ -486,8 +486,8 @@ def analytic_rgb(
 # (column_background), so a pixel whose box holds no listed human is coloured without its ray, division or shading.
 # 'strip' (analytic only): one thread per 4 adjacent columns over (N, W / 4), walking down its rows as 'column' does,
 # so each row's floor depth (where a ray is traced) and the loads of the boxes that span its columns (row_humans) are
-# shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad',
-# where 'column' stores a pixel's 3 bytes at one address (an array of vec3ub: Warp's index wrap and 64-bit stride
+# shared by 4 pixels and each row's 12 bytes go out as three 32-bit words as in 'quad', where 'pixel' and 'column'
+# store a pixel's 3 bytes at one address (frames as an array of vec3ub: Warp's index wrap and 64-bit stride
 # multiply, about 6 instructions in the PTX, once a pixel instead of once a byte).
 # 'row': Warp runs a CPU launch serially, where a thread per image row over (N, H) does the same work with a fraction of
 # the per-thread overhead. On the CPU all five give the same bytes; on the GPU the compiler fuses multiply-adds
@@ -524,7 +524,8 @@ def unravel_strip(t: int, params: CameraParams):
 @wp.func
 def pack_bytes(a: wp.uint8, b: wp.uint8, c: wp.uint8, d: wp.uint8) -> wp.uint32:
     """Four bytes as one little-endian word: a in the lowest byte (CPUs and GPUs alike)."""
-    return wp.uint32(a) | (wp.uint32(b) << wp.uint32(8)) | (wp.uint32(c) << wp.uint32(16)) | (wp.uint32(d) << wp.uint32(24))
+    low = wp.uint32(a) | (wp.uint32(b) << wp.uint32(8))
+    return low | (wp.uint32(c) << wp.uint32(16)) | (wp.uint32(d) << wp.uint32(24))
 
 
 @wp.func
@@ -608,7 +609,8 @@ def render_analytic_columns_kernel(
             rows = row_humans(views, humans, count, n, v)
             rgb = background_bytes(i, floor_row, ground_row, sky, wall_bytes, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
-                rgb = to_bytes(analytic_rgb(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall))
+                t_floor = floor_depth(v)
+                rgb = to_bytes(analytic_rgb(params, palette, views, cam, count, rows, n, u, v, t_floor, t_wall, wall))
             frames[top + i * params.width] = rgb  # one pixel's 3 bytes at one address
 
 
@@ -642,14 +644,18 @@ def render_analytic_strips_kernel(
             c3 = background_bytes(i, f3, g3, sky, r3, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
                 t_floor = floor_depth(v)  # once per row of the strip: a division
-                if h0 & rows != 0:
-                    c0 = to_bytes(analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0))
-                if h1 & rows != 0:
-                    c1 = to_bytes(analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1))
-                if h2 & rows != 0:
-                    c2 = to_bytes(analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2))
-                if h3 & rows != 0:
-                    c3 = to_bytes(analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3))
+                m0 = h0 & rows
+                if m0 != 0:
+                    c0 = to_bytes(analytic_rgb(params, palette, views, cam, count, m0, n, u0, v, t_floor, t0, w0))
+                m1 = h1 & rows
+                if m1 != 0:
+                    c1 = to_bytes(analytic_rgb(params, palette, views, cam, count, m1, n, u1, v, t_floor, t1, w1))
+                m2 = h2 & rows
+                if m2 != 0:
+                    c2 = to_bytes(analytic_rgb(params, palette, views, cam, count, m2, n, u2, v, t_floor, t2, w2))
+                m3 = h3 & rows
+                if m3 != 0:
+                    c3 = to_bytes(analytic_rgb(params, palette, views, cam, count, m3, n, u3, v, t_floor, t3, w3))
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
