@@ -473,6 +473,29 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
+@wp.func
+def traced_bytes(
+    params: CameraParams,
+    palette: wp.array(dtype=wp.vec3),
+    views: ViewLists,
+    cam: wp.vec4,
+    count: int,
+    humans: int,
+    n: int,
+    u: float,
+    v: float,
+    t_floor: float,
+    t_wall: float,
+    wall: int,
+    background: wp.vec3ub,
+) -> wp.vec3ub:
+    """to_bytes(analytic_rgb) of the pixel whose box holds the listed humans of bit mask ``humans``; ``background``,
+    its background_bytes, where it holds none."""
+    if humans == 0:
+        return background
+    return to_bytes(analytic_rgb(params, palette, views, cam, count, humans, n, u, v, t_floor, t_wall, wall))
+
+
 # Five thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive pixels
 # of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a row (W a
 # multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work (unravelling, the env's
@@ -609,8 +632,7 @@ def render_analytic_columns_kernel(
             rows = row_humans(views, humans, count, n, v)
             rgb = background_bytes(i, floor_row, ground_row, sky, wall_bytes, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
-                t_floor = floor_depth(v)
-                rgb = to_bytes(analytic_rgb(params, palette, views, cam, count, rows, n, u, v, t_floor, t_wall, wall))
+                rgb = traced_bytes(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall, rgb)
             frames[top + i * params.width] = rgb  # one pixel's 3 bytes at one address
 
 
@@ -644,18 +666,10 @@ def render_analytic_strips_kernel(
             c3 = background_bytes(i, f3, g3, sky, r3, floor)
             if rows != 0:  # only pixels whose box holds a listed human trace their ray
                 t_floor = floor_depth(v)  # once per row of the strip: a division
-                m0 = h0 & rows
-                if m0 != 0:
-                    c0 = to_bytes(analytic_rgb(params, palette, views, cam, count, m0, n, u0, v, t_floor, t0, w0))
-                m1 = h1 & rows
-                if m1 != 0:
-                    c1 = to_bytes(analytic_rgb(params, palette, views, cam, count, m1, n, u1, v, t_floor, t1, w1))
-                m2 = h2 & rows
-                if m2 != 0:
-                    c2 = to_bytes(analytic_rgb(params, palette, views, cam, count, m2, n, u2, v, t_floor, t2, w2))
-                m3 = h3 & rows
-                if m3 != 0:
-                    c3 = to_bytes(analytic_rgb(params, palette, views, cam, count, m3, n, u3, v, t_floor, t3, w3))
+                c0 = traced_bytes(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0, c0)
+                c1 = traced_bytes(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1, c1)
+                c2 = traced_bytes(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2, c2)
+                c3 = traced_bytes(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3, c3)
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
