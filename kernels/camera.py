@@ -357,29 +357,40 @@ def column_rays(params: CameraParams, views: ViewLists, cam: wp.vec4, count: int
     return u, column_humans(views, count, n, u), t_wall, wall
 
 
+# What first_row looks for in a column: rows whose background is the floor, is not the sky, or whose upward slope is at
+# most / below a bound.
+ROW_FLOOR = wp.constant(0)
+ROW_GROUND = wp.constant(1)
+ROW_AT_MOST = wp.constant(2)
+ROW_BELOW = wp.constant(3)
+
+
 @wp.func
-def background_prim(params: CameraParams, t_wall: float, wall: int, i: int) -> int:
-    """What the rays of pixel row i meet in a column whose rays meet wall ``wall`` at depth t_wall, humans aside."""
+def row_is(params: CameraParams, kind: int, t_wall: float, wall: int, bound: float, i: int) -> bool:
+    """Whether pixel row i is of ``kind`` in a column whose rays meet wall ``wall`` at depth t_wall (humans aside),
+    with the same arithmetic as background_hit and row_humans."""
     v = row_v(params, i)
+    if kind == ROW_AT_MOST:
+        return v <= bound
+    if kind == ROW_BELOW:
+        return v < bound
     t, prim = background_hit(floor_depth(v), t_wall, wall, v)
-    return prim
+    if kind == ROW_FLOOR:
+        return prim == PRIM_FLOOR
+    return prim != PRIM_SKY
 
 
 @wp.func
-def first_row_of(params: CameraParams, t_wall: float, wall: int, floor: bool) -> int:
-    """The first pixel row of such a column whose background is the floor (``floor``) or is not the sky, or
-    params.height where none is. Down the rows the upward slope falls, and with it, correctly rounded, the floor's
-    depth and a ray's height at the wall, so rows of each kind are all those below one row: a binary search
-    finds it, with the same arithmetic as background_hit, in log2(height) of its divisions instead of one a row."""
+def first_row(params: CameraParams, kind: int, t_wall: float, wall: int, bound: float) -> int:
+    """The first pixel row of such a column that is of ``kind`` (row_is), or params.height where none is. Down the
+    rows the upward slope falls, and with it, correctly rounded, the floor's depth and a ray's height at the wall, so
+    rows of each kind are all those below one row: a binary search finds it in log2(height) tests, where a walk down
+    the column would test (and divide) once a row."""
     low = int(0)
     high = params.height
     while low < high:
         mid = (low + high) // 2
-        prim = background_prim(params, t_wall, wall, mid)
-        below = prim != PRIM_SKY
-        if floor:
-            below = prim == PRIM_FLOOR
-        if below:
+        if row_is(params, kind, t_wall, wall, bound, mid):
             high = mid
         else:
             low = mid + 1
@@ -387,11 +398,28 @@ def first_row_of(params: CameraParams, t_wall: float, wall: int, floor: bool) ->
 
 
 @wp.func
+def box_rows(params: CameraParams, views: ViewLists, humans: int, count: int, n: int):
+    """Rows [first, end) outside which no box of the listed humans of bit mask ``humans`` holds a pixel of the column
+    (row_humans is 0 there): those whose slope lies between the lowest box bottom and the highest box top."""
+    top = float(-BIG)
+    bottom = float(BIG)
+    if humans != 0:
+        for c in range(count):
+            if (humans >> c) & 1 != 0:
+                box = views.box[n, c]
+                top = wp.max(top, box[3])
+                bottom = wp.min(bottom, box[2])
+    if top < bottom:
+        return int(0), int(0)
+    return first_row(params, ROW_AT_MOST, 0.0, 0, top), first_row(params, ROW_BELOW, 0.0, 0, bottom)
+
+
+@wp.func
 def column_background(params: CameraParams, t_wall: float, wall: int):
     """What a column's rays meet where no listed human's box holds them, for background_bytes: (first floor row, first
     row that is not sky, the bytes of sky, wall and floor)."""
-    floor_row = first_row_of(params, t_wall, wall, True)
-    ground_row = first_row_of(params, t_wall, wall, False)
+    floor_row = first_row(params, ROW_FLOOR, t_wall, wall, 0.0)
+    ground_row = first_row(params, ROW_GROUND, t_wall, wall, 0.0)
     wall_rgb = shade_hit(wall, wp.vec3(), wp.vec2(), wp.vec3(), params)
     return floor_row, ground_row, to_bytes(params.sky_rgb), to_bytes(wall_rgb), to_bytes(params.floor_rgb)
 
@@ -627,12 +655,15 @@ def render_analytic_columns_kernel(
         cam = views.camera[n]
         u, humans, t_wall, wall = column_rays(params, views, cam, count, n, j)  # once per column, not per pixel
         floor_row, ground_row, sky, wall_bytes, floor = column_background(params, t_wall, wall)
+        first, end = box_rows(params, views, humans, count, n)
         for i in range(params.height):
-            v = row_v(params, i)
-            rows = row_humans(views, humans, count, n, v)
             rgb = background_bytes(i, floor_row, ground_row, sky, wall_bytes, floor)
-            if rows != 0:  # only pixels whose box holds a listed human trace their ray
-                rgb = traced_bytes(params, palette, views, cam, count, rows, n, u, v, floor_depth(v), t_wall, wall, rgb)
+            if i >= first and i < end:  # rows a listed human's box may hold
+                v = row_v(params, i)
+                rows = row_humans(views, humans, count, n, v)
+                if rows != 0:  # only pixels whose box holds a listed human trace their ray
+                    t_floor = floor_depth(v)
+                    rgb = traced_bytes(params, palette, views, cam, count, rows, n, u, v, t_floor, t_wall, wall, rgb)
             frames[top + i * params.width] = rgb  # one pixel's 3 bytes at one address
 
 
@@ -656,20 +687,22 @@ def render_analytic_strips_kernel(
         f2, g2, sky, r2, floor = column_background(params, t2, w2)
         f3, g3, sky, r3, floor = column_background(params, t3, w3)
         strip = h0 | h1 | h2 | h3
+        first, end = box_rows(params, views, strip, count, n)
         quads_per_row = params.width // 4
         for i in range(params.height):
-            v = row_v(params, i)
-            rows = row_humans(views, strip, count, n, v)  # the box loads, once per row, not per pixel
             c0 = background_bytes(i, f0, g0, sky, r0, floor)
             c1 = background_bytes(i, f1, g1, sky, r1, floor)
             c2 = background_bytes(i, f2, g2, sky, r2, floor)
             c3 = background_bytes(i, f3, g3, sky, r3, floor)
-            if rows != 0:  # only pixels whose box holds a listed human trace their ray
-                t_floor = floor_depth(v)  # once per row of the strip: a division
-                c0 = traced_bytes(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0, c0)
-                c1 = traced_bytes(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1, c1)
-                c2 = traced_bytes(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2, c2)
-                c3 = traced_bytes(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3, c3)
+            if i >= first and i < end:  # rows a listed human's box may hold
+                v = row_v(params, i)
+                rows = row_humans(views, strip, count, n, v)  # the box loads, once per row, not per pixel
+                if rows != 0:  # only pixels whose box holds a listed human trace their ray
+                    t_floor = floor_depth(v)  # once per row of the strip: a division
+                    c0 = traced_bytes(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0, c0)
+                    c1 = traced_bytes(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1, c1)
+                    c2 = traced_bytes(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2, c2)
+                    c3 = traced_bytes(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3, c3)
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
