@@ -237,7 +237,7 @@ class CameraRenderer:
         """The thread layout 'auto' renders, the first of these that can: on CUDA a thread per pixel, whose GPU bytes
         the recorded camera runs were trained on (the other layouts change a few pixels in 100,000 there); on the
         CPU, where every layout gives the same bytes, the fastest this 2-core host measured (bench.py camera: for the
-        analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md camera-cpu at 805289d; 'column'
+        analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md camera-cpu at b652f0a; 'column'
         1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always can."""
         order = ("pixel", "row") if self.device.type == "cuda" else ("strip", "column", "row")
         h, w = self.config.height, self.config.width
