@@ -26,7 +26,7 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
     (repo / "BENCHMARKS.md").write_text("")
     done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "train", "nope", "profile"], cwd=repo,
                           env={**os.environ, "OUT": str(out)}, capture_output=True, text=True, check=True)
-    assert "unknown step nope (camera sae train profile)" in done.stdout
+    assert "unknown step nope (camera sae train profile ab)" in done.stdout
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
         "naive 16384",
         "camera --device cuda --layouts pixel column strip --record",
@@ -39,3 +39,27 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
         f"--encoder-layouts space_to_depth --updates graph --profile {out}/profile",
     ]
+
+
+def test_ab_step_alternates_the_earlier_tree_and_this_one(tmp_path):
+    """ab: the same pixel and column rows, default and fast math, from GJ_WARP_BASE (its commit, its own code first on
+    the path) and from this tree, alternately, twice; without GJ_WARP_BASE it stops and says why."""
+    repo, base, out = tmp_path / "repo", tmp_path / "base", tmp_path / "out"
+    log = tmp_path / "calls"
+    bench = ("import os, sys\nopen(%r, 'a').write(os.getcwd() + ' ' + os.environ.get('GJ_WARP_COMMIT', '-') + ' '"
+             " + os.environ['PYTHONPATH'].split(':')[0] + ' ' + ' '.join(sys.argv[1:]) + '\\n')\n" % str(log))
+    for tree in (repo, base):
+        (tree / "scripts").mkdir(parents=True)
+        (tree / "scripts" / "bench.py").write_text(bench)
+    (repo / "BENCHMARKS.md").write_text("")
+    env = {**os.environ, "OUT": str(out), "GJ_WARP_COMMIT": "new", "PYTHONPATH": "/site"}
+    subprocess.run(["bash", str(SCRIPT), "naive.py", "ab"], cwd=repo, check=True, capture_output=True, text=True,
+                   env={**env, "GJ_WARP_BASE": str(base), "GJ_WARP_BASE_COMMIT": "old"})
+    rows = "camera --device cuda --num-envs 16384 --traversals analytic --layouts pixel column --step-num-envs"
+    expected = []
+    for _ in range(2):
+        for math in ("", " --fast-math"):
+            expected += [f"{base} old {base} {rows}{math}", f"{repo} new /site {rows}{math}"]
+    assert log.read_text().splitlines() == expected
+    missing = subprocess.run(["bash", str(SCRIPT), "naive.py", "ab"], cwd=repo, capture_output=True, text=True, env=env)
+    assert "GJ_WARP_BASE names the earlier tree" in missing.stderr
