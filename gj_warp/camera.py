@@ -47,6 +47,17 @@ def renders(traversal: str, layout: str) -> bool:
     return layout == "auto" or (traversal, layout) in _PIXEL_KERNELS
 
 
+def auto_layout(traversal: str, device_type: str, n: int, h: int, w: int) -> str:
+    """The thread layout 'auto' renders for (n, h, w) frames on a 'cuda' or 'cpu' device, the first of these that can:
+    on CUDA a thread per pixel, whose GPU bytes the recorded camera runs were trained on (the other layouts change a
+    few pixels in 100,000 there); on the CPU, where every layout gives the same bytes, the fastest this 2-core host
+    measured (bench.py camera: for the analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md
+    camera-cpu at b652f0a; 'column' 1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always
+    can."""
+    order = ("pixel", "row") if device_type == "cuda" else ("strip", "column", "row")
+    return next(layout for layout in order if _layout_refusal(layout, traversal, n, h, w) is None)
+
+
 def _layout_refusal(layout: str, traversal: str, n: int, h: int, w: int) -> str | None:
     """Why CameraRenderer cannot draw ``traversal`` into (n, h, w) frames in thread layout ``layout`` (not 'auto'),
     naming the way out; None when it can. The explicit choice is refused with it, and 'auto' passes over it."""
@@ -219,7 +230,7 @@ class CameraRenderer:
         self._views.index = wp.zeros((n, k), dtype=wp.int32, device=self._wp_device)
         self._palette = wp.array(np.asarray(HUMAN_COLOURS, dtype=np.float32), dtype=wp.vec3, device=self._wp_device)
         self._params = make_params(self.config)
-        self.layout = self._auto_layout(traversal) if layout == "auto" else layout
+        self.layout = auto_layout(traversal, self.device.type, n, h, w) if layout == "auto" else layout
         self._pixel_kernel = _PIXEL_KERNELS[(traversal, self.layout)]
         self._pixel_dim = {"pixel": n * h * w, "quad": n * h * w // 4, "column": n * w, "strip": n * w // 4,
                            "row": (n, h)}[self.layout]
@@ -232,16 +243,6 @@ class CameraRenderer:
             self._pixel_out = self.frames_wp
         else:
             self._pixel_out = wp.from_torch(self.frames.view(-1, 3), dtype=wp.vec3ub)
-
-    def _auto_layout(self, traversal: str) -> str:
-        """The thread layout 'auto' renders, the first of these that can: on CUDA a thread per pixel, whose GPU bytes
-        the recorded camera runs were trained on (the other layouts change a few pixels in 100,000 there); on the
-        CPU, where every layout gives the same bytes, the fastest this 2-core host measured (bench.py camera: for the
-        analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md camera-cpu at b652f0a; 'column'
-        1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always can."""
-        order = ("pixel", "row") if self.device.type == "cuda" else ("strip", "column", "row")
-        h, w = self.config.height, self.config.width
-        return next(layout for layout in order if _layout_refusal(layout, traversal, self.num_envs, h, w) is None)
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:

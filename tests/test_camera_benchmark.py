@@ -67,3 +67,11 @@ def test_fast_math_rows_say_so_and_the_next_run_is_back_to_default():
     assert wp.get_module_options(camera_kernels)["fast_math"]
     rows = run(Config(num_envs=[2], sizes=(8,), traversals=("analytic",), step_num_envs=[], min_seconds=0.0))
     assert [r["what"] for r in rows] == ["render analytic"] and not wp.get_module_options(camera_kernels)["fast_math"]
+
+
+def test_auto_and_the_layout_it_picks_give_one_row():
+    """Asked for 'auto' and 'row', sphere tracing (whose CPU 'auto' is 'row') is timed once per size and batch, the
+    analytic traversal ('auto' is 'strip' there) twice."""
+    rows = run(Config(num_envs=[4], sizes=(16,), layouts=("auto", "row"), step_num_envs=[], min_seconds=0.0))
+    assert [(r["what"], r["layout"]) for r in rows] == [
+        ("render analytic", "strip"), ("render analytic", "row"), ("render sphere", "row")]

@@ -137,7 +137,7 @@ def _step_rate(cfg: Config, n: int) -> tuple[float, float, float]:
 
 
 def run(cfg: Config) -> list[dict]:
-    from gj_warp.camera import renders, set_cuda_fast_math
+    from gj_warp.camera import auto_layout, renders, set_cuda_fast_math
     from gj_warp.warp_runtime import resolve_device
 
     device = resolve_device(cfg.device)
@@ -145,12 +145,16 @@ def run(cfg: Config) -> list[dict]:
     set_cuda_fast_math(cfg.fast_math)
     math = ", fast math" if cfg.fast_math else ""
     split = cfg.processes > 1 and device.type == "cpu"
-    rows = []
+    rows, measured = [], set()
     for traversal, layout in itertools.product(cfg.traversals, cfg.layouts):
         if not renders(traversal, layout):
             continue  # CameraRenderer refuses it (the column and strip layouts render the analytic traversal only)
         for size in cfg.sizes:
             for n in num_envs:
+                concrete = auto_layout(traversal, device.type, n, size, size) if layout == "auto" else layout
+                if (traversal, concrete, size, n) in measured:
+                    continue  # 'auto' and the layout it picks: one row
+                measured.add((traversal, concrete, size, n))
                 if split:
                     rate, seconds, visible, cpu_rate, used = _render_rate_split(cfg, traversal, size, n, layout)
                 else:
