@@ -52,7 +52,7 @@ def auto_layout(traversal: str, device_type: str, n: int, h: int, w: int) -> str
     on CUDA a thread per pixel, whose GPU bytes the recorded camera runs were trained on (the other layouts change a
     few pixels in 100,000 there); on the CPU, where every layout gives the same bytes, the fastest this 2-core host
     measured (bench.py camera: for the analytic traversal 'strip' 2.0x to 2.2x 'row' at 64² and 96², BENCHMARKS.md
-    camera-cpu at b652f0a; 'column' 1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always
+    camera-cpu at 8289ac7; 'column' 1.3x 'row' on 2026-12-22 before its kernel's changes of that day); 'row' always
     can."""
     order = ("pixel", "row") if device_type == "cuda" else ("strip", "column", "row")
     return next(layout for layout in order if _layout_refusal(layout, traversal, n, h, w) is None)
