@@ -129,7 +129,6 @@ def sphere_rgb(
     closed form elsewhere."""
     u = column_u(params, j)
     d = ray_direction(cam, u, v)
-    inv_len = 1.0 / wp.length(d)
     # Humans whose screen box misses this pixel cannot be hit by its ray: leave them out of its field.
     candidates = int(0)
     for c in range(count):
@@ -149,6 +148,7 @@ def sphere_rgb(
         return shade_hit(background, wp.vec3(), wp.vec2(), wp.vec3(), params)
 
     origin = wp.vec3(cam[0], cam[1], CAMERA_HEIGHT)
+    inv_len = 1.0 / wp.length(d)  # only rays that march need it: a square root and a division
     dn = d * inv_len
     t_end = t_high / inv_len  # metres along the normalised ray
     # Over-relaxed sphere tracing (Keinert et al. 2014): step omega * distance while consecutive unbounding
