@@ -215,3 +215,29 @@ def test_schedule_decays_linearly_from_the_first_iteration():
     assert ppo.schedule(3, 4) == pytest.approx((1.5e-4, 0.15, 5.05e-4), rel=1e-12)
     assert ppo.schedule(4, 4) == pytest.approx((0.75e-4, 0.125, 2.575e-4), rel=1e-12)
     assert PPOConfig(anneal=False, learning_rate=1e-4).schedule(3, 4) == (1e-4, 0.2, 1e-3)
+
+
+def test_finished_episode_statistics_hand_worked():
+    """Two steps of three envs: env 1 ends at step 0 and env 2 at step 1; the totals count exactly those episodes,
+    their return, success and length as the env reports them and their reward terms summed over their own steps,
+    and an ended env's running terms restart."""
+    from gj_warp.ppo.episode_stats import add_finished_episodes
+    from gj_warp.ppo.trainer import RolloutCarry
+
+    carry = RolloutCarry(raw=torch.zeros(3, 1), episode_start=torch.zeros(3), policy_hidden=None, value_hidden=None)
+
+    def info(returns, success, length, join, rude):
+        return {"episode_return": torch.tensor(returns), "episode_success": torch.tensor(success),
+                "episode_length": torch.tensor(length),
+                "reward_terms": {"join": torch.tensor(join), "rude": torch.tensor(rude)}}
+
+    first = info([0.5, 2.0, 0.0], [False, True, False], [3, 7, 1], [0.1, 1.0, 0.2], [-0.5, 0.0, 0.0])
+    totals = add_finished_episodes(None, carry, torch.tensor([0.0, 1.0, 0.0]), first)
+    assert carry.term_names == ("join", "rude")
+    assert totals.tolist() == pytest.approx([1, 2.0, 1, 7, 1.0, 0.0])
+    assert torch.allclose(carry.episode_terms, torch.tensor([[0.1, -0.5], [0.0, 0.0], [0.2, 0.0]]))  # env 1 restarted
+    second = info([0.7, 0.3, -1.5], [False, False, False], [4, 1, 2], [0.1, 0.3, 0.4], [0.0, 0.0, -2.0])
+    totals = add_finished_episodes(totals, carry, torch.tensor([0.0, 0.0, 1.0]), second)
+    # env 2's episode: terms 0.2 + 0.4 = 0.6 of join and 0 - 2 = -2 of rude, return -1.5 as reported, length 2
+    assert totals.tolist() == pytest.approx([2, 0.5, 1, 9, 1.6, -2.0])
+    assert torch.allclose(carry.episode_terms, torch.tensor([[0.2, -0.5], [0.3, 0.0], [0.0, 0.0]]))
