@@ -501,29 +501,6 @@ def analytic_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-@wp.func
-def traced_bytes(
-    params: CameraParams,
-    palette: wp.array(dtype=wp.vec3),
-    views: ViewLists,
-    cam: wp.vec4,
-    count: int,
-    humans: int,
-    n: int,
-    u: float,
-    v: float,
-    t_floor: float,
-    t_wall: float,
-    wall: int,
-    background: wp.vec3ub,
-) -> wp.vec3ub:
-    """to_bytes(analytic_rgb) of the pixel whose box holds the listed humans of bit mask ``humans``; ``background``,
-    its background_bytes, where it holds none."""
-    if humans == 0:
-        return background
-    return to_bytes(analytic_rgb(params, palette, views, cam, count, humans, n, u, v, t_floor, t_wall, wall))
-
-
 # Five thread layouts. 'pixel': one thread per pixel of the (N, H, W) frames, consecutive threads on consecutive pixels
 # of a row, so a warp's byte writes are contiguous and its rays alike. 'quad': one thread per 4 pixels of a row (W a
 # multiple of 4), whose 12 bytes go out as three aligned 32-bit words, so the per-thread work (unravelling, the env's
@@ -663,7 +640,7 @@ def render_analytic_columns_kernel(
                 rows = row_humans(views, humans, count, n, v)
                 if rows != 0:  # only pixels whose box holds a listed human trace their ray
                     t_floor = floor_depth(v)
-                    rgb = traced_bytes(params, palette, views, cam, count, rows, n, u, v, t_floor, t_wall, wall, rgb)
+                    rgb = to_bytes(analytic_rgb(params, palette, views, cam, count, rows, n, u, v, t_floor, t_wall, wall))
             frames[top + i * params.width] = rgb  # one pixel's 3 bytes at one address
 
 
@@ -697,12 +674,12 @@ def render_analytic_strips_kernel(
             if i >= first and i < end:  # rows a listed human's box may hold
                 v = row_v(params, i)
                 rows = row_humans(views, strip, count, n, v)  # the box loads, once per row, not per pixel
-                if rows != 0:  # only pixels whose box holds a listed human trace their ray
+                if rows != 0:  # a row some listed box holds: its 4 pixels traced, an empty mask skipping the humans
                     t_floor = floor_depth(v)  # once per row of the strip: a division
-                    c0 = traced_bytes(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0, c0)
-                    c1 = traced_bytes(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1, c1)
-                    c2 = traced_bytes(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2, c2)
-                    c3 = traced_bytes(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3, c3)
+                    c0 = to_bytes(analytic_rgb(params, palette, views, cam, count, h0 & rows, n, u0, v, t_floor, t0, w0))
+                    c1 = to_bytes(analytic_rgb(params, palette, views, cam, count, h1 & rows, n, u1, v, t_floor, t1, w1))
+                    c2 = to_bytes(analytic_rgb(params, palette, views, cam, count, h2 & rows, n, u2, v, t_floor, t2, w2))
+                    c3 = to_bytes(analytic_rgb(params, palette, views, cam, count, h3 & rows, n, u3, v, t_floor, t3, w3))
             write_quad(words, quad + i * quads_per_row, c0, c1, c2, c3)
 
 
