@@ -582,7 +582,11 @@ def pixel_rgb(
     return analytic_rgb(params, palette, views, cam, count, -1, n, u, v, t_floor, t_wall, wall)
 
 
-@wp.kernel
+# Register caps (CUDA only; the CPU ignores them): ptxas gave this kernel 56 registers a thread, the column kernel 91,
+# so 8 and 4 warps per scheduler of 16; capped at 48 and 64 (16,384 envs, 64x64, on an H100) they run
+# 12.8M -> 14.0M and 16.2M -> 20.9M frames/s there, 15.0M -> 16.8M and 18.4M -> 25.0M with fast math. 40 gave
+# the pixel kernel no more and the column kernel less. The cap changes register allocation only, not the arithmetic.
+@wp.kernel(cuda_max_registers=48)
 def render_analytic_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
@@ -619,7 +623,7 @@ def render_analytic_quad_kernel(
         write_quad(words, q, to_bytes(c0), to_bytes(c1), to_bytes(c2), to_bytes(c3))
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=64)  # see render_analytic_kernel
 def render_analytic_columns_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),

@@ -219,7 +219,7 @@ def sphere_rgb(
 # on the CPU.
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=48)  # 79 registers uncapped; capped, 2.36M -> 2.80M frames/s at 64x64 on an H100
 def render_sphere_kernel(
     params: CameraParams,
     palette: wp.array(dtype=wp.vec3),
