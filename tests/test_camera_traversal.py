@@ -174,3 +174,13 @@ def test_cuda_layouts_and_fast_math_agree_with_the_pixel_kernel():
         assert changed(frames("pixel", "sphere"), plain["sphere"]) <= 1e-3
     finally:
         set_cuda_fast_math(False)
+
+
+def test_cuda_kernels_keep_their_register_caps():
+    """The pixel, column and sphere kernels keep the CUDA register caps their GPU rates rest on (BENCHMARKS.md)."""
+    from gj_warp.kernels import camera, camera_sdf
+
+    # uncapped, ptxas gave them 56, 91 and 79 registers; CPU CI cannot time the GPU, so the caps are pinned here
+    assert camera.render_analytic_kernel.options.get("cuda_max_registers") == 48
+    assert camera.render_analytic_columns_kernel.options.get("cuda_max_registers") == 64
+    assert camera_sdf.render_sphere_kernel.options.get("cuda_max_registers") == 48
