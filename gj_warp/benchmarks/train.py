@@ -97,24 +97,31 @@ def fitting_minibatches(run, num_envs: int) -> int:
     return minibatches
 
 
-def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
-               layout: str = "preset", update: str = "preset"):
+def preset_at(name: str, vector_envs: int = 0, camera_envs: int = 0):
+    """The preset ``NAME`` or ``NAME@N`` (N envs) as a TrainConfig, its env at N envs, else at ``vector_envs`` or
+    ``camera_envs`` (0: the preset's own), its minibatches per epoch fitted to them (fitting_minibatches)."""
     name, _, envs = name.partition("@")
     run = preset(name)
-    num_envs = cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs
+    num_envs = vector_envs if run.env.obs_mode == "vector" else camera_envs
     if envs:
         if not envs.isdigit() or int(envs) < 1:
             raise ConfigError(f"preset {name}@{envs}: expected NAME@N with N a positive number of envs")
         num_envs = int(envs)
     env = run.env.replace(num_envs=num_envs) if num_envs else run.env
+    ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
+    return dataclasses.replace(run, env=env, ppo=ppo)
+
+
+def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
+               layout: str = "preset", update: str = "preset"):
+    run = preset_at(name, cfg.num_envs, cfg.camera_num_envs)
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
     bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
     layout = run.net.encoder_layout if layout == "preset" or run.env.obs_mode == "vector" else layout
     net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16,
                               encoder_layout=layout)
-    ppo = dataclasses.replace(run.ppo, num_minibatches=fitting_minibatches(run, env.num_envs))
     update_graph = run.update_graph if update == "preset" else update == "graph"
-    run = dataclasses.replace(run, env=env, net=net, ppo=ppo, update_graph=update_graph)
+    run = dataclasses.replace(run, net=net, update_graph=update_graph)
     return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
                                out=out, progress=False, checkpoint_every=10**6,
