@@ -62,7 +62,8 @@ def _network_shape(run, device: torch.device) -> tuple[int, int, int]:
 
 
 def _iteration(agent, optimizer, batch: dict, run, minibatches: int, bf16: bool, generator) -> None:
-    """One iteration's update over ``batch`` (samples along dim 0), as trainer.py's step 4 does it."""
+    """One iteration's update over ``batch`` (samples along dim 0): trainer.py's step 4 for timing, its work without
+    the NaN guard's watch, the loss metrics or the CUDA graph."""
     from gj_warp.ppo.loss import ppo_loss
 
     ppo, device = run.ppo, batch["inputs"].device
