@@ -7,6 +7,7 @@ returned by reset() and step() are these buffers: the next step overwrites them,
 
 from __future__ import annotations
 
+import contextlib
 import os
 from types import SimpleNamespace
 
@@ -246,11 +247,50 @@ class GroupJoinEnv:
         self._raise_deferred_action_error()
         check_actions(actions, self.num_envs, self.device)
         self._actions.copy_(actions)
+        if self._use_graph:
+            self._launch_graph()
+        else:
+            self._launch_device_step()
+        if self.device.type == "cuda":
+            self._watch_action_error()
+        return self._observation(), self._reward, self._terminated, self._truncated, self._info
+
+    def step_on_device(self, actions: torch.Tensor):
+        """step() as device work alone, for a caller that captures it into a CUDA graph of its own (the trainer's
+        rollout step, TrainConfig.rollout_graph): the same kernels into the same buffers, on the stream of
+        launching_on(), with no host read and no event. Actions are checked for shape, dtype and device on the host;
+        a non-finite one refuses the step on the device as in step(), but nothing reports it, so the caller must pass
+        finite actions (the trainer's are nan_to_num'd and clipped)."""
+        check_actions(actions, self.num_envs, self.device)
+        self._actions.copy_(actions)
+        self._launch_device_step()
+        return self._observation(), self._reward, self._terminated, self._truncated, self._info
+
+    @contextlib.contextmanager
+    def launching_on(self, stream: torch.cuda.Stream | None):
+        """Inside the block every kernel of this env, its physics and its camera, launches on the torch CUDA
+        ``stream`` (e.g. the one a CUDA graph captures from) instead of the stream current at construction; None, or
+        an env on the CPU, changes nothing."""
+        if stream is None or self.device.type != "cuda":
+            yield
+            return
+        launch = wp.stream_from_torch(stream)
+        holders = [(self, "_launch_stream")]
+        if self._camera is not None:
+            holders += [(self._camera, "_stream"), (self._camera.renderer, "_stream")]
+        saved = [getattr(holder, name) for holder, name in holders]
+        for holder, name in holders:
+            setattr(holder, name, launch)
+        try:
+            yield
+        finally:
+            for (holder, name), value in zip(holders, saved):
+                setattr(holder, name, value)
+
+    def _launch_device_step(self) -> None:
+        """The kernels of one step (no graph): physics, and in the camera modes the frames around auto-reset."""
         if self._camera is None:
-            if self._use_graph:
-                self._launch_graph()
-            else:
-                self._launch_step(autoreset=int(self.autoreset))
+            self._launch_step(autoreset=int(self.autoreset))
         elif not self.autoreset:
             self._launch_step(autoreset=0)
             self._camera.refresh(None)
@@ -260,9 +300,6 @@ class GroupJoinEnv:
             self._camera.capture_final(self._done)
             self._launch(autoreset_kernel, [self._sim, self._out, self._demo_starts, self._params])
             self._camera.refresh(self._done)
-        if self.device.type == "cuda":
-            self._watch_action_error()
-        return self._observation(), self._reward, self._terminated, self._truncated, self._info
 
     def _launch_step(self, autoreset: int) -> None:
         self._launch(check_actions_kernel, [self._actions_wp, self._out])

@@ -105,7 +105,7 @@ def test_captured_update_trains_exactly_as_the_eager_update(tmp_path, monkeypatc
         CountingCall.made.clear()
         cfg = small_config(tmp_path / str(captured), iterations=5).replace(device="cuda", update_graph=captured)
         result = train(cfg, env=PointGoalEnv(16, device="cuda"))
-        (call,) = CountingCall.made
+        (call,) = [made for made in CountingCall.made if made.fn.__name__ == "minibatch_gradients"]
         assert call.captured == captured and call.calls == (4 if captured else 5 * 8)
         runs[captured] = (load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)))
     (eager_agent, eager_rows), (graph_agent, graph_rows) = runs[False], runs[True]

@@ -97,3 +97,19 @@ def test_updates_set_the_update_graph_and_say_why_a_row_cannot_run(tmp_path):
     assert rows[1]["env-steps/s"] == "not run: the update is captured only on CUDA, feed-forward, in one process"
     with pytest.raises(ConfigError, match=re.escape("--updates = ['jit']; allowed: one or more of preset, eager, graph")):
         Config(updates=["jit"])
+
+
+def test_rollouts_set_the_rollout_graph_and_say_why_a_row_cannot_run(tmp_path):
+    """'graph' / 'eager' set TrainConfig.rollout_graph (the row says which rollout ran); where the rollout step cannot
+    be captured (here: no CUDA) a 'graph' row says why instead of a rate; a form not in preset / eager / graph is
+    refused with them named."""
+    from gj_warp.benchmarks.train import _configure
+
+    assert not _configure(Config(), "quick", str(tmp_path), rollout="eager").rollout_graph
+    assert _configure(Config(), "quick", str(tmp_path), rollout="graph").rollout_graph
+    rows = run(Config(presets=["quick@8"], iterations=1, warmup=0, rollouts=["eager", "graph"]))
+    assert rows[0]["rollout"] == "eager" and rows[0]["env-steps/s"] > 0
+    assert rows[1]["rollout"] == "graph" and rows[1]["N"] == 8
+    assert rows[1]["env-steps/s"] == "not run: the rollout is captured only on CUDA, feed-forward, in one process"
+    with pytest.raises(ConfigError, match=re.escape("--rollouts = ['jit']; allowed: one or more of preset, eager, graph")):
+        Config(rollouts=["jit"])

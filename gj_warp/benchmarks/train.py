@@ -25,6 +25,7 @@ ENCODER_FORMS = ("preset", "eager", "compiled")
 ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
 ENCODER_LAYOUTS = ("preset", *get_args(EncoderLayout))
 UPDATES = ("preset", "eager", "graph")
+ROLLOUTS = ("preset", "eager", "graph")
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -59,6 +60,10 @@ class Config:
     """Run each configuration once per form of the PPO update: 'preset' (TrainConfig's default: CUDA graphs where
     they can run), 'eager', 'graph' (each minibatch one captured CUDA graph, TrainConfig.update_graph; CUDA,
     feed-forward, one process: elsewhere the row says why not)."""
+    rollouts: list[str] = field(default_factory=lambda: ["preset"])
+    """Run each configuration once per form of the rollout step: 'preset' (TrainConfig's default: a CUDA graph where
+    it can run), 'eager', 'graph' (each env step with its policy and frozen encoder one captured CUDA graph,
+    TrainConfig.rollout_graph; CUDA, feed-forward, one process: elsewhere the row says why not)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -75,7 +80,8 @@ def check_counts(cfg) -> None:
     if checks_are_deferred():
         return
     for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS),
-                          ("encoder_layouts", ENCODER_LAYOUTS), ("updates", UPDATES)):
+                          ("encoder_layouts", ENCODER_LAYOUTS), ("updates", UPDATES),
+                          ("rollouts", ROLLOUTS)):
         chosen = getattr(cfg, name, ["preset"])
         if not chosen or any(value not in allowed for value in chosen):
             raise ConfigError(f"--{name.replace('_', '-')} = {chosen!r}; allowed: one or more of {', '.join(allowed)}")
@@ -113,7 +119,7 @@ def preset_at(name: str, vector_envs: int = 0, camera_envs: int = 0):
 
 
 def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
-               layout: str = "preset", update: str = "preset"):
+               layout: str = "preset", update: str = "preset", rollout: str = "preset"):
     run = preset_at(name, cfg.num_envs, cfg.camera_num_envs)
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
     bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
@@ -121,7 +127,8 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
     net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16,
                               encoder_layout=layout)
     update_graph = run.update_graph if update == "preset" else update == "graph"
-    run = dataclasses.replace(run, net=net, update_graph=update_graph)
+    rollout_graph = run.rollout_graph if rollout == "preset" else rollout == "graph"
+    run = dataclasses.replace(run, net=net, update_graph=update_graph, rollout_graph=rollout_graph)
     return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
                                out=out, progress=False, checkpoint_every=10**6,
@@ -163,40 +170,50 @@ def run(cfg: Config) -> list[dict]:
     def camera(name: str) -> bool:
         return preset(name.partition("@")[0]).env.obs_mode != "vector"
 
-    runs = [(name, form, precision, layout, update) for name in cfg.presets
+    runs = [(name, form, precision, layout, update, rollout) for name in cfg.presets
             for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
             for layout in (cfg.encoder_layouts if camera(name) else ["preset"])
             for form in (cfg.encoder_forms if camera(name) else ["preset"])
-            for update in cfg.updates]
-    for name, form, precision, layout, update in runs:
+            for update in cfg.updates for rollout in cfg.rollouts]
+    for name, form, precision, layout, update, rollout in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form, precision, layout, update)
-            if update == "graph" and not run_cfg.captures_update:
-                rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "update": update,
-                             "env-steps/s": "not run: the update is captured only on CUDA, feed-forward, in one process"})
-                continue
-            try:
-                result = train(run_cfg)
-            except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
-                rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs,
-                             "env-steps/s": f"not run: {type(err).__name__}: {err}"[:160]})
-                continue
-            from gj_warp.ppo.run_log import read_metrics
-
-            timed = read_metrics(result.run_dir)[cfg.warmup:]
-            if cfg.profile:
-                profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
-                            Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
-                            f"{'' if precision == 'preset' else '-' + precision}"
-                            f"{'' if layout == 'preset' else '-' + layout}"
-                            f"{'' if update == 'preset' else '-' + update}.txt")
-        wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
-        steps = run_cfg.batch_size * len(timed)
-        rollout, update = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
-        rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
-                     "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
-                     "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
-                     "update": "graph" if run_cfg.captures_update else "eager",
-                     "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
-                     "rollout share": rollout / (rollout + update), "iterations timed": len(timed)})
+            run_cfg = _configure(cfg, name, out, form, precision, layout, update, rollout)
+            for what, asked, can in (("update", update, run_cfg.captures_update),
+                                     ("rollout", rollout, run_cfg.captures_rollout)):
+                if asked == "graph" and not can:
+                    rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, what: asked,
+                                 "env-steps/s": f"not run: the {what} is captured only on CUDA, feed-forward, in one process"})
+                    break
+            else:
+                rows.append(_timed_row(cfg, run_cfg, name, out, form, precision, layout, update, rollout))
     return rows
+
+
+def _timed_row(cfg: Config, run_cfg, name: str, out: str, form: str, precision: str, layout: str, update: str,
+               rollout: str) -> dict:
+    """Train ``run_cfg`` (and profile it when asked) and return its row: rates over the timed iterations."""
+    try:
+        result = train(run_cfg)
+    except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
+        return {"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs,
+                "env-steps/s": f"not run: {type(err).__name__}: {err}"[:160]}
+    from gj_warp.ppo.run_log import read_metrics
+
+    timed = read_metrics(result.run_dir)[cfg.warmup:]
+    if cfg.profile:
+        profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
+                    Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
+                    f"{'' if precision == 'preset' else '-' + precision}"
+                    f"{'' if layout == 'preset' else '-' + layout}"
+                    f"{'' if update == 'preset' else '-' + update}"
+                    f"{'' if rollout == 'preset' else '-rollout-' + rollout}.txt")
+    wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
+    steps = run_cfg.batch_size * len(timed)
+    rollout_s, update_s = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
+    return {"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
+            "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
+            "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
+            "update": "graph" if run_cfg.captures_update else "eager",
+            "rollout": "graph" if run_cfg.captures_rollout else "eager",  # train() steps a GroupJoinEnv
+            "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
+            "rollout share": rollout_s / (rollout_s + update_s), "iterations timed": len(timed)}

@@ -216,6 +216,13 @@ class TrainConfig:
     by one host call instead of a few hundred, for batches so small that launching bounds the update: at the camera
     presets' 256 envs on an H100 1.46x the training rate (BENCHMARKS.md train-cuda-camera), the same weights bit for
     bit (tests/test_ppo_cuda_graph.py, also on the camera preset's own networks on an H200)."""
+    rollout_graph: bool = True
+    """Run each rollout step, from the network input through the policy, the env's step and its camera frames to the
+    next network input (the frozen encoder included), as one captured CUDA graph where it can (CUDA, a feed-forward
+    net, one process, an env with step_on_device such as GroupJoinEnv: ``captures_rollout`` and the env; elsewhere the
+    same function runs eagerly). The truncation bootstrap of the few envs the plan lists and the episode recorder
+    stay eager around it. At the camera presets' 256 envs a step is a few hundred launches that the host, not the GPU,
+    bounds; captured it is one. The same actions and weights as the eager step (tests/test_rollout_graph.py)."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
@@ -275,7 +282,7 @@ class TrainConfig:
             _number(owner, name, getattr(self, name), 0, 1 << 30, integer=True)
         _number(owner, "time_limit_s", self.time_limit_s, 0.0, 1e9)
         _number(owner, "distributed_timeout_s", self.distributed_timeout_s, 1.0, 86400.0)
-        for name in ("distributed", "tf32", "update_graph", "overwrite"):
+        for name in ("distributed", "tf32", "update_graph", "rollout_graph", "overwrite"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if self.overwrite and self.resume:
@@ -314,6 +321,13 @@ class TrainConfig:
     def captures_update(self) -> bool:
         """Whether the update runs as CUDA graphs: update_graph, on CUDA, feed-forward, in one process."""
         return (self.update_graph and self.device.startswith("cuda") and not self.net.recurrent
+                and not self.distributed)
+
+    @property
+    def captures_rollout(self) -> bool:
+        """Whether rollout steps run as a CUDA graph (given an env with step_on_device): rollout_graph, on CUDA,
+        feed-forward, in one process."""
+        return (self.rollout_graph and self.device.startswith("cuda") and not self.net.recurrent
                 and not self.distributed)
 
     @property

@@ -25,8 +25,12 @@ class CapturedCall:
     real calls with their effects, like every call after them.
     """
 
-    def __init__(self, fn: Callable[[], None], capture: bool, warmup: int = 3, device: torch.device | str | None = None):
+    def __init__(self, fn: Callable[[], None], capture: bool, warmup: int = 3, device: torch.device | str | None = None,
+                 generators: tuple[torch.Generator, ...] = ()):
         self.fn, self.capture, self.warmup = fn, capture, warmup
+        # random generators other than the default one that fn draws from: registered with the graph, each replay
+        # advances them as the eager calls would, so both paths draw the same numbers
+        self.generators = tuple(generators)
         self.device = torch.device(device) if device is not None else None  # None: the current CUDA device
         self.calls = 0
         self.graph: torch.cuda.CUDAGraph | None = None
@@ -56,6 +60,8 @@ class CapturedCall:
                 torch.cuda.current_stream().wait_stream(side)
                 return
             graph = torch.cuda.CUDAGraph()
+            for generator in self.generators:
+                graph.register_generator_state(generator)
             # records the kernels without running them; thread_local, since other threads may use CUDA meanwhile
             # (the episode recorder's writer waits on its copies' events) and only this thread's calls are captured
             with torch.cuda.graph(graph, capture_error_mode="thread_local"):

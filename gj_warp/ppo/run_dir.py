@@ -17,7 +17,7 @@ from gj_warp.ppo.run_log import CURVE_NAME, METRICS_NAME
 
 # Fields that may differ between a run and its resumption: they steer this process, not the learning.
 RUN_CONTROL_FIELDS = ("resume", "overwrite", "stop_after_iterations", "time_limit_s", "progress", "record",
-                      "checkpoint_every", "cpu_threads", "update_graph", "out", "distributed_timeout_s")
+                      "checkpoint_every", "cpu_threads", "update_graph", "rollout_graph", "out", "distributed_timeout_s")
 # A directory holding one of these holds a run: a fresh run there needs TrainConfig.overwrite.
 RUN_FILES = (CHECKPOINT_NAME, BEST_NAME, METRICS_NAME)
 

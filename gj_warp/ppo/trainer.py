@@ -9,6 +9,7 @@ and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_co
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import time
@@ -157,6 +158,60 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
     gradients = CapturedCall(minibatch_gradients, capture=cfg.captures_update, device=device)
 
+    # step 1's env step, likewise: it writes the storage rows at the device counter step_index, the carry and the
+    # buffers below in place, so that it can run as one captured CUDA graph (TrainConfig.captures_rollout, with an env
+    # that steps on the device alone: GroupJoinEnv.step_on_device); the same function runs eagerly otherwise
+    capture_rollout = cfg.captures_rollout and hasattr(env, "step_on_device")
+    step_index = torch.zeros(1, dtype=torch.long, device=device)
+    env_actions = torch.zeros(num_envs, action_dim, device=device)
+    done = torch.zeros(num_envs, device=device)
+    episode_totals = None  # [count, return, success, length, *reward terms] of the episodes ended in this rollout
+    stepped: dict = {}  # the env's step outputs (its own buffers when captured) and the value LSTM state before reset
+
+    def put(rows: torch.Tensor, value: torch.Tensor) -> None:
+        rows.index_copy_(0, step_index, value.unsqueeze(0))
+
+    def rollout_step() -> None:
+        """One step of every env: the policy acts on the carry's network input, the env steps, the rollout keeps
+        what PPO needs, and the carry takes the next network input."""
+        nonlocal episode_totals
+        # on CUDA the env launches on the current stream: a warm-up's side stream, or the capture's
+        stream = torch.cuda.current_stream(device) if device.type == "cuda" else None
+        with env.launching_on(stream) if capture_rollout else contextlib.nullcontext():
+            inputs = normalizer(carry.raw)
+            put(storage.inputs, inputs)
+            if storage.raw_inputs is not None:
+                put(storage.raw_inputs, carry.raw)
+            put(storage.episode_starts, carry.episode_start)
+            mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
+            value, value_hidden = agent.value.step(inputs, carry.value_hidden)
+            value = value.squeeze(-1)
+            actions = agent.sample(mean, generator)
+            put(storage.actions, actions)
+            put(storage.logprobs, agent.log_prob(mean, actions))
+            put(storage.values, value)
+            # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
+            torch.clamp(torch.nan_to_num(actions), -1.0, 1.0, out=env_actions)
+            obs, reward, terminated, truncated, info = (env.step_on_device if capture_rollout else env.step)(env_actions)
+            done.copy_(terminated | truncated)
+            put(storage.rewards, reward)
+            put(storage.dones, done)
+            if ppo.truncation_bootstrap == "final_obs":
+                truncation.watch(step_index, truncated)  # the bootstrap itself follows the step, eagerly
+            elif ppo.truncation_bootstrap == "current_value":
+                put(storage.truncation_values, torch.where(truncated, value, torch.zeros_like(value)))
+            ended = add_finished_episodes(None, carry, done, info)
+            episode_totals = torch.zeros_like(ended) if episode_totals is None else episode_totals
+            episode_totals.add_(ended)
+            carry.raw.copy_(transform(obs))
+            carry.policy_hidden = reset_where(policy_hidden, done)  # recurrent runs are never captured
+            carry.value_hidden = reset_where(value_hidden, done)
+            carry.episode_start.copy_(done)
+            step_index.add_(1)
+        stepped.update(reward=reward, terminated=terminated, truncated=truncated, info=info, value_hidden=value_hidden)
+
+    rollout = CapturedCall(rollout_step, capture=capture_rollout, device=device, generators=(generator,))
+
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
         check_resume_config(cfg, saved["config"])
@@ -243,49 +298,28 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                 logging_now = True
 
             # ---- 1. rollout: T steps of every env; statistics of finished episodes summed on the device
-            episode_stats = None
             if ppo.truncation_bootstrap == "final_obs":
                 truncation.plan()
             with torch.no_grad():
+                step_index.zero_()
+                if episode_totals is not None:
+                    episode_totals.zero_()
+                if ppo.truncation_bootstrap == "final_obs" and truncation.enabled:
+                    storage.truncation_values.zero_()  # the plan writes only the envs it lists
                 for step in range(num_steps):
-                    inputs = normalizer(carry.raw)
-                    storage.inputs[step] = inputs
-                    if storage.raw_inputs is not None:
-                        storage.raw_inputs[step] = carry.raw
-                    storage.episode_starts[step] = carry.episode_start
                     storage.store_initial_hidden(step, carry.policy_hidden, carry.value_hidden)
-                    mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
-                    value, value_hidden = agent.value.step(inputs, carry.value_hidden)
-                    value = value.squeeze(-1)
-                    actions = agent.sample(mean, generator)
-                    storage.actions[step] = actions
-                    storage.logprobs[step] = agent.log_prob(mean, actions)
-                    storage.values[step] = value
-
-                    # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
-                    env_actions = torch.nan_to_num(actions).clamp_(-1.0, 1.0)
-                    obs, reward, terminated, truncated, info = env.step(env_actions)
-                    done = (terminated | truncated).float()
-                    if logging_now:
-                        recorder.record_step(env_actions, reward, terminated, truncated, info)
-                        log_endings += done[log_ids]
-                    storage.rewards[step] = reward
-                    storage.dones[step] = done
+                    rollout()  # rollout_step above, or its CUDA graph
+                    truncated, info = stepped["truncated"], stepped["info"]
                     # a truncated episode did not end: its target is r + γ·V(final_obs), with the state before reset
                     if ppo.truncation_bootstrap == "final_obs":
                         truncation.bootstrap(
-                            storage.truncation_values[step], step, truncated, info["final_obs"], value_hidden,
+                            storage.truncation_values[step], step, truncated, info["final_obs"], stepped["value_hidden"],
                             lambda obs, hidden: agent.value.step(normalizer(transform(obs)), hidden)[0].squeeze(-1))
-                    elif ppo.truncation_bootstrap == "current_value":
-                        storage.truncation_values[step] = torch.where(truncated, value, torch.zeros_like(value))
-
-                    episode_stats = add_finished_episodes(episode_stats, carry, done, info)
-
-                    carry.raw = transform(obs)
-                    carry.policy_hidden = reset_where(policy_hidden, done)
-                    carry.value_hidden = reset_where(value_hidden, done)
-                    carry.episode_start = done
+                    if logging_now:
+                        recorder.record_step(env_actions, stepped["reward"], stepped["terminated"], truncated, info)
+                        log_endings += done[log_ids]
                 next_value = agent.value.step(normalizer(carry.raw), carry.value_hidden)[0].squeeze(-1)
+            episode_stats = episode_totals
             global_step += batch_size
 
             if device.type == "cuda":

@@ -59,19 +59,18 @@ class TruncationPlan:
         self.missed.zero_()
 
     def bootstrap(self, out: torch.Tensor, step: int, truncated: torch.Tensor, final_obs, hidden, value_of) -> None:
-        """Write into ``out`` (N,) V(final_obs) where ``truncated``, else 0; ``value_of(obs, hidden)`` is computed
-        only for the envs that may truncate at ``step`` (all of them when the plan is off)."""
+        """Write into ``out`` (N,) V(final_obs) where ``truncated``; ``value_of(obs, hidden)`` is computed only for the
+        envs that may truncate at ``step``. With the plan on, ``out`` must hold 0 already (the trainer zeroes the
+        rollout's row once) and watch() must have counted this step; with it off every env is computed and written."""
         ids = self.ids[step]
         if ids is None:
             out.copy_(torch.where(truncated, value_of(final_obs, hidden), 0.0))
-            return
-        self.watch(step, truncated)
-        out.zero_()
-        if len(ids):
+        elif len(ids):
             out[ids] = torch.where(truncated[ids], value_of(select_envs(final_obs, ids), select_envs(hidden, ids)), 0.0)
 
-    def watch(self, step: int, truncated: torch.Tensor) -> None:
-        """Count (on the device) truncations at ``step`` that the plan did not foresee."""
+    def watch(self, step: int | torch.Tensor, truncated: torch.Tensor) -> None:
+        """Count (on the device) truncations at ``step`` that the plan did not foresee; ``step`` may be a (1,) int64
+        tensor on the device (the captured rollout step's counter), so that no host value enters the count."""
         if self.enabled:
             self.missed += (truncated & ~self._covered[step]).sum()
 
