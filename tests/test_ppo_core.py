@@ -222,7 +222,7 @@ def test_finished_episode_statistics_hand_worked():
     their return, success and length as the env reports them and their reward terms summed over their own steps,
     and an ended env's running terms restart."""
     from gj_warp.ppo.episode_stats import add_finished_episodes
-    from gj_warp.ppo.trainer import RolloutCarry
+    from gj_warp.ppo.storage import RolloutCarry
 
     carry = RolloutCarry(raw=torch.zeros(3, 1), episode_start=torch.zeros(3), policy_hidden=None, value_hidden=None)
 

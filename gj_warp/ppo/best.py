@@ -45,6 +45,24 @@ def greedy_score(env, policy, seed: int, max_steps: int) -> tuple[float, float]:
     return float(success.mean()), float(returns.mean())
 
 
+def greedy_scorer(env, net, seed: int):
+    """``score(agent, normalizer) -> (success rate, mean return)``: greedy_score of the agent's current policy on
+    ``env`` (its observations through the frozen encoder of ``net`` when it has a camera), for its whole episode
+    limit; the agent is left in training mode."""
+    from gj_warp.ppo.observations import make_observation_transform
+    from gj_warp.ppo.policy import LearnedPolicy
+
+    transform = make_observation_transform(env, net)
+    steps = env.config.episode_steps if hasattr(env, "config") else env.episode_steps
+
+    def score(agent, normalizer) -> tuple[float, float]:
+        result = greedy_score(env, LearnedPolicy(agent, normalizer, transform, env.num_envs, env.device), seed, steps)
+        agent.train()
+        return result
+
+    return score
+
+
 class BestTracker:
     """The best (success rate, mean return) seen at the trainer's evaluations, and where."""
 

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import torch
 
+LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
+"""What a metrics row reports of each update: ppo_loss's metrics, then the gradient norm before the clip."""
+
 
 def ppo_loss(
     new_logprob: torch.Tensor,

@@ -138,6 +138,31 @@ def read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:
     return out
 
 
+def iteration_row(host: dict, term_names: tuple[str, ...], loss_names: tuple[str, ...], *, iteration: int,
+                  global_step: int, wall_s: float, batch_size: int, elapsed_s: float, rollout_s: float, cpu_s: float,
+                  learning_rate: float, clip_coef: float, ent_coef: float) -> dict:
+    """One metrics.jsonl row from an iteration's host read (read_host's "episodes", "losses", "explained_variance",
+    "log_std_mean") and its timing and schedule; per-episode means are NaN when no episode ended."""
+    episodes, return_sum, success_sum, length_sum, *term_sums = host["episodes"]
+    per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
+    return {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
+            "sps": round(batch_size / elapsed_s, 1), "rollout_s": round(rollout_s, 4),
+            "update_s": round(elapsed_s - rollout_s, 4), "cpu_s": round(cpu_s, 4),
+            "episodes": int(episodes), "success_rate": per_episode(success_sum),
+            "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
+            **{f"term/{name}": per_episode(v) for name, v in zip(term_names, term_sums)},
+            **dict(zip(loss_names, host["losses"])), "explained_variance": host["explained_variance"][0],
+            "log_std_mean": host["log_std_mean"][0],
+            "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
+
+
+def progress_bar(title: str, total: int, initial: int):
+    """The tqdm bar of a training run, counted in env steps."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True, desc=title)
+
+
 def open_episode_recorder(cfg, env, run_dir: Path, start_iteration: int):
     """An MCAP recorder of envs 0..log_episodes−1 (a resumed run starts a new file beside the first one)."""
     from gj_warp.episodes import EpisodeRecorder

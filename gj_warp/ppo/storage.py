@@ -1,6 +1,9 @@
-"""Rollout storage, preallocated once on the env's device and overwritten every iteration ([T, N] layout)."""
+"""Rollout storage, preallocated once on the env's device and overwritten every iteration ([T, N] layout), and the
+carry from one rollout to the next."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
@@ -58,3 +61,17 @@ class RolloutStorage:
         # [S, 4, N, H] → [4, S, N, H] → [4, S·N, H]
         out["initial_hidden"] = self.initial_hidden.transpose(0, 1).reshape(4, count, -1)
         return out
+
+
+@dataclass
+class RolloutCarry:
+    """What a rollout hands to the next one (and a checkpoint keeps): the current raw network input of
+    every env, whether it opens an episode, both LSTM states, and the running per-episode reward terms. The
+    trainer's rollout step writes the tensors in place, since a captured CUDA graph of it reads them where they were."""
+
+    raw: torch.Tensor
+    episode_start: torch.Tensor
+    policy_hidden: tuple | None
+    value_hidden: tuple | None
+    episode_terms: torch.Tensor | None = None
+    term_names: tuple[str, ...] = ()

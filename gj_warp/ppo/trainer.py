@@ -14,7 +14,6 @@ import json
 import random
 import time
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ import torch
 
 from gj_warp.atomic import remove_stale_temporaries
 from gj_warp.errors import ConfigError
-from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
+from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_scorer
 from gj_warp.ppo.checkpoint import (
     CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
     save_checkpoint, snapshot,
@@ -32,37 +31,20 @@ from gj_warp.ppo.cuda_graph import CapturedCall
 from gj_warp.ppo.episode_stats import add_finished_episodes
 from gj_warp.ppo.gae import compute_gae
 from gj_warp.ppo.interrupts import DeferredInterrupt
-from gj_warp.ppo.loss import ppo_loss
+from gj_warp.ppo.loss import LOSS_METRICS, ppo_loss
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent, reset_where
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.outcome import TrainResult, interrupted
-from gj_warp.ppo.policy import LearnedPolicy
 from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir
 from gj_warp.ppo.run_log import (
-    CURVE_NAME, CurveWriter, MetricsLog, open_episode_recorder, read_host, window_summary,
+    CURVE_NAME, CurveWriter, MetricsLog, iteration_row, open_episode_recorder, progress_bar, read_host, window_summary,
 )
-from gj_warp.ppo.storage import RolloutStorage
+from gj_warp.ppo.storage import RolloutCarry, RolloutStorage
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.truncation import TruncationPlan
 from gj_warp.results import atomic_write_text
-
-LOSS_METRICS = ("pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "grad_norm")
-
-
-@dataclass
-class RolloutCarry:
-    """What a rollout hands to the next one (and a checkpoint keeps): the current raw network input of
-    every env, whether it opens an episode, both LSTM states, and the running per-episode reward terms."""
-
-    raw: torch.Tensor
-    episode_start: torch.Tensor
-    policy_hidden: tuple | None
-    value_hidden: tuple | None
-    episode_terms: torch.Tensor | None = None
-    term_names: tuple[str, ...] = ()
-
 
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
     """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device. ``best_env`` is
@@ -244,16 +226,10 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     window: deque = deque(maxlen=max(1, 20))  # recent iterations' (episodes, successes, return sum) for display
     best = BestTracker() if cfg.best_every and best_env is not None and sync.is_main else None
     if best is not None:
-        best_transform = make_observation_transform(best_env, cfg.net)
-        best_steps = best_env.config.episode_steps if hasattr(best_env, "config") else best_env.episode_steps
+        score_greedily = greedy_scorer(best_env, cfg.net, cfg.best_seed)
         if cfg.resume and "best" in saved:
             best.load_state_dict(saved["best"])
-    progress = None
-    if cfg.progress and sync.is_main:
-        from tqdm import tqdm
-
-        progress = tqdm(total=num_iterations * batch_size, initial=global_step, unit="step",
-                        unit_scale=True, dynamic_ncols=True, desc=cfg.preset)
+    progress = progress_bar(cfg.preset, num_iterations * batch_size, global_step) if cfg.progress and sync.is_main else None
 
     def rank_state() -> dict:
         """What is this rank's own: its random generators, its envs and its rollout carry."""
@@ -369,26 +345,16 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
             # ---- 6. bookkeeping: metrics row, progress, checkpoint
             wall_s = wall_before + time.monotonic() - process_start
-            episodes, return_sum, success_sum, length_sum, *term_sums = host["episodes"]
-            losses = host["losses"]
-            (explained,), (log_std_mean,) = host["explained_variance"], host["log_std_mean"]
-            per_episode = (lambda total: total / episodes) if episodes else (lambda total: float("nan"))
-            row = {"iteration": iteration, "global_step": global_step, "wall_s": round(wall_s, 3),
-                   "sps": round(batch_size / (time.perf_counter() - iteration_start), 1),
-                   "rollout_s": round(rollout_s, 4), "update_s": round(time.perf_counter() - iteration_start - rollout_s, 4),
-                   "cpu_s": round(time.process_time() - iteration_cpu, 4),
-                   "episodes": int(episodes), "success_rate": per_episode(success_sum),
-                   "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
-                   **{f"term/{name}": per_episode(v) for name, v in zip(carry.term_names, term_sums)},
-                   **dict(zip(LOSS_METRICS, losses)), "explained_variance": explained, "log_std_mean": log_std_mean,
-                   "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
+            row = iteration_row(host, carry.term_names, LOSS_METRICS, iteration=iteration, global_step=global_step,
+                                wall_s=wall_s, batch_size=batch_size, elapsed_s=time.perf_counter() - iteration_start,
+                                rollout_s=rollout_s, cpu_s=time.process_time() - iteration_cpu,
+                                learning_rate=learning_rate, clip_coef=clip_coef, ent_coef=ent_coef)
+            episodes, return_sum, success_sum = host["episodes"][:3]
             window.append((episodes, success_sum, return_sum))
             finished = iteration >= num_iterations
             greedy = None
             if best is not None and (iteration % cfg.best_every == 0 or finished):  # not at other stops: exact resume
-                policy = LearnedPolicy(agent, normalizer, best_transform, best_env.num_envs, device)
-                greedy = greedy_score(best_env, policy, cfg.best_seed, best_steps)
-                agent.train()
+                greedy = score_greedily(agent, normalizer)
                 row["greedy_success_rate"], row["greedy_return_mean"] = greedy
             stop = finished or (cfg.stop_after_iterations and iteration >= cfg.stop_after_iterations) or (
                 cfg.time_limit_s and time.monotonic() - process_start >= cfg.time_limit_s)
