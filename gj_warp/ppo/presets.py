@@ -31,7 +31,10 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d). On CUDA a feed-forward preset's
   update runs as CUDA graphs (TrainConfig.update_graph, on by default): the same weights bit for bit
   (tests/test_ppo_cuda_graph.py, on an H100 and, with camera_speed-saev-ff's own networks, on an H200), 1.46x as
-  fast at 256 envs (BENCHMARKS.md train-cuda-camera). At 4,096 envs and 30M steps (seeds-gpu-camera-4096, seeds 0-2)
+  fast at 256 envs (BENCHMARKS.md train-cuda-camera), and so does each rollout step (TrainConfig.rollout_graph): the
+  same weights bit for bit again (tests/test_rollout_graph.py; seeds 0-4 at 3M on an H100 evaluate to the eager
+  rollout's floats, RESULTS.md seeds-gpu-camera-rollout-graph), 1.10x for camera_speed-saev-ff and 2.9x for vector-ff
+  at 256 envs (train-cuda-rollout, train-cuda-vector-rollout). At 4,096 envs and 30M steps (seeds-gpu-camera-4096, seeds 0-2)
   camera_speed-saev-ff joined on every seed with 6.1-10.2 intrusion steps.
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
   deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.

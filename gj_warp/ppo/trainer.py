@@ -158,7 +158,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         what PPO needs, and the carry takes the next network input."""
         nonlocal episode_totals
         # on CUDA the env launches on the current stream: a warm-up's side stream, or the capture's
-        stream = torch.cuda.current_stream(device) if device.type == "cuda" else None
+        stream = torch.cuda.current_stream(device) if capture_rollout and device.type == "cuda" else None
         with env.launching_on(stream) if capture_rollout else contextlib.nullcontext():
             inputs = normalizer(carry.raw)
             put(storage.inputs, inputs)
