@@ -67,12 +67,12 @@ def test_step_on_device_checks_actions_on_the_host():
 
 
 def test_rollout_is_captured_only_where_a_graph_can_run():
-    """rollout_graph (on by default) captures on CUDA with a feed-forward net in one process; on the CPU, with an LSTM
-    or data-parallel the same step runs eagerly; a non-bool is a ConfigError; a resume may switch it."""
+    """rollout_graph (on by default) captures on CUDA in one process, an LSTM's too; on the CPU or data-parallel the
+    same step runs eagerly; a non-bool is a ConfigError; a resume may switch it."""
     assert TrainConfig(device="cuda").captures_rollout and TrainConfig(device="cuda:1").captures_rollout
+    assert TrainConfig(device="cuda", net=NetConfig(lstm_size=8)).captures_rollout
     assert not TrainConfig(device="cuda", rollout_graph=False).captures_rollout
     assert not TrainConfig().captures_rollout  # the CPU
-    assert not TrainConfig(device="cuda", net=NetConfig(lstm_size=8)).captures_rollout
     assert not TrainConfig(device="cuda", distributed=True).captures_rollout
     with pytest.raises(ConfigError, match=re.escape("TrainConfig.rollout_graph must be a bool, got 1")):
         TrainConfig(rollout_graph=1)
@@ -102,10 +102,12 @@ def rollout_call():
     return call
 
 
-def quick_config(tmp_path, name: str, **fields) -> TrainConfig:
+def quick_config(tmp_path, name: str, lstm: int = 0, **fields) -> TrainConfig:
     """quick at 8 envs and 40-step episodes (truncations inside every 32-step rollout after the first), 4 iterations,
-    the first two envs' episodes logged."""
+    the first two envs' episodes logged; with ``lstm`` its networks end in LSTMs of that size (sequences of 16)."""
     base = preset("quick")
+    if lstm:
+        base = base.replace(net=dataclasses.replace(base.net, lstm_size=lstm), ppo=dataclasses.replace(base.ppo, seq_len=16))
     return base.replace(env=base.env.replace(num_envs=8, episode_steps=40), total_steps=4 * 8 * base.ppo.num_steps,
                         out=str(tmp_path / name), progress=False, best_every=0, log_episodes=2, log_every=2, **fields)
 
@@ -122,33 +124,35 @@ def assert_same_runs(a, b):
     assert a[1] == b[1] and a[2] == b[2]
 
 
-def test_capturable_rollout_step_trains_as_the_plain_step_on_the_cpu(tmp_path, monkeypatch):
+@pytest.mark.parametrize("lstm", [0, 8])
+def test_capturable_rollout_step_trains_as_the_plain_step_on_the_cpu(tmp_path, monkeypatch, lstm):
     """The step the graph would capture (env.step_on_device into the env's own buffers, the storage rows at a device
-    counter, the carry in place), run eagerly on the CPU: the same weights, metrics and episode log as env.step(),
-    bit for bit, through truncation bootstraps and the recorder."""
+    counter, the carry and its LSTM states in place), run eagerly on the CPU: the same weights, metrics and episode log
+    as env.step(), bit for bit, through truncation bootstraps and the recorder."""
     steps_on_device = []
     real = GroupJoinEnv.step_on_device
     monkeypatch.setattr(GroupJoinEnv, "step_on_device", lambda env, a: steps_on_device.append(1) or real(env, a))
-    plain = run_summary(train(quick_config(tmp_path, "plain", rollout_graph=False)))
+    plain = run_summary(train(quick_config(tmp_path, "plain", lstm, rollout_graph=False)))
     assert not steps_on_device
     monkeypatch.setattr(TrainConfig, "captures_rollout", property(lambda cfg: cfg.rollout_graph))
     monkeypatch.setattr(trainer_module, "CapturedCall", EagerCall)
     CountingCall.made.clear()
-    capturable = run_summary(train(quick_config(tmp_path, "capturable")))
+    capturable = run_summary(train(quick_config(tmp_path, "capturable", lstm)))
     assert len(steps_on_device) == 4 * 32 and rollout_call().calls == 4 * 32
     assert sum(row["episodes"] for row in plain[1]) >= 8 and plain[2]["written"] > 0
     assert_same_runs(plain, capturable)
 
 
 @needs_cuda
-def test_captured_rollout_trains_the_vector_env_exactly(tmp_path, monkeypatch):
-    """quick on CUDA: the rollout step replayed as a CUDA graph (its random actions from the trainer's generator) gives
-    the eager step's weights, metrics and episode log, bit for bit."""
+@pytest.mark.parametrize("lstm", [0, 8])
+def test_captured_rollout_trains_the_vector_env_exactly(tmp_path, monkeypatch, lstm):
+    """quick on CUDA, feed-forward and with LSTMs: the rollout step replayed as a CUDA graph (its random actions from
+    the trainer's generator) gives the eager step's weights, metrics and episode log, bit for bit."""
     monkeypatch.setattr(trainer_module, "CapturedCall", CountingCall)
     runs = []
     for captured in (False, True):
         CountingCall.made.clear()
-        runs.append(run_summary(train(quick_config(tmp_path, str(captured), device="cuda", rollout_graph=captured))))
+        runs.append(run_summary(train(quick_config(tmp_path, str(captured), lstm, device="cuda", rollout_graph=captured))))
         assert rollout_call().captured == captured
     assert_same_runs(*runs)
 

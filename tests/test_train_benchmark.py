@@ -110,6 +110,6 @@ def test_rollouts_set_the_rollout_graph_and_say_why_a_row_cannot_run(tmp_path):
     rows = run(Config(presets=["quick@8"], iterations=1, warmup=0, rollouts=["eager", "graph"]))
     assert rows[0]["rollout"] == "eager" and rows[0]["env-steps/s"] > 0
     assert rows[1]["rollout"] == "graph" and rows[1]["N"] == 8
-    assert rows[1]["env-steps/s"] == "not run: the rollout is captured only on CUDA, feed-forward, in one process"
+    assert rows[1]["env-steps/s"] == "not run: the rollout is captured only on CUDA, in one process"
     with pytest.raises(ConfigError, match=re.escape("--rollouts = ['jit']; allowed: one or more of preset, eager, graph")):
         Config(rollouts=["jit"])

@@ -63,7 +63,7 @@ class Config:
     rollouts: list[str] = field(default_factory=lambda: ["preset"])
     """Run each configuration once per form of the rollout step: 'preset' (TrainConfig's default: a CUDA graph where
     it can run), 'eager', 'graph' (each env step with its policy and frozen encoder one captured CUDA graph,
-    TrainConfig.rollout_graph; CUDA, feed-forward, one process: elsewhere the row says why not)."""
+    TrainConfig.rollout_graph; CUDA, one process: elsewhere the row says why not)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -178,11 +178,11 @@ def run(cfg: Config) -> list[dict]:
     for name, form, precision, layout, update, rollout in runs:
         with tempfile.TemporaryDirectory() as out:
             run_cfg = _configure(cfg, name, out, form, precision, layout, update, rollout)
-            for what, asked, can in (("update", update, run_cfg.captures_update),
-                                     ("rollout", rollout, run_cfg.captures_rollout)):
+            for what, asked, can, where in (("update", update, run_cfg.captures_update, "on CUDA, feed-forward, in one process"),
+                                            ("rollout", rollout, run_cfg.captures_rollout, "on CUDA, in one process")):
                 if asked == "graph" and not can:
                     rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, what: asked,
-                                 "env-steps/s": f"not run: the {what} is captured only on CUDA, feed-forward, in one process"})
+                                 "env-steps/s": f"not run: the {what} is captured only {where}"})
                     break
             else:
                 rows.append(_timed_row(cfg, run_cfg, name, out, form, precision, layout, update, rollout))

@@ -218,9 +218,9 @@ class TrainConfig:
     bit (tests/test_ppo_cuda_graph.py, also on the camera preset's own networks on an H200)."""
     rollout_graph: bool = True
     """Run each rollout step, from the network input through the policy, the env's step and its camera frames to the
-    next network input (the frozen encoder included), as one captured CUDA graph where it can (CUDA, a feed-forward
-    net, one process, an env with step_on_device such as GroupJoinEnv: ``captures_rollout`` and the env; elsewhere the
-    same function runs eagerly). The truncation bootstrap of the few envs the plan lists and the episode recorder
+    next network input (the frozen encoder included), as one captured CUDA graph where it can (CUDA, one process, an
+    env with step_on_device such as GroupJoinEnv: ``captures_rollout`` and the env; elsewhere the same function runs
+    eagerly; LSTM states are carried in place, so recurrent nets are captured too). The truncation bootstrap of the few envs the plan lists and the episode recorder
     stay eager around it. At the camera presets' 256 envs a step is a few hundred launches that the host, not the GPU,
     bounds; captured it is one: on one H100 camera_speed-saev-ff went from 43.3k to 47.8k env-steps/s (45.2k to 93.5k
     with the block encoder compiled) and vector-ff from 167k to 480k (BENCHMARKS.md train-cuda-rollout,
@@ -328,10 +328,9 @@ class TrainConfig:
 
     @property
     def captures_rollout(self) -> bool:
-        """Whether rollout steps run as a CUDA graph (given an env with step_on_device): rollout_graph, on CUDA,
-        feed-forward, in one process."""
-        return (self.rollout_graph and self.device.startswith("cuda") and not self.net.recurrent
-                and not self.distributed)
+        """Whether rollout steps run as a CUDA graph (given an env with step_on_device): rollout_graph, on CUDA, in one
+        process (feed-forward or recurrent: a step's shapes are the same every step)."""
+        return self.rollout_graph and self.device.startswith("cuda") and not self.distributed
 
     @property
     def num_sequences(self) -> int:

@@ -43,6 +43,16 @@ def reset_where(hidden: Hidden | None, done: torch.Tensor) -> Hidden | None:
     return hidden[0] * keep, hidden[1] * keep
 
 
+def reset_into(held: Hidden | None, new: Hidden | None, done: torch.Tensor) -> None:
+    """Write the LSTM state ``new`` into ``held`` in place, zeroed for the envs whose episode just ended: reset_where
+    without new tensors (the trainer's carry stays where a captured CUDA graph of its rollout step reads it)."""
+    if held is None:
+        return
+    keep = (1.0 - done).unsqueeze(-1)
+    torch.mul(new[0], keep, out=held[0])
+    torch.mul(new[1], keep, out=held[1])
+
+
 def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor, hidden: Hidden) -> torch.Tensor:
     """The hidden states h [L, B, H] that ``cell`` steps through over inputs z [L, B, D] from ``hidden``, its
     state zeroed before each step t where episode_starts[t] is 1, in one fused torch.lstm call.

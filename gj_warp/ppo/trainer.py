@@ -33,7 +33,7 @@ from gj_warp.ppo.gae import compute_gae
 from gj_warp.ppo.interrupts import DeferredInterrupt
 from gj_warp.ppo.loss import LOSS_METRICS, ppo_loss
 from gj_warp.ppo.nan_guard import NanGuard
-from gj_warp.ppo.networks import Agent, reset_where
+from gj_warp.ppo.networks import Agent, reset_into
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.outcome import TrainResult, interrupted
@@ -186,8 +186,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             episode_totals = torch.zeros_like(ended) if episode_totals is None else episode_totals
             episode_totals.add_(ended)
             carry.raw.copy_(transform(obs))
-            carry.policy_hidden = reset_where(policy_hidden, done)  # recurrent runs are never captured
-            carry.value_hidden = reset_where(value_hidden, done)
+            reset_into(carry.policy_hidden, policy_hidden, done)
+            reset_into(carry.value_hidden, value_hidden, done)
             carry.episode_start.copy_(done)
             step_index.add_(1)
         stepped.update(reward=reward, terminated=terminated, truncated=truncated, info=info, value_hidden=value_hidden)
