@@ -223,8 +223,8 @@ class TrainConfig:
     eagerly; LSTM states are carried in place, so recurrent nets are captured too). The truncation bootstrap of the few envs the plan lists and the episode recorder
     stay eager around it. At the camera presets' 256 envs a step is a few hundred launches that the host, not the GPU,
     bounds; captured it is one: on one H100 camera_speed-saev-ff went from 43.3k to 47.8k env-steps/s (45.2k to 93.5k
-    with the block encoder compiled) and vector-ff from 167k to 480k (BENCHMARKS.md train-cuda-rollout,
-    train-cuda-vector-rollout). The same actions and weights as the eager step, bit for bit (tests/test_rollout_graph.py;
+    with the block encoder compiled), vector-ff from 167k to 480k and vector-lstm from 102k to 177k (BENCHMARKS.md
+    train-cuda-rollout, train-cuda-vector-rollout, train-cuda-lstm-rollout). The same actions and weights as the eager step, bit for bit (tests/test_rollout_graph.py;
     the preset's five seeds at 3M: RESULTS.md seeds-gpu-camera-rollout-graph)."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
