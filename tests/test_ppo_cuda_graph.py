@@ -179,3 +179,12 @@ def test_captured_update_on_a_device_that_is_not_the_current_one(tmp_path):
         agents.append(load_checkpoint(train(cfg, env=PointGoalEnv(16, device="cuda:1")).run_dir)["agent"])
     for name, tensor in agents[0].items():
         assert torch.equal(agents[1][name], tensor), name
+
+
+def test_uncaptured_call_passes_its_arguments():
+    """Arguments reach the function on every eager call (the rollout step's host step number)."""
+    seen = []
+    call = CapturedCall(seen.append, capture=False)
+    for step in range(3):
+        call(step)
+    assert seen == [0, 1, 2]

@@ -17,7 +17,7 @@ import torch
 
 
 class CapturedCall:
-    """``fn()`` eagerly for the first ``warmup`` calls, then captured as a CUDA graph at the next and replayed from
+    """``fn(*args)`` eagerly for the first ``warmup`` calls, then captured as a CUDA graph at the next and replayed from
     then on; with ``capture=False``, eagerly every time (the same function, so both paths do the same work).
 
     The warm-up calls run on a side stream, as torch.cuda.graphs asks: lazy initialisation on their first use
@@ -40,10 +40,12 @@ class CapturedCall:
         """Whether calls now replay the graph."""
         return self.graph is not None
 
-    def __call__(self) -> None:
+    def __call__(self, *args) -> None:
+        """``fn(*args)``, or a replay of its graph. A replay ignores ``args``: they may steer only what the captured
+        work does not depend on (the trainer's rollout step takes the host's step number for its eager writes)."""
         if not self.capture:
             self.calls += 1
-            self.fn()
+            self.fn(*args)
             return
         # streams, the capture and the replays belong to the device the tensors live on, which need not be the
         # current one (a replay goes to the current device's stream)
@@ -56,7 +58,7 @@ class CapturedCall:
                 side = torch.cuda.Stream()
                 side.wait_stream(torch.cuda.current_stream())
                 with torch.cuda.stream(side):
-                    self.fn()
+                    self.fn(*args)
                 torch.cuda.current_stream().wait_stream(side)
                 return
             graph = torch.cuda.CUDAGraph()
@@ -65,6 +67,6 @@ class CapturedCall:
             # records the kernels without running them; thread_local, since other threads may use CUDA meanwhile
             # (the episode recorder's writer waits on its copies' events) and only this thread's calls are captured
             with torch.cuda.graph(graph, capture_error_mode="thread_local"):
-                self.fn()
+                self.fn(*args)
             self.graph = graph
             graph.replay()
