@@ -2,7 +2,8 @@
 
 At the preset's 256 envs the PPO update is bound by the host: each minibatch's forward, loss, backward,
 gradient norms and clip are a few hundred small kernels, and launching them takes longer than the GPU needs
-to run them. Captured once as a graph, a minibatch is one launch. What a graph may do is narrow: it replays
+to run them. Captured once as a graph, a minibatch is one launch; so is a rollout step (the policy, the env's
+Warp kernels launched on the capturing stream, the frozen encoder). What a graph may do is narrow: it replays
 the same kernels on the same addresses, so the function must read only tensors whose storage stays put
 (written in place before each call), write its results in place, and neither sync with the host nor change
 shape. torch.cuda.graphs documents the rules.

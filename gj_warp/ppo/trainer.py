@@ -1,7 +1,8 @@
 """Batched PPO for every configuration of SPEC §8, in one ``train()`` that reads in the order of the algorithm.
 
 Per iteration: (1) roll out T steps of all N envs with the policy (actions sampled on the device, episode
-statistics accumulated on the device: no host round trip inside the rollout), (2) GAE, (3) fold the
+statistics accumulated on the device: no host round trip inside the rollout; on CUDA each step one captured
+graph, TrainConfig.rollout_graph), (2) GAE, (3) fold the
 rollout into the observation normaliser, (4) ``update_epochs`` passes of minibatch PPO updates (sequences
 of seq_len steps from their stored initial LSTM states when recurrent), (5) one host read of the metrics
 and the NaN guard's flags, (6) checkpoint and log. Names follow CleanRL's ppo_continuous_action.
