@@ -177,3 +177,19 @@ def test_captured_rollout_trains_the_camera_preset_exactly(tmp_path, monkeypatch
         runs.append((load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)), None))
     assert sum(row["episodes"] for row in runs[0][1]) >= 16  # the 80-step episodes were truncated in iteration 2
     assert_same_runs(*runs)
+
+
+def test_storage_writes_a_row_by_step_or_by_device_counter():
+    """RolloutStorage.write puts each row at step 2 alike from the int 2 and from the tensor [2] (the captured step's
+    counter), leaves the other steps alone, and skips raw_inputs when the storage keeps none."""
+    from gj_warp.ppo.storage import RolloutStorage
+
+    by_int, by_tensor = (RolloutStorage(4, 3, 2, 2, torch.device("cpu"), keep_raw=False) for _ in range(2))
+    rows = {"inputs": torch.arange(6.0).reshape(3, 2), "values": torch.tensor([1.0, 2.0, 3.0]),
+            "raw_inputs": torch.ones(3, 2)}
+    by_int.write(2, **rows)
+    by_tensor.write(torch.tensor([2]), **rows)
+    for storage in (by_int, by_tensor):
+        assert torch.equal(storage.inputs[2], rows["inputs"]) and torch.equal(storage.values[2], rows["values"])
+        assert storage.inputs[[0, 1, 3]].abs().sum() == 0 and storage.values[[0, 1, 3]].abs().sum() == 0
+        assert storage.raw_inputs is None

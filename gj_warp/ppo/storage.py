@@ -37,6 +37,20 @@ class RolloutStorage:
         self.initial_hidden = (torch.zeros(num_steps // seq_len, 4, num_envs, lstm_size, device=dev)
                                if lstm_size else None)
 
+    def write(self, at: int | torch.Tensor, **rows: torch.Tensor) -> None:
+        """``self.<name>[at] = row`` for each name=row (a buffer that is off, raw_inputs without normalisation, is
+        skipped). ``at`` is the step: an int, or a (1,) int64 tensor on the device, the captured rollout step's
+        counter (a CUDA graph replays the addresses of its capture, so there the row is chosen on the device; eagerly
+        the int, since on this CPU an indexed copy costs twice a row's copy)."""
+        for name, row in rows.items():
+            buffer = getattr(self, name)
+            if buffer is None:
+                continue
+            if isinstance(at, torch.Tensor):
+                buffer.index_copy_(0, at, row.unsqueeze(0))
+            else:
+                buffer[at] = row
+
     def store_initial_hidden(self, step: int, policy_hidden: Hidden, value_hidden: Hidden) -> None:
         """Keep the LSTM states at ``step`` if it opens a training sequence."""
         if self.initial_hidden is not None and step % self.seq_len == 0:

@@ -151,44 +151,30 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     episode_totals = None  # [count, return, success, length, *reward terms] of the episodes ended in this rollout
     stepped: dict = {}  # the env's step outputs (its own buffers when captured) and the value LSTM state before reset
 
-    def put(rows: torch.Tensor, value: torch.Tensor, at: int | torch.Tensor) -> None:
-        """rows[at] = value: ``at`` the host's step when eager, the device counter step_index when captured (a replay
-        writes where its capture did; on this CPU an indexed copy costs twice a row's copy)."""
-        if isinstance(at, torch.Tensor):
-            rows.index_copy_(0, at, value.unsqueeze(0))
-        else:
-            rows[at] = value
-
     def rollout_step(step: int) -> None:
         """Step ``step`` of every env: the policy acts on the carry's network input, the env steps, the rollout keeps
-        what PPO needs, and the carry takes the next network input (a replay ignores ``step``: see put)."""
+        what PPO needs, and the carry takes the next network input (a replay ignores ``step``: RolloutStorage.write)."""
         nonlocal episode_totals
         at = step_index if capture_rollout else step
         # on CUDA the env launches on the current stream: a warm-up's side stream, or the capture's
         stream = torch.cuda.current_stream(device) if capture_rollout and device.type == "cuda" else None
         with env.launching_on(stream) if capture_rollout else contextlib.nullcontext():
             inputs = normalizer(carry.raw)
-            put(storage.inputs, inputs, at)
-            if storage.raw_inputs is not None:
-                put(storage.raw_inputs, carry.raw, at)
-            put(storage.episode_starts, carry.episode_start, at)
+            storage.write(at, inputs=inputs, raw_inputs=carry.raw, episode_starts=carry.episode_start)
             mean, policy_hidden = agent.policy.step(inputs, carry.policy_hidden)
             value, value_hidden = agent.value.step(inputs, carry.value_hidden)
             value = value.squeeze(-1)
             actions = agent.sample(mean, generator)
-            put(storage.actions, actions, at)
-            put(storage.logprobs, agent.log_prob(mean, actions), at)
-            put(storage.values, value, at)
+            storage.write(at, actions=actions, logprobs=agent.log_prob(mean, actions), values=value)
             # NaN actions become 0 so the env is not the one to fail; the guard reports the cause below
             torch.clamp(torch.nan_to_num(actions), -1.0, 1.0, out=env_actions)
             obs, reward, terminated, truncated, info = (env.step_on_device if capture_rollout else env.step)(env_actions)
             done.copy_(terminated | truncated)
-            put(storage.rewards, reward, at)
-            put(storage.dones, done, at)
+            storage.write(at, rewards=reward, dones=done)
             if ppo.truncation_bootstrap == "final_obs":
                 truncation.watch(at, truncated)  # the bootstrap itself follows the step, eagerly
             elif ppo.truncation_bootstrap == "current_value":
-                put(storage.truncation_values, torch.where(truncated, value, torch.zeros_like(value)), at)
+                storage.write(at, truncation_values=torch.where(truncated, value, torch.zeros_like(value)))
             ended = add_finished_episodes(None, carry, done, info)
             episode_totals = torch.zeros_like(ended) if episode_totals is None else episode_totals
             episode_totals.add_(ended)
