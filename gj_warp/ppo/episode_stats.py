@@ -11,7 +11,8 @@ import torch
 
 def add_finished_episodes(totals: torch.Tensor | None, carry, done: torch.Tensor, info: dict) -> torch.Tensor:
     """``totals`` plus [count, return, success, length, *reward terms] summed over the envs that ended (``done``
-    as float); ``carry.episode_terms`` gathers this step's reward terms and restarts where an episode ended."""
+    as float), added in place (a captured rollout step keeps adding into the same tensor) or, with None, a new
+    tensor; ``carry.episode_terms`` gathers this step's reward terms and restarts where an episode ended."""
     terms = info.get("reward_terms") or {}
     if carry.episode_terms is None:
         carry.term_names = tuple(terms)
@@ -25,4 +26,4 @@ def add_finished_episodes(totals: torch.Tensor | None, carry, done: torch.Tensor
     ], dim=1)
     ended = done @ per_env
     carry.episode_terms *= (1.0 - done)[:, None]
-    return ended if totals is None else totals + ended
+    return ended if totals is None else totals.add_(ended)

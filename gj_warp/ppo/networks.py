@@ -48,9 +48,8 @@ def reset_into(held: Hidden | None, new: Hidden | None, done: torch.Tensor) -> N
     without new tensors (the trainer's carry stays where a captured CUDA graph of its rollout step reads it)."""
     if held is None:
         return
-    keep = (1.0 - done).unsqueeze(-1)
-    torch.mul(new[0], keep, out=held[0])
-    torch.mul(new[1], keep, out=held[1])
+    for target, value in zip(held, reset_where(new, done)):
+        target.copy_(value)
 
 
 def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor, hidden: Hidden) -> torch.Tensor:

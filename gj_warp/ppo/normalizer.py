@@ -20,17 +20,15 @@ class RunningNormalizer:
         self.count = torch.zeros((), dtype=torch.float64, device=self.device)
         self.mean = torch.zeros(dim, dtype=torch.float64, device=self.device)
         self.var = torch.ones(dim, dtype=torch.float64, device=self.device)
+        self._mean32 = torch.empty(dim, device=self.device)
+        self._inv_std32 = torch.empty(dim, device=self.device)
         self._refresh()
 
     def _refresh(self) -> None:
         # float32 copies used per step, so the hot path never touches float64; written in place, because a rollout
         # step captured as a CUDA graph (TrainConfig.rollout_graph) reads them at the addresses of its capture
-        mean32, inv_std32 = self.mean.float(), torch.rsqrt(self.var + self.eps).float()
-        if not hasattr(self, "_mean32"):
-            self._mean32, self._inv_std32 = mean32, inv_std32
-            return
-        self._mean32.copy_(mean32)
-        self._inv_std32.copy_(inv_std32)
+        self._mean32.copy_(self.mean)
+        self._inv_std32.copy_(torch.rsqrt(self.var + self.eps))
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """Normalise x (..., dim) with the current statistics."""

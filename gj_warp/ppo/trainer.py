@@ -175,9 +175,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
                 truncation.watch(at, truncated)  # the bootstrap itself follows the step, eagerly
             elif ppo.truncation_bootstrap == "current_value":
                 storage.write(at, truncation_values=torch.where(truncated, value, torch.zeros_like(value)))
-            ended = add_finished_episodes(None, carry, done, info)
-            episode_totals = torch.zeros_like(ended) if episode_totals is None else episode_totals
-            episode_totals.add_(ended)
+            episode_totals = add_finished_episodes(episode_totals, carry, done, info)  # in place from the second step on
             carry.raw.copy_(transform(obs))
             reset_into(carry.policy_hidden, policy_hidden, done)
             reset_into(carry.value_hidden, value_hidden, done)
