@@ -20,13 +20,14 @@ import numpy as np
 import torch
 import warp as wp
 
+from gj_warp.config import CameraLayout
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera as kernels
 from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Traversal = Literal["analytic", "sphere"]
-Layout = Literal["auto", "pixel", "quad", "column", "strip", "row"]
+Layout = CameraLayout
 LAYOUTS: tuple[str, ...] = get_args(Layout)
 
 _PIXEL_KERNELS = {
@@ -246,10 +247,11 @@ class CameraRenderer:
 
     @classmethod
     def for_env(cls, env, traversal: Traversal | None = None) -> CameraRenderer:
-        """A renderer sized and configured for a GroupJoinEnv (its camera_* config fields)."""
+        """A renderer sized and configured for a GroupJoinEnv (its camera_* config fields, camera_layout included)."""
         c = CameraConfig.from_env_config(env.config)
         return cls(env.num_envs, env.num_humans, width=c.width, height=c.height, fov_deg=c.fov_deg,
-                   traversal=traversal or c.traversal, room_half_size=c.room_half_size, device=env.device)
+                   traversal=traversal or c.traversal, room_half_size=c.room_half_size, device=env.device,
+                   layout=getattr(env.config, "camera_layout", "auto"))
 
     @property
     def width(self) -> int:

@@ -7,7 +7,7 @@ import contextvars
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from gj_warp.errors import ConfigError
 
@@ -56,6 +56,7 @@ ObsMode = Literal["vector", "camera", "camera_speed"]
 RewardPreset = Literal["polite", "v0.2a", "v0.1a", "v0.2b"]
 Spawn = Literal["random", "demo"]
 Traversal = Literal["analytic", "sphere"]
+CameraLayout = Literal["auto", "pixel", "quad", "column", "strip", "row"]
 ObsFrame = Literal["world", "robot"]
 
 
@@ -173,6 +174,11 @@ class EnvConfig:
     """Vertical field of view of the first-person camera, degrees (square pixels)."""
     camera_traversal: Traversal = "analytic"
     """'analytic' ray-primitive intersection or 'sphere' tracing of the scene's distance field."""
+    camera_layout: CameraLayout = "auto"
+    """How the renderer lays its threads over the frames (gj_warp.camera.CameraRenderer): 'auto' is a thread per
+    pixel on CUDA, whose bytes the recorded GPU camera runs were trained on, and the fastest on the CPU, where every
+    layout renders the same bytes. On CUDA 'column' (analytic only) renders 1.5x as fast on an H100 and changes a
+    few pixels in 100,000 (BENCHMARKS.md camera-cuda)."""
     use_cuda_graph: bool = True
     """On CUDA, capture step() as a CUDA graph (ignored on the CPU)."""
 
@@ -186,6 +192,7 @@ class EnvConfig:
         _check_choice("spawn", self.spawn, ("random", "demo"))
         _check_choice("obs_frame", self.obs_frame, ("world", "robot"))
         _check_choice("camera_traversal", self.camera_traversal, ("analytic", "sphere"))
+        _check_choice("camera_layout", self.camera_layout, get_args(CameraLayout))
         _check_range("episode_steps", self.episode_steps, 1, 1 << 30, integer=True)
         _check_range("dt", self.dt, 0.0, 0.1, low_open=True)
         _check_range("room_half_size", self.room_half_size, 5.0, 1000.0)

@@ -8,6 +8,7 @@ import warp as wp
 
 from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.camera import CameraRenderer
+from gj_warp.errors import ConfigError
 from gj_warp.kernels import camera as camera_kernels
 from gj_warp.kernels import camera_obs as camera_obs_kernels
 from gj_warp.kernels import camera_sdf
@@ -124,3 +125,21 @@ def test_render_camera_in_vector_mode():
     want = render_state(s.robot_pos, s.robot_forward, s.human_pos, s.human_heading)
     assert torch.equal(env.render_camera(), want)
     assert torch.equal(env.render_camera(env_ids=[2, 0]), want[[2, 0]])
+
+
+def test_the_env_renders_in_the_layout_its_config_names():
+    """EnvConfig.camera_layout reaches the env's renderer: 'column' on this CPU gives the default layout's bytes
+    (every CPU layout does) through resets and steps, and a layout the frames cannot take is refused when the env is
+    built, with the renderer's message."""
+    envs = [make_env("camera_speed", num_envs=4, episode_steps=5, **layout) for layout in ({}, {"camera_layout": "column"})]
+    assert envs[1]._camera.renderer.layout == "column" and envs[0]._camera.renderer.layout != "column"
+    torch.manual_seed(0)
+    actions = torch.rand(8, 4, 2) * 2 - 1
+    for env in envs:
+        env.reset(seed=3)
+    for a in actions:
+        frames = [env.step(a)[0]["image"].clone() for env in envs]
+        assert torch.equal(frames[0], frames[1])
+    with pytest.raises(ConfigError) as err:
+        make_env("camera", num_envs=2, camera_width=30, camera_layout="quad")
+    assert str(err.value) == "CameraRenderer layout 'quad' needs a width that is a multiple of 4; got 30 (use layout 'pixel')"

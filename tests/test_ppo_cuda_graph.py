@@ -1,6 +1,7 @@
 """The PPO update as a captured CUDA graph (TrainConfig.update_graph): the same training as the eager update, the
 NaN guard still naming the minibatch, and where it is captured."""
 
+import dataclasses
 import re
 
 import pytest
@@ -136,14 +137,17 @@ def test_captured_update_names_the_minibatch_of_a_nan_loss(tmp_path, monkeypatch
 
 
 @needs_cuda
-def test_captured_update_trains_the_camera_preset_exactly(tmp_path):
-    """camera_speed-saev-ff at its own networks (3x2048 tanh, TF32) and frozen encoder, 16 envs for 2 iterations of
-    24 minibatches: the update as CUDA graphs ends with the eager update's weights, bit for bit."""
+@pytest.mark.parametrize("networks_bf16", [False, True])
+def test_captured_update_trains_the_camera_preset_exactly(tmp_path, networks_bf16):
+    """camera_speed-saev-ff at its own networks (3x2048 tanh, TF32, or their hidden layers under bf16 autocast) and
+    frozen encoder, 16 envs for 2 iterations of 24 minibatches: the update as CUDA graphs ends with the eager update's
+    weights, bit for bit."""
     from gj_warp.ppo.presets import preset
 
     agents = []
     for captured in (False, True):
         base = preset("camera_speed-saev-ff")
+        base = base.replace(net=dataclasses.replace(base.net, networks_bf16=networks_bf16))
         cfg = base.replace(env=base.env.replace(num_envs=16), total_steps=2 * 16 * base.ppo.num_steps, device="cuda",
                            update_graph=captured, out=str(tmp_path / str(captured)), progress=False, best_every=0)
         agents.append(load_checkpoint(train(cfg).run_dir)["agent"])

@@ -158,18 +158,23 @@ def test_captured_rollout_trains_the_vector_env_exactly(tmp_path, monkeypatch, l
 
 
 @needs_cuda
-@pytest.mark.parametrize("compiled", [False, True])
-def test_captured_rollout_trains_the_camera_preset_exactly(tmp_path, monkeypatch, compiled):
-    """camera_speed-saev-ff with its own networks and frozen encoder (and compiled, in space-to-depth layout), 16 envs
-    of 80-step episodes for 3 iterations: rendering, encoding and acting as one CUDA graph per step ends with the eager
-    step's weights and metrics, bit for bit."""
+@pytest.mark.parametrize("variant", ["preset", "compiled", "fast"])
+def test_captured_rollout_trains_the_camera_preset_exactly(tmp_path, monkeypatch, variant):
+    """camera_speed-saev-ff with its own networks and frozen encoder (compiled, in space-to-depth layout; fast: that
+    too with bf16 networks and the column renderer), 16 envs of 80-step episodes for 3 iterations: rendering, encoding
+    and acting as one CUDA graph per step ends with the eager step's weights and metrics, bit for bit."""
     monkeypatch.setattr(trainer_module, "CapturedCall", CountingCall)
     base = preset("camera_speed-saev-ff")
-    net = dataclasses.replace(base.net, encoder_compile=True, encoder_layout="space_to_depth") if compiled else base.net
+    net, env = base.net, base.env.replace(num_envs=16, episode_steps=80)
+    if variant != "preset":
+        net = dataclasses.replace(net, encoder_compile=True, encoder_layout="space_to_depth",
+                                  networks_bf16=variant == "fast")
+    if variant == "fast":
+        env = env.replace(camera_layout="column")
     runs = []
     for captured in (False, True):
         CountingCall.made.clear()
-        cfg = base.replace(env=base.env.replace(num_envs=16, episode_steps=80), net=net, device="cuda",
+        cfg = base.replace(env=env, net=net, device="cuda",
                            total_steps=3 * 16 * base.ppo.num_steps, rollout_graph=captured,
                            out=str(tmp_path / f"{captured}"), progress=False, best_every=0)
         result = train(cfg)

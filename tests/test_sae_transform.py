@@ -141,7 +141,8 @@ def test_encoder_on_the_cpu_for_a_cuda_env(saev):
 
 def test_a_compiled_encoder_gives_the_eager_features():
     """NetConfig.encoder_compile runs saev-24 through torch.compile with the eager features, float32 and bf16,
-    at the rollout's batch size and a smaller one (a truncation bootstrap's)."""
+    at the rollout's batch size and a smaller one (a truncation bootstrap's); in bf16 it compiles the frames'
+    conversion with the encoder, and its features are bit for bit those of the encoder compiled alone."""
     from torch._dynamo.eval_frame import OptimizedModule
 
     from gj_warp.ppo.config import NetConfig
@@ -155,11 +156,18 @@ def test_a_compiled_encoder_gives_the_eager_features():
         eager = make_observation_transform(env, NetConfig(encoder="saev-24", encoder_bf16=bf16))
         compiled = make_observation_transform(env, NetConfig(encoder="saev-24", encoder_bf16=bf16,
                                                              encoder_compile=True))
-        assert isinstance(compiled._encode._forward, OptimizedModule) and not eager._encode.compiled
+        assert compiled._encode.compiled and not eager._encode.compiled
+        assert compiled._encode.takes_frames == bf16
+        assert isinstance(compiled._encode._forward, OptimizedModule) != bf16  # in bf16 a compiled function
         assert compiled.description.endswith("(bf16, compiled)" if bf16 else "(compiled)")
         for n in (5, 2):
             part = {key: value[:n] for key, value in obs.items()}
             torch.testing.assert_close(compiled(part), eager(part), rtol=0.0, atol=atol)
+        if bf16:
+            alone = torch.compile(compiled._encode.encoder)
+            with torch.no_grad():
+                features = alone(images_to_network(obs["image"]))
+            assert torch.equal(compiled(obs)[:, :-2], features)
 
 
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
@@ -235,3 +243,23 @@ def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypat
         transform.check_compile_backend(torch.device("cuda"))
     monkeypatch.setattr(transform.importlib.util, "find_spec", lambda name: object() if name == "triton" else None)
     assert transform._has_triton()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("layout", ["direct", "space_to_depth"])
+def test_the_compiled_bf16_encoder_takes_frames_with_its_features_on_cuda(layout):
+    """On CUDA too, saev-small compiled in bf16 with the frames' conversion gives, bit for bit, the features of the
+    same encoder compiled alone on the converted frames (64 envs of 96² camera_speed frames)."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.observations import make_observation_transform
+
+    env = GroupJoinEnv(EnvConfig(num_envs=64, obs_mode="camera_speed", episode_steps=20), device="cuda")
+    env.reset(seed=2)
+    obs, *_ = env.step(torch.full((64, 2), 0.5, device="cuda"))
+    transform = make_observation_transform(env, NetConfig(encoder="saev-small", encoder_bf16=True, encoder_compile=True,
+                                                          encoder_layout=layout))
+    assert transform._encode.takes_frames
+    alone = torch.compile(transform._encode.encoder)
+    with torch.no_grad():
+        features = alone(images_to_network(obs["image"]))
+    assert torch.equal(transform(obs)[:, :-2], features)

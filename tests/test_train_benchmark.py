@@ -83,6 +83,28 @@ def test_encoder_layouts_set_space_to_depth_on_camera_presets_only(tmp_path):
         Config(encoder_layouts=["nchw"])
 
 
+def test_network_precisions_and_camera_layouts_reach_their_configs_and_rows(tmp_path):
+    """'bf16' / 'fp32' set NetConfig.networks_bf16 on every preset; a camera layout sets EnvConfig.camera_layout on camera
+    presets only; the rows name both (the render column resolves 'auto' as the renderer does); unknown values are
+    refused with the allowed ones named."""
+    from gj_warp.benchmarks.train import _configure
+
+    cfg = Config(presets=["quick", "quick-camera@2"], iterations=1, warmup=0, network_precisions=["fp32", "bf16"],
+                 camera_layouts=["preset", "column"])
+    assert _configure(cfg, "quick", str(tmp_path), networks="bf16").net.networks_bf16
+    assert not _configure(cfg, "quick", str(tmp_path), networks="fp32").net.networks_bf16
+    assert _configure(cfg, "quick", str(tmp_path), render="column").env.camera_layout == "auto"  # vector: no renderer
+    assert _configure(cfg, "quick-camera@2", str(tmp_path), render="column").env.camera_layout == "column"
+    rows = run(Config(presets=["quick-camera@2"], iterations=1, warmup=0, network_precisions=["fp32", "bf16"],
+                      camera_layouts=["preset", "column"]))
+    assert [(row["networks"], row["render"]) for row in rows] == [("fp32", "strip"), ("bf16", "strip"),
+                                                                  ("fp32", "column"), ("bf16", "column")]
+    with pytest.raises(ConfigError, match=re.escape("--network-precisions = ['fp16']; allowed: one or more of preset, fp32, bf16")):
+        Config(network_precisions=["fp16"])
+    with pytest.raises(ConfigError, match=re.escape("--camera-layouts = ['tile']; allowed: one or more of preset, auto, pixel")):
+        Config(camera_layouts=["tile"])
+
+
 def test_updates_set_the_update_graph_and_say_why_a_row_cannot_run(tmp_path):
     """'graph' / 'eager' set TrainConfig.update_graph (the row says which update ran); where the update cannot be
     captured (here: no CUDA) a 'graph' row says why instead of a rate; an update not in preset / eager / graph is

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import get_args
 
+from gj_warp.config import CameraLayout
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.config import EncoderLayout
 from gj_warp.ppo.presets import preset
@@ -26,6 +27,8 @@ ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
 ENCODER_LAYOUTS = ("preset", *get_args(EncoderLayout))
 UPDATES = ("preset", "eager", "graph")
 ROLLOUTS = ("preset", "eager", "graph")
+NETWORK_PRECISIONS = ("preset", "fp32", "bf16")
+CAMERA_LAYOUTS = ("preset", *get_args(CameraLayout))
 TITLE = "PPO training: env-steps/s end to end (rollout + update)"
 
 
@@ -64,6 +67,12 @@ class Config:
     """Run each configuration once per form of the rollout step: 'preset' (TrainConfig's default: a CUDA graph where
     it can run), 'eager', 'graph' (each env step with its policy and frozen encoder one captured CUDA graph,
     TrainConfig.rollout_graph; CUDA, one process: elsewhere the row says why not)."""
+    network_precisions: list[str] = field(default_factory=lambda: ["preset"])
+    """Run each configuration once per precision of the policy and value networks: 'preset', 'fp32' (TF32 matmuls on
+    CUDA, TrainConfig.tf32), 'bf16' (their hidden layers under bf16 autocast, NetConfig.networks_bf16)."""
+    camera_layouts: list[str] = field(default_factory=lambda: ["preset"])
+    """Camera presets: run each once per thread layout of the env's renderer: 'preset', or one of EnvConfig.camera_layout's
+    ('auto', 'pixel', 'column', ...)."""
     profile: str = ""
     """A folder: after each row's timed run, run it once more under torch.profiler and write there what took
     the time (PRESET-FORM.txt: operators and kernels by device time, then by host time). '' = off."""
@@ -81,7 +90,8 @@ def check_counts(cfg) -> None:
         return
     for name, allowed in (("encoder_forms", ENCODER_FORMS), ("encoder_precisions", ENCODER_PRECISIONS),
                           ("encoder_layouts", ENCODER_LAYOUTS), ("updates", UPDATES),
-                          ("rollouts", ROLLOUTS)):
+                          ("rollouts", ROLLOUTS), ("network_precisions", NETWORK_PRECISIONS),
+                          ("camera_layouts", CAMERA_LAYOUTS)):
         chosen = getattr(cfg, name, ["preset"])
         if not chosen or any(value not in allowed for value in chosen):
             raise ConfigError(f"--{name.replace('_', '-')} = {chosen!r}; allowed: one or more of {', '.join(allowed)}")
@@ -119,16 +129,19 @@ def preset_at(name: str, vector_envs: int = 0, camera_envs: int = 0):
 
 
 def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision: str = "preset",
-               layout: str = "preset", update: str = "preset", rollout: str = "preset"):
+               layout: str = "preset", update: str = "preset", rollout: str = "preset", networks: str = "preset",
+               render: str = "preset"):
     run = preset_at(name, cfg.num_envs, cfg.camera_num_envs)
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
     bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
     layout = run.net.encoder_layout if layout == "preset" or run.env.obs_mode == "vector" else layout
+    networks_bf16 = run.net.networks_bf16 if networks == "preset" else networks == "bf16"
     net = dataclasses.replace(run.net, encoder=cfg.encoder or run.net.encoder, encoder_compile=compiled, encoder_bf16=bf16,
-                              encoder_layout=layout)
+                              encoder_layout=layout, networks_bf16=networks_bf16)
+    env = run.env if render == "preset" or run.env.obs_mode == "vector" else run.env.replace(camera_layout=render)
     update_graph = run.update_graph if update == "preset" else update == "graph"
     rollout_graph = run.rollout_graph if rollout == "preset" else rollout == "graph"
-    run = dataclasses.replace(run, net=net, update_graph=update_graph, rollout_graph=rollout_graph)
+    run = dataclasses.replace(run, env=env, net=net, update_graph=update_graph, rollout_graph=rollout_graph)
     return dataclasses.replace(run,
                                total_steps=run.batch_size * (cfg.warmup + cfg.iterations), device=cfg.device,
                                out=out, progress=False, checkpoint_every=10**6,
@@ -139,6 +152,17 @@ def _encoder_form(net) -> str:
     """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager, space-to-depth or direct."""
     return (("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
             + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
+
+
+def _render_layout(run_cfg) -> str:
+    """The thread layout a camera run's renderer draws in ('auto' resolved as CameraRenderer resolves it)."""
+    from gj_warp.camera import auto_layout
+
+    env = run_cfg.env
+    if env.camera_layout != "auto":
+        return env.camera_layout
+    return auto_layout(env.camera_traversal, run_cfg.device.partition(":")[0], env.num_envs, env.camera_height,
+                       env.camera_width)
 
 
 def profile_run(run_cfg, path: Path) -> None:
@@ -170,14 +194,16 @@ def run(cfg: Config) -> list[dict]:
     def camera(name: str) -> bool:
         return preset(name.partition("@")[0]).env.obs_mode != "vector"
 
-    runs = [(name, form, precision, layout, update, rollout) for name in cfg.presets
+    runs = [(name, form, precision, layout, update, rollout, networks, render) for name in cfg.presets
             for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
             for layout in (cfg.encoder_layouts if camera(name) else ["preset"])
             for form in (cfg.encoder_forms if camera(name) else ["preset"])
+            for render in (cfg.camera_layouts if camera(name) else ["preset"])
+            for networks in cfg.network_precisions
             for update in cfg.updates for rollout in cfg.rollouts]
-    for name, form, precision, layout, update, rollout in runs:
+    for name, form, precision, layout, update, rollout, networks, render in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form, precision, layout, update, rollout)
+            run_cfg = _configure(cfg, name, out, form, precision, layout, update, rollout, networks, render)
             for what, asked, can, where in (("update", update, run_cfg.captures_update, "on CUDA, feed-forward, in one process"),
                                             ("rollout", rollout, run_cfg.captures_rollout, "on CUDA, in one process")):
                 if asked == "graph" and not can:
@@ -185,12 +211,12 @@ def run(cfg: Config) -> list[dict]:
                                  "env-steps/s": f"not run: the {what} is captured only {where}"})
                     break
             else:
-                rows.append(_timed_row(cfg, run_cfg, name, out, form, precision, layout, update, rollout))
+                rows.append(_timed_row(cfg, run_cfg, name, out, form, precision, layout, update, rollout, networks, render))
     return rows
 
 
 def _timed_row(cfg: Config, run_cfg, name: str, out: str, form: str, precision: str, layout: str, update: str,
-               rollout: str) -> dict:
+               rollout: str, networks: str = "preset", render: str = "preset") -> dict:
     """Train ``run_cfg`` (and profile it when asked) and return its row: rates over the timed iterations."""
     try:
         result = train(run_cfg)
@@ -206,14 +232,18 @@ def _timed_row(cfg: Config, run_cfg, name: str, out: str, form: str, precision: 
                     f"{'' if precision == 'preset' else '-' + precision}"
                     f"{'' if layout == 'preset' else '-' + layout}"
                     f"{'' if update == 'preset' else '-' + update}"
-                    f"{'' if rollout == 'preset' else '-rollout-' + rollout}.txt")
+                    f"{'' if rollout == 'preset' else '-rollout-' + rollout}"
+                    f"{'' if networks == 'preset' else '-networks-' + networks}"
+                    f"{'' if render == 'preset' else '-render-' + render}.txt")
     wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
     steps = run_cfg.batch_size * len(timed)
     rollout_s, update_s = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)
     return {"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
             "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
+            "networks": "bf16" if run_cfg.net.networks_bf16 else "fp32",
             "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
             "update": "graph" if run_cfg.captures_update else "eager",
             "rollout": "graph" if run_cfg.captures_rollout else "eager",  # train() steps a GroupJoinEnv
+            "render": _render_layout(run_cfg) if run_cfg.env.obs_mode != "vector" else "",
             "env-steps/s": steps / wall, "per CPU-second": steps / sum(r["cpu_s"] for r in timed),
             "rollout share": rollout_s / (rollout_s + update_s), "iterations timed": len(timed)}

@@ -163,7 +163,8 @@ class StepCapture:
             c = CameraConfig.from_env_config(self.env.config)
             self._terminal_renderer = CameraRenderer(
                 len(self.env_ids), self.env.num_humans, width=c.width, height=c.height, fov_deg=c.fov_deg,
-                traversal=c.traversal, room_half_size=c.room_half_size, device=self.device)
+                traversal=c.traversal, room_half_size=c.room_half_size, device=self.device,
+                layout=getattr(self.env.config, "camera_layout", "auto"))  # the env's frames, byte for byte
         final = info["final_state"]
         # Rows of contiguous env_ids are contiguous views (no copy); others are gathered.
         take = ((lambda t: t.detach()[self._rows]) if self._rows is not None

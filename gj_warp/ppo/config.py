@@ -156,6 +156,11 @@ class NetConfig:
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
     needs an even image size). Compiled on an H100 it encodes 189.8k images/s against the direct layout's 92.2k
     (BENCHMARKS.md sae-cuda); on this CPU 'direct' is faster (sae-cpu)."""
+    networks_bf16: bool = False
+    """Run the policy's and the value network's hidden layers under bf16 autocast, wherever they run (the rollout,
+    the update, evaluation); their heads, the LSTM, the weights, the gradients and Adam stay float32. On an H100
+    the 4,096-env update of the 3×2048 camera networks takes 0.28 s of GPU time an iteration against TF32's 0.48
+    (BENCHMARKS.md update-cuda); RESULTS.md says what it does to learning. Off in every preset."""
     encoder_temperature_scale: float = 1.0
     """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
@@ -173,7 +178,7 @@ class NetConfig:
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)
-        for name in ("bias", "encoder_bf16", "encoder_compile"):
+        for name in ("bias", "encoder_bf16", "encoder_compile", "networks_bf16"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.encoder, str) or not self.encoder:

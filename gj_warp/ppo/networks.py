@@ -12,6 +12,7 @@ rollout did step by step; the replay is one fused LSTM call (``replay_lstm``).
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -88,6 +89,7 @@ class Stream(nn.Module):
     def __init__(self, input_dim: int, speed_dim: int, head_dim: int, head_gain: float, net: NetConfig):
         super().__init__()
         self.speed_dim = speed_dim
+        self.bf16 = net.networks_bf16
         self.body = _mlp(input_dim - speed_dim, net.hidden, net.bias, net.activation)
         width = net.hidden[-1]
         if speed_dim:
@@ -99,10 +101,16 @@ class Stream(nn.Module):
         nn.init.zeros_(self.head.bias)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        """The hidden layers (before any LSTM), on inputs of any leading shape."""
-        if not self.speed_dim:
-            return self.body(x)
-        return torch.cat([self.body(x[..., : -self.speed_dim]), self.speed_body(x[..., -self.speed_dim:])], dim=-1)
+        """The hidden layers (before any LSTM), on inputs of any leading shape; float32 out, computed in bf16 under
+        NetConfig.networks_bf16."""
+        # no autocast weight cache: a CUDA graph capturing this must cast the weights inside the graph, every replay
+        with (torch.autocast(x.device.type, dtype=torch.bfloat16, cache_enabled=False) if self.bf16
+              else contextlib.nullcontext()):
+            if not self.speed_dim:
+                z = self.body(x)
+            else:
+                z = torch.cat([self.body(x[..., : -self.speed_dim]), self.speed_body(x[..., -self.speed_dim:])], dim=-1)
+        return z.float()
 
     def step(self, x: torch.Tensor, hidden: Hidden | None) -> tuple[torch.Tensor, Hidden | None]:
         """One step for a batch x (N, input_dim) from the state ``hidden`` → (head (N, head_dim), next state)."""

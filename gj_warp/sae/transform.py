@@ -115,7 +115,16 @@ class FrozenEncoder:
             check_compile_backend(encoder.device)
         # torch.compile can fuse the pointwise work around the convolutions (ELUs, the soft-argmax). The first call
         # compiles for its batch size; the first with another size compiles once more, with a dynamic batch.
-        self._forward = torch.compile(encoder) if compile else encoder
+        # In bf16 it takes the uint8 frames, so that their conversion fuses into its first kernel (two passes over
+        # float32 frames fewer, 2 % of a 4,096-env training step on an H100): the same features bit for bit, since
+        # every v/255 for v in 0..255 rounds to the same bf16 whether divided exactly, by the reciprocal or within 2 ulp.
+        self.takes_frames = bool(compile) and encoder.bf16
+        if self.takes_frames:
+            from gj_warp.camera import to_network
+
+            self._forward = torch.compile(lambda frames: encoder(to_network(frames)))
+        else:
+            self._forward = torch.compile(encoder) if compile else encoder
         self.compiled = bool(compile)
         self.obs_mode = obs_mode
         self.image_size = encoder.image_size
@@ -173,7 +182,8 @@ class FrozenEncoder:
         images, speed = self._check(obs)
         source = images.device
         with torch.no_grad():
-            features = self._forward(images_to_network(images.to(self.device)))
+            frames = images.to(self.device)
+            features = self._forward(frames if self.takes_frames else images_to_network(frames))
         features = features.to(source)
         if speed is not None:
             features = torch.cat((features, speed.to(device=source, dtype=features.dtype)), dim=1)
