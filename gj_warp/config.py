@@ -177,8 +177,8 @@ class EnvConfig:
     camera_layout: CameraLayout = "auto"
     """How the renderer lays its threads over the frames (gj_warp.camera.CameraRenderer): 'auto' is a thread per
     pixel on CUDA, whose bytes the recorded GPU camera runs were trained on, and the fastest on the CPU, where every
-    layout renders the same bytes. On CUDA 'column' (analytic only) renders 1.5x as fast on an H100 and changes a
-    few pixels in 100,000 (BENCHMARKS.md camera-cuda)."""
+    layout renders the same bytes. On CUDA 'column' (analytic only) renders 1.5x (64²) to 1.65x (96²) as fast on an
+    H100 and changes a few pixels in 100,000 (BENCHMARKS.md camera-cuda)."""
     use_cuda_graph: bool = True
     """On CUDA, capture step() as a CUDA graph (ignored on the CPU)."""
 

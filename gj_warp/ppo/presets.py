@@ -35,7 +35,9 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   same weights bit for bit again (tests/test_rollout_graph.py; seeds 0-4 at 3M on an H100 evaluate to the eager
   rollout's floats, RESULTS.md seeds-gpu-camera-rollout-graph), 1.10x for camera_speed-saev-ff and 2.9x for vector-ff
   at 256 envs (train-cuda-rollout, train-cuda-vector-rollout). At 4,096 envs and 30M steps (seeds-gpu-camera-4096, seeds 0-2)
-  camera_speed-saev-ff joined on every seed with 6.1-10.2 intrusion steps.
+  camera_speed-saev-ff joined on every seed with 6.1-10.2 intrusion steps, and with its networks in bf16
+  (NetConfig.networks_bf16) and the column renderer (EnvConfig.camera_layout), at 1.13x the rate, with 5.8-8.3
+  (seeds-gpu-camera-4096-bf16).
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
   deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.
   It rescued runs that drifted under v0.2a; every result quoted above is of the final checkpoint.
