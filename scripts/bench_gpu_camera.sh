@@ -8,8 +8,8 @@
 #   . /tmp/gjw/env.sh && GJ_WARP_COMMIT=<commit> bash scripts/bench_gpu_camera.sh NAIVE_PROBE [STEP...]
 # STEPs: camera sae train rollout precision profile update ab (default: camera sae train); precision: the compiled
 # space-to-depth encoder with the networks in float32 (TF32) and bf16 (NetConfig.networks_bf16), rendered per pixel and
-# per column (EnvConfig.camera_layout), update and rollout captured, at both N (issue 16's 80 %); profile writes torch.profiler tables
-# into $OUT; rollout: each env step eager and as one captured CUDA graph (TrainConfig.rollout_graph), for the preset's
+# per column (EnvConfig.camera_layout), update and rollout captured, at both N, then the encoder's rate at batch 4,096
+# that issue 16's 80 % divides by (~480 s on an H100 in all); profile writes torch.profiler tables into $OUT; rollout: each env step eager and as one captured CUDA graph (TrainConfig.rollout_graph), for the preset's
 # encoder eager and compiled in both layouts, at the presets' N in GJ_WARP_ROLLOUT_PRESETS (default both); update: the 4,096-env update alone, float32 (TF32) and bf16 autocast, with its GPU time (issue 16's 80 %).
 # ab: the analytic pixel and column rows at 16,384 envs, default build and fast math, alternately from an earlier
 # tree and this one, twice, printed only (what the kernels' changes give on one card): GJ_WARP_BASE names the earlier
@@ -39,10 +39,12 @@ for step in "${steps[@]}"; do
       read -ra rollout_presets <<< "${GJ_WARP_ROLLOUT_PRESETS:-${camera_presets[*]}}"
       run 560 scripts/bench.py train --device cuda --presets "${rollout_presets[@]}" --encoder-forms eager compiled \
         --encoder-layouts direct space_to_depth --updates graph --rollouts eager graph --record-as train-cuda-rollout ;;
-    precision)  # 8 rows, ~350 s on an H100
-      run 560 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms compiled \
+    precision)  # 8 training rows (~350 s on an H100), then the encoder's rows at batch 4,096 (~130 s)
+      run 400 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms compiled \
         --encoder-layouts space_to_depth --network-precisions fp32 bf16 --camera-layouts pixel column --updates graph \
-        --rollouts graph --record-as train-cuda-precision ;;
+        --rollouts graph --record-as train-cuda-precision
+      run 180 scripts/bench.py sae --device cuda --batch-sizes 4096 --train-batch 0 --explore --cudnn-benchmark --compile \
+        --record-as sae-cuda-precision ;;
     profile)  # the fastest form: where its time still goes
       run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms compiled \
         --encoder-layouts space_to_depth --updates graph --profile "$OUT/profile" ;;

@@ -43,6 +43,8 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
         "--encoder-layouts space_to_depth --network-precisions fp32 bf16 --camera-layouts pixel column --updates graph "
         "--rollouts graph --record-as train-cuda-precision",
+        "sae --device cuda --batch-sizes 4096 --train-batch 0 --explore --cudnn-benchmark --compile "
+        "--record-as sae-cuda-precision",
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
         f"--encoder-layouts space_to_depth --updates graph --profile {out}/profile",
         "update --device cuda --presets camera_speed-saev-ff@4096 --num-minibatches 32 --record-as update-cuda",
