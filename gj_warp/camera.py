@@ -14,19 +14,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple, get_args
+from typing import NamedTuple, get_args
 
 import numpy as np
 import torch
 import warp as wp
 
-from gj_warp.config import CameraLayout
+from gj_warp.config import CameraLayout, Traversal
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera as kernels
 from gj_warp.kernels import camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
-Traversal = Literal["analytic", "sphere"]
 Layout = CameraLayout
 LAYOUTS: tuple[str, ...] = get_args(Layout)
 

@@ -1,5 +1,6 @@
 """The PPO-update benchmark at a tiny size: its rows, that its update trains in both precisions, its refusals."""
 
+import dataclasses
 import re
 
 import pytest
@@ -26,7 +27,7 @@ def test_rows_per_preset_and_precision():
 
 
 def test_the_update_moves_the_weights_and_bf16_moves_them_differently():
-    """One iteration changes the networks; under bf16 autocast it lands near, but not on, the float32 weights."""
+    """One iteration changes the networks; with bf16 networks it lands near, but not on, the float32 weights."""
     quick = preset_at("quick@8")
     torch.manual_seed(3)
     n, dim = 128, 12
@@ -35,10 +36,10 @@ def test_the_update_moves_the_weights_and_bf16_moves_them_differently():
 
     def updated(bf16: bool) -> torch.Tensor:
         torch.manual_seed(0)
-        agent = Agent(dim, 2, quick.net)
+        agent = Agent(dim, 2, dataclasses.replace(quick.net, networks_bf16=bf16))
         before = torch.nn.utils.parameters_to_vector(agent.parameters()).detach().clone()
         optimizer = torch.optim.Adam(agent.parameters(), lr=1e-3)
-        _iteration(agent, optimizer, batch, quick, 4, bf16, torch.Generator().manual_seed(0))
+        _iteration(agent, optimizer, batch, quick, 4, torch.Generator().manual_seed(0))
         return before, torch.nn.utils.parameters_to_vector(agent.parameters()).detach()
 
     before, fp32 = updated(False)

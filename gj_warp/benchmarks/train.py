@@ -194,30 +194,41 @@ def run(cfg: Config) -> list[dict]:
     def camera(name: str) -> bool:
         return preset(name.partition("@")[0]).env.obs_mode != "vector"
 
-    runs = [(name, form, precision, layout, update, rollout, networks, render) for name in cfg.presets
+    runs = [(name, dict(form=form, precision=precision, layout=layout, update=update, rollout=rollout,
+                        networks=networks, render=render)) for name in cfg.presets
             for precision in (cfg.encoder_precisions if camera(name) else ["preset"])
             for layout in (cfg.encoder_layouts if camera(name) else ["preset"])
             for form in (cfg.encoder_forms if camera(name) else ["preset"])
             for render in (cfg.camera_layouts if camera(name) else ["preset"])
             for networks in cfg.network_precisions
             for update in cfg.updates for rollout in cfg.rollouts]
-    for name, form, precision, layout, update, rollout, networks, render in runs:
+    for name, choice in runs:
         with tempfile.TemporaryDirectory() as out:
-            run_cfg = _configure(cfg, name, out, form, precision, layout, update, rollout, networks, render)
-            for what, asked, can, where in (("update", update, run_cfg.captures_update, "on CUDA, feed-forward, in one process"),
-                                            ("rollout", rollout, run_cfg.captures_rollout, "on CUDA, in one process")):
-                if asked == "graph" and not can:
-                    rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, what: asked,
+            run_cfg = _configure(cfg, name, out, **choice)
+            for what, can, where in (("update", run_cfg.captures_update, "on CUDA, feed-forward, in one process"),
+                                     ("rollout", run_cfg.captures_rollout, "on CUDA, in one process")):
+                if choice[what] == "graph" and not can:
+                    rows.append({"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, what: "graph",
                                  "env-steps/s": f"not run: the {what} is captured only {where}"})
                     break
             else:
-                rows.append(_timed_row(cfg, run_cfg, name, out, form, precision, layout, update, rollout, networks, render))
+                profile = Path(cfg.profile) / _profile_name(name, choice) if cfg.profile else None
+                rows.append(_timed_row(cfg, run_cfg, name, out, profile))
     return rows
 
 
-def _timed_row(cfg: Config, run_cfg, name: str, out: str, form: str, precision: str, layout: str, update: str,
-               rollout: str, networks: str = "preset", render: str = "preset") -> dict:
-    """Train ``run_cfg`` (and profile it when asked) and return its row: rates over the timed iterations."""
+def _profile_name(name: str, choice: dict) -> str:
+    """PRESET-FORM[-PRECISION][-LAYOUT][-UPDATE][-rollout-R][-networks-P][-render-L].txt: the row's options that are not
+    the preset's own."""
+    parts = [name.replace("@", "-"), choice["form"]]
+    parts += [choice[key] for key in ("precision", "layout", "update") if choice[key] != "preset"]
+    parts += [f"{key}-{choice[key]}" for key in ("rollout", "networks", "render") if choice[key] != "preset"]
+    return "-".join(parts) + ".txt"
+
+
+def _timed_row(cfg: Config, run_cfg, name: str, out: str, profile: Path | None) -> dict:
+    """Train ``run_cfg`` (and profile it into ``profile`` when given) and return its row: rates over the timed
+    iterations."""
     try:
         result = train(run_cfg)
     except Exception as err:  # a configuration that cannot run here (e.g. no encoder yet) is reported, not fatal
@@ -226,15 +237,8 @@ def _timed_row(cfg: Config, run_cfg, name: str, out: str, form: str, precision: 
     from gj_warp.ppo.run_log import read_metrics
 
     timed = read_metrics(result.run_dir)[cfg.warmup:]
-    if cfg.profile:
-        profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"),
-                    Path(cfg.profile) / f"{name.replace('@', '-')}-{form}"
-                    f"{'' if precision == 'preset' else '-' + precision}"
-                    f"{'' if layout == 'preset' else '-' + layout}"
-                    f"{'' if update == 'preset' else '-' + update}"
-                    f"{'' if rollout == 'preset' else '-rollout-' + rollout}"
-                    f"{'' if networks == 'preset' else '-networks-' + networks}"
-                    f"{'' if render == 'preset' else '-render-' + render}.txt")
+    if profile is not None:
+        profile_run(dataclasses.replace(run_cfg, out=out + "/profiled"), profile)
     wall = sum(run_cfg.batch_size / r["sps"] for r in timed)
     steps = run_cfg.batch_size * len(timed)
     rollout_s, update_s = sum(r["rollout_s"] for r in timed), sum(r["update_s"] for r in timed)

@@ -1,9 +1,9 @@
 """The PPO update alone, per iteration: update_epochs passes of num_minibatches minibatches over one rollout's
 samples (the preset's networks: forward, PPO loss, backward, gradient clip, fused Adam), on random inputs.
 
-Each preset runs in the precision training uses ('float32': TF32 matmuls on CUDA, TrainConfig.tf32) and, for
-comparison, with the networks' forward and backward under bf16 autocast ('bf16'), which no preset trains with:
-this measures what it would give. The update runs eagerly; on CUDA the row also gives the GPU time of one
+Each preset runs in the precision its preset trains in ('float32': TF32 matmuls on CUDA, TrainConfig.tf32) and, for
+comparison, with the networks' hidden layers under bf16 autocast ('bf16', NetConfig.networks_bf16, which no preset
+turns on). The update runs eagerly; on CUDA the row also gives the GPU time of one
 iteration summed over its kernels by torch.profiler, the update's cost where the host is not what bounds it (as
 when it runs as CUDA graphs at 4,096 envs): issue 16's 80 % criterion weighs that time against the encoder's.
 Feed-forward presets only (a recurrent update replays sequences).
@@ -11,6 +11,7 @@ Feed-forward presets only (a recurrent update replays sequences).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -34,7 +35,7 @@ class Config:
     """Minibatches per epoch (0: the preset's, halved until they divide the samples; the 4,096-env learning runs of
     RESULTS.md seeds-gpu-camera-4096 used 32)."""
     precisions: list[str] = field(default_factory=lambda: list(PRECISIONS))
-    """'float32' (as trained) and/or 'bf16' (the networks under bf16 autocast)."""
+    """'float32' (as the presets train) and/or 'bf16' (NetConfig.networks_bf16)."""
     iterations: int = 2
     """Timed iterations per row, after one untimed."""
 
@@ -61,9 +62,9 @@ def _network_shape(run, device: torch.device) -> tuple[int, int, int]:
     return transform.input_dim, transform.speed_dim, int(env.single_action_space.shape[0])
 
 
-def _iteration(agent, optimizer, batch: dict, run, minibatches: int, bf16: bool, generator) -> None:
+def _iteration(agent, optimizer, batch: dict, run, minibatches: int, generator) -> None:
     """One iteration's update over ``batch`` (samples along dim 0): trainer.py's step 4 for timing, its work without
-    the NaN guard's watch, the loss metrics or the CUDA graph."""
+    the NaN guard's watch, the loss metrics or the CUDA graph; the agent's NetConfig sets its precision."""
     from gj_warp.ppo.loss import ppo_loss
 
     ppo, device = run.ppo, batch["inputs"].device
@@ -73,12 +74,10 @@ def _iteration(agent, optimizer, batch: dict, run, minibatches: int, bf16: bool,
         order = torch.randperm(samples, generator=generator, device=device)
         for m in range(minibatches):
             mb = {k: v[order[m * size:(m + 1) * size]] for k, v in batch.items()}
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                mean = agent.policy.step(mb["inputs"], None)[0]
-                value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
-            # the loss in float32, as the log-densities and ratios need
-            loss, _ = ppo_loss(agent.log_prob(mean.float(), mb["actions"]), mb["logprobs"], mb["advantages"],
-                               value.float(), mb["values"], mb["returns"], agent.entropy(), ppo.clip_coef,
+            mean = agent.policy.step(mb["inputs"], None)[0]
+            value = agent.value.step(mb["inputs"], None)[0].squeeze(-1)
+            loss, _ = ppo_loss(agent.log_prob(mean, mb["actions"]), mb["logprobs"], mb["advantages"],
+                               value, mb["values"], mb["returns"], agent.entropy(), ppo.clip_coef,
                                ppo.ent_coef, ppo.vf_coef, ppo.clip_vloss, norm_adv=ppo.norm_adv)
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
@@ -121,14 +120,15 @@ def run(cfg: Config) -> list[dict]:
         batch = {k: v.to(device) for k, v in batch.items()}
         for precision in cfg.precisions:
             torch.manual_seed(0)
-            agent = Agent(input_dim, action_dim, run_cfg.net, speed_dim=speed_dim).to(device)
+            net = dataclasses.replace(run_cfg.net, networks_bf16=precision == "bf16")
+            agent = Agent(input_dim, action_dim, net, speed_dim=speed_dim).to(device)
             optimizer = torch.optim.Adam(agent.parameters(), lr=run_cfg.ppo.learning_rate, eps=run_cfg.ppo.adam_eps,
                                          fused=True)
             generator = torch.Generator(device=device)
             generator.manual_seed(0)
 
             def iteration():
-                _iteration(agent, optimizer, batch, run_cfg, minibatches, precision == "bf16", generator)
+                _iteration(agent, optimizer, batch, run_cfg, minibatches, generator)
 
             iteration()  # allocations, cuBLAS heuristics
             synchronize(device)

@@ -17,6 +17,7 @@ import torch
 from gj_warp.atomic import save_figure
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.config import config_to_dict
+from gj_warp.ppo.loss import LOSS_METRICS
 from gj_warp.results import atomic_write_text
 
 METRICS_NAME = "metrics.jsonl"
@@ -138,7 +139,7 @@ def read_host(parts: dict[str, torch.Tensor]) -> dict[str, list[float]]:
     return out
 
 
-def iteration_row(host: dict, term_names: tuple[str, ...], loss_names: tuple[str, ...], *, iteration: int,
+def iteration_row(host: dict, term_names: tuple[str, ...], *, iteration: int,
                   global_step: int, wall_s: float, batch_size: int, elapsed_s: float, rollout_s: float, cpu_s: float,
                   learning_rate: float, clip_coef: float, ent_coef: float) -> dict:
     """One metrics.jsonl row from an iteration's host read (read_host's "episodes", "losses", "explained_variance",
@@ -151,7 +152,7 @@ def iteration_row(host: dict, term_names: tuple[str, ...], loss_names: tuple[str
             "episodes": int(episodes), "success_rate": per_episode(success_sum),
             "return_mean": per_episode(return_sum), "length_mean": per_episode(length_sum),
             **{f"term/{name}": per_episode(v) for name, v in zip(term_names, term_sums)},
-            **dict(zip(loss_names, host["losses"])), "explained_variance": host["explained_variance"][0],
+            **dict(zip(LOSS_METRICS, host["losses"])), "explained_variance": host["explained_variance"][0],
             "log_std_mean": host["log_std_mean"][0],
             "learning_rate": learning_rate, "clip_coef": clip_coef, "ent_coef": ent_coef}
 

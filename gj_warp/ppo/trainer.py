@@ -337,7 +337,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
             # ---- 6. bookkeeping: metrics row, progress, checkpoint
             wall_s = wall_before + time.monotonic() - process_start
-            row = iteration_row(host, carry.term_names, LOSS_METRICS, iteration=iteration, global_step=global_step,
+            row = iteration_row(host, carry.term_names, iteration=iteration, global_step=global_step,
                                 wall_s=wall_s, batch_size=batch_size, elapsed_s=time.perf_counter() - iteration_start,
                                 rollout_s=rollout_s, cpu_s=time.process_time() - iteration_cpu,
                                 learning_rate=learning_rate, clip_coef=clip_coef, ent_coef=ent_coef)
