@@ -18,17 +18,17 @@ NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.ar
 
 
 def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
-    """camera: naive, render rows, fast-math rows, naive; sae, train (own section), rollout, precision, profile, update:
-    their flags; bad step."""
+    """camera: naive, render rows, fast-math rows, naive; sae, train (own section), rollout, precision, profile, update,
+    epilogue: their flags; bad step."""
     repo, out = tmp_path / "repo", tmp_path / "out"
     (repo / "scripts").mkdir(parents=True)
     (repo / "scripts" / "bench.py").write_text(BENCH)
     (repo / "naive.py").write_text(NAIVE)
     (repo / "BENCHMARKS.md").write_text("")
     done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "train", "nope", "rollout",
-                           "precision", "profile", "update"], cwd=repo,
+                           "precision", "profile", "update", "epilogue"], cwd=repo,
                           env={**os.environ, "OUT": str(out)}, capture_output=True, text=True, check=True)
-    assert "unknown step nope (camera sae train rollout precision profile update ab)" in done.stdout
+    assert "unknown step nope (camera sae train rollout precision profile update epilogue ab)" in done.stdout
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
         "naive 16384",
         "camera --device cuda --layouts pixel column strip --record",
@@ -48,6 +48,11 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
         f"--encoder-layouts space_to_depth --updates graph --profile {out}/profile",
         "update --device cuda --presets camera_speed-saev-ff@4096 --num-minibatches 32 --record-as update-cuda",
+        "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 camera_speed-saev-lstm "
+        "--encoder-forms eager-aten eager --updates graph --rollouts graph --record-as train-cuda-epilogue",
+        "sae --device cuda --models saev --batch-sizes 256 4096 --train-batch 0 --explore --record-as sae-cuda-epilogue",
+        "train --device cuda --presets camera_speed-saev-ff --encoder-forms eager --updates graph --rollouts graph "
+        f"--profile {out}/profile",
     ]
 
 

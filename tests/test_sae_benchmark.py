@@ -25,7 +25,8 @@ def test_benchmark_rows_on_the_cpu():
 
 
 def test_explore_rows_time_the_direct_variants_and_check_their_features():
-    """--explore adds space-to-depth and direct uint8-NHWC (3, 4, 8 channels) rows whose features match folded bf16's."""
+    """--explore adds space-to-depth and direct uint8-NHWC (3, 4, 8 channels) rows whose features match folded bf16's;
+    the transform's are folded bf16's exactly."""
     threads = torch.get_num_threads()
     try:
         rows = run(Config(batch_sizes=[4], train_batch=0, image_size=24, min_seconds=0.0, num_threads=1, explore=True))
@@ -37,4 +38,6 @@ def test_explore_rows_time_the_direct_variants_and_check_their_features():
     assert all(r["max abs diff vs folded bf16"] < 5e-3 for r in direct)
     blocked = [r for r in rows if r["variant"] == "folded space-to-depth" and r["precision"] == "bf16"]
     assert len(blocked) == 1 and blocked[0]["max abs diff vs folded bf16"] < 5e-3
-    assert all(r["max abs diff vs folded bf16"] == "" for r in rows if r not in direct + blocked)
+    transform = [r for r in rows if r["variant"].startswith("transform")]
+    assert [r["max abs diff vs folded bf16"] for r in transform] == [0.0]  # no fused row: the CPU
+    assert all(r["max abs diff vs folded bf16"] == "" for r in rows if r not in direct + blocked + transform)

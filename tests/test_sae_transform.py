@@ -222,7 +222,7 @@ def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypat
     answers: a C++ compiler named by CXX or found on the PATH, and an importable triton package."""
     import sys
 
-    from gj_warp.sae import transform
+    from gj_warp.sae import epilogue, transform
 
     monkeypatch.setitem(sys.modules, "torch._inductor.cpp_builder", None)  # None in sys.modules: ImportError
     monkeypatch.setitem(sys.modules, "torch.utils._triton", None)
@@ -237,12 +237,12 @@ def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypat
     assert transform._has_cpp_compiler()
     transform.check_compile_backend(torch.device("cpu"))
 
-    monkeypatch.setattr(transform.importlib.util, "find_spec", lambda name: None)
-    assert not transform._has_triton()
+    monkeypatch.setattr(epilogue.importlib.util, "find_spec", lambda name: None)
+    assert not epilogue.has_triton()
     with pytest.raises(ConfigError, match=r"^NetConfig.encoder_compile needs Triton \(the triton package\) "):
         transform.check_compile_backend(torch.device("cuda"))
-    monkeypatch.setattr(transform.importlib.util, "find_spec", lambda name: object() if name == "triton" else None)
-    assert transform._has_triton()
+    monkeypatch.setattr(epilogue.importlib.util, "find_spec", lambda name: object() if name == "triton" else None)
+    assert epilogue.has_triton()
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

@@ -170,8 +170,15 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
         blocked_bf16 = InferenceEncoder(model, bf16=True, layout="space_to_depth")
         call = lambda: blocked_bf16(channels_last)  # noqa: E731
         variants.append(("folded space-to-depth", "bf16", call, call))
+    # the frozen encoder as training calls it; on CUDA with Triton eager bf16 fuses each convolution's bias and ELU
+    # (FrozenEncoder's fused_epilogue), whose features --explore checks against the folded encoder's: 0 apart
+    aten = FrozenEncoder(folded_bf16, fused_epilogue=False)
+    call = lambda: aten({"image": frames})  # noqa: E731
+    variants.append(("transform (uint8 obs)", "bf16", call, call))
     transform = FrozenEncoder(folded_bf16)
-    variants.append(("transform (uint8 obs)", "bf16", lambda: transform({"image": frames}), None))
+    if transform.fused_epilogue:
+        call = lambda: transform({"image": frames})  # noqa: E731
+        variants.append(("transform (uint8 obs), fused epilogue", "bf16", call, call))
     if cfg.explore and name != "convae":
         variants += _explore_variants(folded_bf16, blocked_bf16, frames, channels_last, device, cfg)
     rows = []

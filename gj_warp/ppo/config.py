@@ -151,6 +151,11 @@ class NetConfig:
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
     docstring says what was measured); off in the thesis presets, whose GPU seeds were trained eager (RESULTS.md
     seeds-gpu-camera-s2d trained camera_speed-saev-ff compiled, in space-to-depth layout: ruder on two of five seeds)."""
+    encoder_fused_epilogue: bool = True
+    """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU (and the last one's
+    conversion for the soft-argmax) as one Triton kernel instead of ATen's separate passes over each map
+    (gj_warp/sae/epilogue.py). The same features bit for bit, so training is unchanged; off runs ATen's ops, for
+    comparison. No effect on the CPU, in float32 or compiled."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
@@ -180,7 +185,7 @@ class NetConfig:
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)
-        for name in ("bias", "encoder_bf16", "encoder_compile", "networks_bf16"):
+        for name in ("bias", "encoder_bf16", "encoder_compile", "encoder_fused_epilogue", "networks_bf16"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.encoder, str) or not self.encoder:

@@ -41,8 +41,9 @@ def make_observation_transform(env, net: NetConfig) -> ObservationTransform:
     model = load_encoder(net.encoder, env.device)  # a shipped checkpoint's name, or a path to one
     scale = net.encoder_temperature_scale
     encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale,
-                                    layout=net.encoder_layout)
+                                    layout=net.encoder_layout, fused_epilogue=net.encoder_fused_epilogue)
     how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile),
+                                 ("fused epilogue", encoder.fused_epilogue),
                                  ("space-to-depth", net.encoder_layout == "space_to_depth"),
                                  (f"temperature x{scale:g}", scale != 1.0)) if on]
     return ObservationTransform(encoder.output_dim, encoder.speed_dim, encoder,

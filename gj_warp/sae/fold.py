@@ -169,12 +169,55 @@ class InferenceEncoder(nn.Module):
             h = self.convs[2](h)
             if not self.spatial:
                 h = F.elu(h)
-        if blocked:  # back to pixels (contiguous NCHW: the soft-argmax reads each map whole; ConvAE's flatten copies)
+        return self._head(h, images.device)
+
+    def can_fuse(self, device: torch.device) -> bool:
+        """Whether forward_fused can run here: a bf16 encoder whose convolutions have biases, on CUDA with Triton."""
+        from gj_warp.sae.epilogue import available
+
+        return self.bf16 and all(conv.bias is not None for conv in self.convs) and available(device)
+
+    def forward_fused(self, images: torch.Tensor) -> torch.Tensor:
+        """forward() of bf16 images on CUDA, each convolution's bias and ELU in one Triton kernel: the same bits.
+
+        ``images`` [B, 3, H, W] bf16 in [0, 1], as ``forward``'s float32 images become under its autocast (what
+        gj_warp.sae.transform.images_to_bf16_network gives). For a bf16 encoder only: gj_warp/sae/epilogue.py says
+        what is fused and why the features stay those of ``forward``, bit for bit.
+        """
+        from gj_warp.sae.epilogue import bias_elu_, bias_to_planes
+
+        size = self.image_size
+        if not self.bf16 or images.dtype != torch.bfloat16 or images.device.type != "cuda" or images.ndim != 4 \
+                or tuple(images.shape[1:]) != (3, size, size):
+            raise ConfigError(f"InferenceEncoder.forward_fused needs a bf16 encoder and bf16 CUDA images of shape "
+                              f"(B, 3, {size}, {size}); got a {'bf16' if self.bf16 else 'float32'} encoder and "
+                              f"{tuple(images.shape)} {images.dtype} on {images.device}")
+        blocked = self.layout == "space_to_depth"
+        h = space_to_depth(images) if blocked else images.contiguous(memory_format=torch.channels_last)
+        last = len(self.convs) - 1
+        planes = None
+        with self._precision(images.device):
+            for i, conv in enumerate(self.convs):
+                # the convolution as nn.Conv2d runs it under autocast, its bias left for the kernel to add
+                h = F.conv2d(h, conv.weight, None, conv.stride, conv.padding, conv.dilation, conv.groups)
+                bias = conv.bias.to(torch.bfloat16)
+                if i == last and self.spatial and not blocked and not conv.out_channels & (conv.out_channels - 1):
+                    planes = bias_to_planes(h, bias)  # the soft-argmax's float32 planes, straight from the map
+                else:
+                    h = bias_elu_(h, bias, elu=i < last or not self.spatial)
+        if planes is not None:  # outside the autocast, as in forward
+            return flatten_keypoints(spatial_keypoints(planes, 1.0))
+        return self._head(h, images.device)
+
+    def _head(self, h: torch.Tensor, device: torch.device) -> torch.Tensor:
+        """The last convolution's maps -> features: the soft-argmax, or ConvAE's dense layer."""
+        if self.layout == "space_to_depth":  # back to pixels (contiguous NCHW: the soft-argmax reads each map whole)
             h = depth_to_space(h)
         if self.spatial:
             return flatten_keypoints(spatial_keypoints(h.float(), 1.0))
-        # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing.
+        # permute to NHWC: a view of the channels-last map, so the flatten below copies nothing (ConvAE's flatten copies
+        # after depth_to_space).
         flat = h.permute(0, 2, 3, 1).reshape(h.shape[0], -1)
-        with self._precision(images.device):
+        with self._precision(device):
             code = F.elu(self.dense(flat))
         return code.float()

@@ -18,7 +18,6 @@ under load by gj_warp/benchmarks/sae.py) costs far more than the copies.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import shutil
 
@@ -27,6 +26,7 @@ import numpy as np
 import torch
 
 from gj_warp.errors import ConfigError
+from gj_warp.sae.epilogue import has_triton
 from gj_warp.sae.fold import InferenceEncoder
 from gj_warp.sae.models import ConvAE, Finn, SAEV
 
@@ -46,11 +46,21 @@ def images_to_network(images: torch.Tensor) -> torch.Tensor:
     return to_network(images)
 
 
+def images_to_bf16_network(images: torch.Tensor) -> torch.Tensor:
+    """uint8 [N, H, W, 3] -> bf16 [N, 3, H, W] channels-last in [0, 1]: ``images_to_network(images)`` as bf16 autocast
+    casts it, bit for bit, in two bf16 passes instead of three float32 ones.
+
+    The same values: a uint8 is exact in bf16, and both ways compute v · (1/255) in float32 (ATen divides by a
+    scalar through its reciprocal, in float32 for either dtype) and round that float32 to bf16.
+    """
+    return images.permute(0, 3, 1, 2).to(torch.bfloat16).div_(255.0)
+
+
 def check_compile_backend(device: torch.device) -> None:
     """ConfigError unless torch.compile can build code for ``device``: a C++ compiler on the CPU, Triton on CUDA
     (asked before the first call, which would otherwise fail deep inside the compiler)."""
     if device.type == "cuda":
-        found, needs = _has_triton(), "Triton (the triton package)"
+        found, needs = has_triton(), "Triton (the triton package)"
     else:
         found, needs = _has_cpp_compiler(), "a C++ compiler (g++ or clang++ on the PATH, or CXX)"
     if not found:
@@ -58,16 +68,8 @@ def check_compile_backend(device: torch.device) -> None:
                           "install it or pass --net.no-encoder-compile")
 
 
-# torch answers both questions with private helpers, the same its compiler asks. pyproject lets users keep their
-# own torch, so where a release has moved a helper the public approximation answers instead of an ImportError.
-def _has_triton() -> bool:
-    try:
-        from torch.utils._triton import has_triton
-    except ImportError:
-        return importlib.util.find_spec("triton") is not None
-    return bool(has_triton())
-
-
+# torch answers with a private helper, the one its compiler asks. pyproject lets users keep their own torch, so where
+# a release has moved it the public approximation answers instead of an ImportError.
 def _has_cpp_compiler() -> bool:
     try:
         from torch._inductor.cpp_builder import get_cpp_compiler
@@ -81,7 +83,12 @@ def _has_cpp_compiler() -> bool:
 
 
 class FrozenEncoder:
-    """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients."""
+    """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients.
+
+    ``fused_epilogue`` (on by default) lets an eager bf16 encoder on CUDA run each convolution's bias and ELU as one
+    Triton kernel where Triton is installed (gj_warp/sae/epilogue.py): the same features bit for bit, faster. Off
+    runs ATen's ops, for comparison; it changes nothing on the CPU, in float32 or compiled.
+    """
 
     def __init__(
         self,
@@ -93,6 +100,7 @@ class FrozenEncoder:
         compile: bool = False,
         temperature_scale: float = 1.0,
         layout: str = "direct",
+        fused_epilogue: bool = True,
     ):
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
@@ -118,8 +126,16 @@ class FrozenEncoder:
         # In bf16 it takes the uint8 frames, so that their conversion fuses into its first kernel (two passes over
         # float32 frames fewer, 2 % of a 4,096-env training step on an H100): the same features bit for bit, since
         # every v/255 for v in 0..255 rounds to the same bf16 whether divided exactly, by the reciprocal or within 2 ulp.
-        self.takes_frames = bool(compile) and encoder.bf16
-        if self.takes_frames:
+        # Eager in bf16 on CUDA, each convolution's bias and ELU run as one Triton kernel (gj_warp/sae/epilogue.py), on
+        # frames converted straight to bf16: the same features bit for bit, in fewer passes over the maps.
+        self.fused_epilogue = bool(fused_epilogue) and not compile and encoder.can_fuse(encoder.device)
+        self.takes_frames = (bool(compile) and encoder.bf16) or self.fused_epilogue
+        if self.fused_epilogue:
+            from gj_warp.sae.epilogue import elu_matches_aten
+
+            elu_matches_aten(encoder.device)  # its one-off check now, not inside a CUDA graph's capture
+            self._forward = lambda frames: encoder.forward_fused(images_to_bf16_network(frames))
+        elif self.takes_frames:
             from gj_warp.camera import to_network
 
             self._forward = torch.compile(lambda frames: encoder(to_network(frames)))
@@ -133,13 +149,14 @@ class FrozenEncoder:
 
     @classmethod
     def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
-                compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct") -> "FrozenEncoder":
+                compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct",
+                fused_epilogue: bool = True) -> "FrozenEncoder":
         """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder needs a camera env; env.config.obs_mode = {obs_mode!r}")
         return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16, compile=compile,
-                   temperature_scale=temperature_scale, layout=layout)
+                   temperature_scale=temperature_scale, layout=layout, fused_epilogue=fused_epilogue)
 
     @property
     def device(self) -> torch.device:

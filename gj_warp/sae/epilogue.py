@@ -1,0 +1,168 @@
+"""The eager bf16 encoder's pointwise work after each convolution, one Triton kernel a convolution, bit for bit.
+
+After cuDNN's bf16 convolution ATen adds the bias in a pass of its own: a broadcast over a channels-last map,
+which its vectorised kernels do not take. The ELU then reads the map again, and for the soft-argmax the last map
+is converted to float32, divided by a temperature of 1 and copied into planes. At the preset's 256 envs on an
+H100 those passes took 0.73 s of the 2.35 s of GPU time of a training run against the convolutions' 1.11 s
+(docs/profiles/2026-12-21-h100/camera_speed-saev-ff-preset.txt: the bias adds 0.31 s, the ELUs 0.14 s).
+
+The kernels here do that work in one pass over each map, in the same order and precision: the float32 sum of the
+bf16 map and the bf16 bias rounded to bf16 (ATen's add), then the ELU in float32, x if x > 0 else expm1(x),
+rounded to bf16 (ATen's elu_kernel with alpha = scale = 1). So the features are the same bits, and a preset's
+training does not change. Triton's expm1 is libdevice's; that it gives ATen's bf16 ELU is checked once per device
+over every bf16 value (`elu_matches_aten`), and where it does not, the ELU stays ATen's (in place, after the fused
+add), so a device where they differ is slower, never different.
+
+CUDA only, and Triton is imported on first use: the CPU path does not need it.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+
+import torch
+import torch.nn.functional as F
+
+from gj_warp.errors import StateError
+
+BLOCK = 2048
+"""Elements of a map per program of the bias-and-ELU kernel."""
+PIXELS = 64
+"""Pixels per program of the planes kernel (by all the map's channels)."""
+
+
+@functools.cache
+def _kernels():
+    """The two Triton kernels, built on first use (importing Triton costs a second and needs CUDA)."""
+    import triton
+    import triton.language as tl
+    from triton.language.extra import libdevice
+
+    @triton.jit
+    def bias_elu(maps, bias, n, CHANNELS: tl.constexpr, ELU: tl.constexpr, BLOCK: tl.constexpr):
+        # a channels-last map is its values in (N, H, W, C) order, so an element's channel is its index mod C
+        offsets = tl.program_id(0).to(tl.int64) * BLOCK + tl.arange(0, BLOCK)
+        inside = offsets < n
+        x = tl.load(maps + offsets, mask=inside).to(tl.float32)
+        b = tl.load(bias + offsets % CHANNELS, mask=inside).to(tl.float32)
+        y = (x + b).to(tl.bfloat16)
+        if ELU:
+            z = y.to(tl.float32)
+            y = tl.where(z > 0, z, libdevice.expm1(z)).to(tl.bfloat16)
+        tl.store(maps + offsets, y, mask=inside)
+
+    @triton.jit
+    def bias_to_planes(maps, bias, planes, pixels, CHANNELS: tl.constexpr, PIXELS: tl.constexpr):
+        # one image's block of pixels by all its channels: read along channels (NHWC), written along pixels (NCHW)
+        image = tl.program_id(0).to(tl.int64)
+        pixel = tl.program_id(1) * PIXELS + tl.arange(0, PIXELS)
+        channel = tl.arange(0, CHANNELS)
+        inside = (pixel < pixels)[:, None]
+        x = tl.load(maps + image * pixels * CHANNELS + pixel[:, None] * CHANNELS + channel[None, :], mask=inside)
+        b = tl.load(bias + channel).to(tl.float32)
+        y = (x.to(tl.float32) + b[None, :]).to(tl.bfloat16).to(tl.float32)
+        tl.store(planes + image * pixels * CHANNELS + channel[None, :] * pixels + pixel[:, None], y, mask=inside)
+
+    return bias_elu, bias_to_planes
+
+
+def available(device: torch.device) -> bool:
+    """Whether the kernels can run on ``device``: CUDA with Triton installed."""
+    return torch.device(device).type == "cuda" and has_triton()
+
+
+# torch answers with a private helper, the one its compiler asks. pyproject lets users keep their own torch, so where
+# a release has moved it the public approximation answers instead of an ImportError.
+def has_triton() -> bool:
+    """Whether Triton can build kernels here (torch.compile's CUDA backend, and this module's)."""
+    try:
+        from torch.utils._triton import has_triton as torch_has_triton
+    except ImportError:
+        return importlib.util.find_spec("triton") is not None
+    return bool(torch_has_triton())
+
+
+def _check_map(maps: torch.Tensor, bias: torch.Tensor) -> None:
+    if (maps.dtype != torch.bfloat16 or maps.ndim != 4 or maps.device.type != "cuda"
+            or not maps.is_contiguous(memory_format=torch.channels_last)):
+        raise StateError(f"the fused epilogue needs a channels-last bf16 CUDA map (B, C, H, W); got "
+                         f"{tuple(maps.shape)} {maps.dtype} on {maps.device}")
+    if bias.dtype != torch.bfloat16 or tuple(bias.shape) != (maps.shape[1],) or bias.device != maps.device:
+        raise StateError(f"the fused epilogue needs a bf16 bias of shape ({maps.shape[1]},) on {maps.device}; got "
+                         f"{tuple(bias.shape)} {bias.dtype} on {bias.device}")
+
+
+def _launch_bias_elu(maps: torch.Tensor, bias: torch.Tensor, elu: bool) -> None:
+    n = maps.numel()
+    if n:
+        _kernels()[0][(triton_cdiv(n, BLOCK),)](maps, bias.contiguous(), n, CHANNELS=maps.shape[1], ELU=elu,
+                                                  BLOCK=BLOCK)
+
+
+def bias_elu_(maps: torch.Tensor, bias: torch.Tensor, elu: bool = True) -> torch.Tensor:
+    """In place: ``maps = F.elu(maps + bias)`` (or ``maps + bias``) as ATen computes it in bf16, in one pass.
+
+    ``maps`` a channels-last bf16 CUDA convolution output (B, C, H, W), ``bias`` its (C,) bf16 bias. Returns ``maps``.
+    """
+    _check_map(maps, bias)
+    fuse_elu = elu and elu_matches_aten(maps.device)
+    _launch_bias_elu(maps, bias, fuse_elu)
+    if elu and not fuse_elu:
+        F.elu(maps, inplace=True)
+    return maps
+
+
+def bias_to_planes(maps: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``(maps + bias).float().contiguous()`` as ATen computes it, in one pass: float32 (B, C, H, W) in plain NCHW.
+
+    The soft-argmax's input: the last convolution's channels-last bf16 map plus its bias, rounded to bf16 as ATen's
+    add rounds it, then widened exactly. The channel count must be a power of two (Triton's block shapes).
+    """
+    _check_map(maps, bias)
+    batch, channels, height, width = maps.shape
+    if channels & (channels - 1):
+        raise StateError(f"bias_to_planes needs a power-of-two channel count; got {channels}")
+    planes = torch.empty((batch, channels, height, width), dtype=torch.float32, device=maps.device)
+    pixels = height * width
+    if maps.numel():
+        _kernels()[1][(batch, triton_cdiv(pixels, PIXELS))](maps, bias.contiguous(), planes, pixels, CHANNELS=channels,
+                                                              PIXELS=PIXELS)
+    return planes
+
+
+def triton_cdiv(a: int, b: int) -> int:
+    """⌈a / b⌉, the number of programs a grid needs."""
+    return -(-a // b)
+
+
+def every_bf16(device: torch.device) -> torch.Tensor:
+    """All 65,536 bf16 bit patterns (NaNs and infinities included), as a (1, 1, 256, 256) channels-last map."""
+    bits = torch.arange(-(1 << 15), 1 << 15, dtype=torch.int32, device=device).to(torch.int16)
+    return bits.view(torch.bfloat16).reshape(1, 1, 256, 256).contiguous(memory_format=torch.channels_last)
+
+
+def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Whether two bf16 or float32 tensors hold the same values bit for bit, any NaN matching any NaN."""
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    as_int = {torch.bfloat16: torch.int16, torch.float32: torch.int32}[a.dtype]
+    nan = torch.isnan(a)
+    return bool(torch.equal(nan, torch.isnan(b))
+                and torch.equal(a.view(as_int)[~nan], b.view(as_int)[~nan]))
+
+
+@functools.cache
+def _elu_matches_aten(device: str) -> bool:
+    values = every_bf16(torch.device(device))
+    fused = values.clone()
+    # a bias of -0.0 leaves every value as it is (x + -0 = x, the sign of a zero included), so this is the ELU alone
+    _launch_bias_elu(fused, torch.full((1,), -0.0, dtype=torch.bfloat16, device=values.device), True)
+    return same_bits(fused, F.elu(values))
+
+
+def elu_matches_aten(device: torch.device) -> bool:
+    """Whether the fused ELU gives ATen's bf16 ELU on ``device`` for every bf16 value (checked once per device)."""
+    device = torch.device(device)
+    index = device.index if device.index is not None else torch.cuda.current_device()
+    return _elu_matches_aten(f"cuda:{index}")
