@@ -50,8 +50,9 @@ def images_to_bf16_network(images: torch.Tensor) -> torch.Tensor:
     """uint8 [N, H, W, 3] -> bf16 [N, 3, H, W] channels-last in [0, 1]: ``images_to_network(images)`` as bf16 autocast
     casts it, bit for bit, in two bf16 passes instead of three float32 ones.
 
-    The same values: a uint8 is exact in bf16, and both ways compute v · (1/255) in float32 (ATen divides by a
-    scalar through its reciprocal, in float32 for either dtype) and round that float32 to bf16.
+    The same values: a uint8 is exact in bf16, and on CUDA both ways compute v · (1/255) in float32 (ATen divides by
+    a scalar through its reciprocal, in float32 for either dtype) and round that float32 to bf16.
+    tests/test_encoder_epilogue.py checks all 256 values on each device.
     """
     return images.permute(0, 3, 1, 2).to(torch.bfloat16).div_(255.0)
 
