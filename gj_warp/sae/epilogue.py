@@ -34,35 +34,8 @@ PIXELS = 64
 
 @functools.cache
 def _kernels():
-    """The two Triton kernels, built on first use (importing Triton costs a second and needs CUDA)."""
-    import triton
-    import triton.language as tl
-    from triton.language.extra import libdevice
-
-    @triton.jit
-    def bias_elu(maps, bias, n, CHANNELS: tl.constexpr, ELU: tl.constexpr, BLOCK: tl.constexpr):
-        # a channels-last map is its values in (N, H, W, C) order, so an element's channel is its index mod C
-        offsets = tl.program_id(0).to(tl.int64) * BLOCK + tl.arange(0, BLOCK)
-        inside = offsets < n
-        x = tl.load(maps + offsets, mask=inside).to(tl.float32)
-        b = tl.load(bias + offsets % CHANNELS, mask=inside).to(tl.float32)
-        y = (x + b).to(tl.bfloat16)
-        if ELU:
-            z = y.to(tl.float32)
-            y = tl.where(z > 0, z, libdevice.expm1(z)).to(tl.bfloat16)
-        tl.store(maps + offsets, y, mask=inside)
-
-    @triton.jit
-    def bias_to_planes(maps, bias, planes, pixels, CHANNELS: tl.constexpr, PIXELS: tl.constexpr):
-        # one image's block of pixels by all its channels: read along channels (NHWC), written along pixels (NCHW)
-        image = tl.program_id(0).to(tl.int64)
-        pixel = tl.program_id(1) * PIXELS + tl.arange(0, PIXELS)
-        channel = tl.arange(0, CHANNELS)
-        inside = (pixel < pixels)[:, None]
-        x = tl.load(maps + image * pixels * CHANNELS + pixel[:, None] * CHANNELS + channel[None, :], mask=inside)
-        b = tl.load(bias + channel).to(tl.float32)
-        y = (x.to(tl.float32) + b[None, :]).to(tl.bfloat16).to(tl.float32)
-        tl.store(planes + image * pixels * CHANNELS + channel[None, :] * pixels + pixel[:, None], y, mask=inside)
+    """The two Triton kernels, imported on first use (importing Triton takes a second and is not needed on the CPU)."""
+    from gj_warp.sae.epilogue_kernels import bias_elu, bias_to_planes
 
     return bias_elu, bias_to_planes
 
