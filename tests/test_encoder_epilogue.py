@@ -16,7 +16,8 @@ from gj_warp.ppo.presets import preset
 from gj_warp.ppo.run_log import read_metrics
 from gj_warp.ppo.trainer import train
 from gj_warp.sae import SAEV, ConvAE, FrozenEncoder, InferenceEncoder, load_pretrained
-from gj_warp.sae.epilogue import available, bias_elu_, bias_to_planes, elu_matches_aten, every_bf16, same_bits
+from gj_warp.sae import epilogue
+from gj_warp.sae.epilogue import Check, available, bias_elu_, bias_to_planes, check, every_bf16, same_bits
 from gj_warp.sae.spatial import spatial_keypoints
 from gj_warp.sae.transform import images_to_bf16_network, images_to_network
 
@@ -114,11 +115,41 @@ def random_maps(batch: int, channels: int, side: int, seed: int) -> tuple[torch.
             bias.to(torch.bfloat16).cuda())
 
 
+def aten_launch(maps, bias, elu):
+    """The bias-and-ELU kernel's launch as ATen computes it (what the kernel must match)."""
+    added = maps + bias.view(1, -1, 1, 1)
+    maps.copy_(F.elu(added) if elu else added)
+
+
+def test_the_device_check_falls_back_to_aten_where_the_kernels_fail_or_differ(monkeypatch):
+    """The once-per-device check, its launches stood in for on the CPU: ATen's own ops pass both parts; a launch that
+    raises, or adds nothing, leaves the encoder on ATen's ops with a warning saying why; a wrong ELU alone keeps the
+    fused add and ATen's ELU."""
+    run = epilogue._check.__wrapped__
+    monkeypatch.setattr(epilogue, "bias_to_planes", lambda maps, bias: (maps + bias.view(1, -1, 1, 1)).float().contiguous())
+    monkeypatch.setattr(epilogue, "_launch_bias_elu", aten_launch)
+    assert run("cpu") == Check(True, True)
+    monkeypatch.setattr(epilogue, "_launch_bias_elu", lambda maps, bias, elu: aten_launch(maps, bias, False))
+    assert run("cpu") == Check(True, False)
+    monkeypatch.setattr(epilogue, "_launch_bias_elu", lambda maps, bias, elu: None)
+    with pytest.warns(RuntimeWarning, match=re.escape("gj_warp's fused encoder epilogue does not add the bias as ATen "
+                                                      "does on cpu; the frozen encoder runs ATen's ops instead")):
+        assert run("cpu") == Check(False, False)
+
+    def fails(maps, bias, elu):
+        raise RuntimeError("no kernel image")
+
+    monkeypatch.setattr(epilogue, "_launch_bias_elu", fails)
+    with pytest.warns(RuntimeWarning, match=re.escape("gj_warp's fused encoder epilogue failed on cpu (RuntimeError: no "
+                                                      "kernel image); the frozen encoder runs ATen's ops instead")):
+        assert run("cpu") == Check(False, False)
+
+
 @needs_triton
-def test_the_fused_elu_is_atens_for_every_bf16_value():
-    """On this GPU the kernel's ELU (libdevice's expm1) equals ATen's bf16 ELU for all 65,536 bf16 values, so the
-    fused path fuses the ELU too (it would keep ATen's otherwise)."""
-    assert elu_matches_aten(torch.device("cuda"))
+def test_the_kernels_give_atens_bits_on_this_gpu():
+    """On this GPU the check passes whole: the bias add and the planes on random maps, and the kernel's ELU
+    (libdevice's expm1) for all 65,536 bf16 values, so the fused path fuses the ELU too."""
+    assert check(torch.device("cuda")) == Check(True, True)
 
 
 @needs_triton

@@ -10,8 +10,9 @@ The kernels here do that work in one pass over each map, in the same order and p
 bf16 map and the bf16 bias rounded to bf16 (ATen's add), then the ELU in float32, x if x > 0 else expm1(x),
 rounded to bf16 (ATen's elu_kernel with alpha = scale = 1). So the features are the same bits, and a preset's
 training does not change. Triton's expm1 is libdevice's; that it gives ATen's bf16 ELU is checked once per device
-over every bf16 value (`elu_matches_aten`), and where it does not, the ELU stays ATen's (in place, after the fused
-add), so a device where they differ is slower, never different.
+over every bf16 value (`check`, which also compares the bias add and the planes with ATen's on random maps), and where
+it does not, the ELU stays ATen's (in place, after the fused add); where the kernels fail to build or differ, the
+encoder keeps ATen's ops. So a device where they differ is slower, never different.
 
 CUDA only, and Triton is imported on first use: the CPU path does not need it.
 """
@@ -20,6 +21,8 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import warnings
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -79,7 +82,7 @@ def bias_elu_(maps: torch.Tensor, bias: torch.Tensor, elu: bool = True) -> torch
     ``maps`` a channels-last bf16 CUDA convolution output (B, C, H, W), ``bias`` its (C,) bf16 bias. Returns ``maps``.
     """
     _check_map(maps, bias)
-    fuse_elu = elu and elu_matches_aten(maps.device)
+    fuse_elu = elu and check(maps.device).fuses_elu
     _launch_bias_elu(maps, bias, fuse_elu)
     if elu and not fuse_elu:
         F.elu(maps, inplace=True)
@@ -125,17 +128,48 @@ def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
                 and torch.equal(a.view(as_int)[~nan], b.view(as_int)[~nan]))
 
 
+class Check(NamedTuple):
+    """What the once-per-device check found."""
+
+    usable: bool
+    """The kernels built, ran and gave ATen's bias add and float planes bit for bit."""
+    fuses_elu: bool
+    """The fused ELU is ATen's for every bf16 value too."""
+
+
 @functools.cache
-def _elu_matches_aten(device: str) -> bool:
-    values = every_bf16(torch.device(device))
-    fused = values.clone()
-    # a bias of -0.0 leaves every value as it is (x + -0 = x, the sign of a zero included), so this is the ELU alone
-    _launch_bias_elu(fused, torch.full((1,), -0.0, dtype=torch.bfloat16, device=values.device), True)
-    return same_bits(fused, F.elu(values))
+def _check(device: str) -> Check:
+    device = torch.device(device)
+    generator = torch.Generator(device="cpu").manual_seed(0)
+    maps = (torch.randn(3, 16, 7, 9, generator=generator) * 3).to(torch.bfloat16).to(device)
+    maps = maps.contiguous(memory_format=torch.channels_last)
+    bias = torch.randn(16, generator=generator).to(torch.bfloat16).to(device)
+    values = every_bf16(device)
+    try:
+        added = maps.clone()
+        _launch_bias_elu(added, bias, False)
+        planes = bias_to_planes(maps, bias)
+        elu = values.clone()
+        # a bias of -0.0 leaves every value as it is (x + -0 = x, the sign of a zero included): the ELU alone
+        _launch_bias_elu(elu, torch.full((1,), -0.0, dtype=torch.bfloat16, device=device), True)
+    except Exception as err:  # Triton's compile and launch errors have no common base class
+        warnings.warn(f"gj_warp's fused encoder epilogue failed on {device} ({type(err).__name__}: {err}); the frozen "
+                      "encoder runs ATen's ops instead, with the same features", RuntimeWarning, stacklevel=3)
+        return Check(False, False)
+    want = maps + bias.view(1, -1, 1, 1)
+    usable = same_bits(added, want.contiguous(memory_format=torch.channels_last)) \
+        and same_bits(planes, want.float().contiguous())
+    if not usable:
+        warnings.warn(f"gj_warp's fused encoder epilogue does not add the bias as ATen does on {device}; the frozen "
+                      "encoder runs ATen's ops instead", RuntimeWarning, stacklevel=3)
+    return Check(usable, usable and same_bits(elu, F.elu(values)))
 
 
-def elu_matches_aten(device: torch.device) -> bool:
-    """Whether the fused ELU gives ATen's bf16 ELU on ``device`` for every bf16 value (checked once per device)."""
+def check(device: torch.device) -> Check:
+    """Whether the kernels give ATen's bits on ``device`` (a CUDA device), and the ELU too: run once per device, on
+    random maps for the bias add and the planes, on every bf16 value for the ELU. Call it before a CUDA graph captures
+    the encoder: it synchronises."""
     device = torch.device(device)
     index = device.index if device.index is not None else torch.cuda.current_device()
-    return _elu_matches_aten(f"cuda:{index}")
+    return _check(f"cuda:{index}")
+

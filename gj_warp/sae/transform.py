@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from gj_warp.errors import ConfigError
+from gj_warp.sae import epilogue
 from gj_warp.sae.epilogue import has_triton
 from gj_warp.sae.fold import InferenceEncoder
 from gj_warp.sae.models import ConvAE, Finn, SAEV
@@ -129,12 +130,11 @@ class FrozenEncoder:
         # every v/255 for v in 0..255 rounds to the same bf16 whether divided exactly, by the reciprocal or within 2 ulp.
         # Eager in bf16 on CUDA, each convolution's bias and ELU run as one Triton kernel (gj_warp/sae/epilogue.py), on
         # frames converted straight to bf16: the same features bit for bit, in fewer passes over the maps.
-        self.fused_epilogue = bool(fused_epilogue) and not compile and encoder.can_fuse(encoder.device)
+        # Whether the kernels give ATen's bits here is checked now, once per device, not inside a CUDA graph's capture.
+        self.fused_epilogue = bool(fused_epilogue) and not compile and encoder.can_fuse(encoder.device) \
+            and epilogue.check(encoder.device).usable
         self.takes_frames = (bool(compile) and encoder.bf16) or self.fused_epilogue
         if self.fused_epilogue:
-            from gj_warp.sae.epilogue import elu_matches_aten
-
-            elu_matches_aten(encoder.device)  # its one-off check now, not inside a CUDA graph's capture
             self._forward = lambda frames: encoder.forward_fused(images_to_bf16_network(frames))
         elif self.takes_frames:
             from gj_warp.camera import to_network
