@@ -53,10 +53,10 @@ for step in "${steps[@]}"; do
       # update and rollout captured, at both N and the LSTM preset's (~150 s on an H100); then the encoder alone at the
       # presets' batch and 4,096, its transform rows in both forms (--explore checks they agree: 0); then the profile
       run 300 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" camera_speed-saev-lstm \
-        --encoder-forms eager-aten eager --updates graph --rollouts graph --record-as train-cuda-epilogue
+        --encoder-forms eager eager-fused --updates graph --rollouts graph --record-as train-cuda-epilogue
       run 200 scripts/bench.py sae --device cuda --models saev --batch-sizes 256 4096 --train-batch 0 --explore \
         --record-as sae-cuda-epilogue
-      run 120 scripts/bench.py train --device cuda --presets camera_speed-saev-ff --encoder-forms eager --updates graph \
+      run 120 scripts/bench.py train --device cuda --presets camera_speed-saev-ff --encoder-forms eager-fused --updates graph \
         --rollouts graph --profile "$OUT/profile" ;;
     update)  # the shape of the 4,096-env learning runs (RESULTS.md seeds-gpu-camera-4096): 32 minibatches of 8,192
       run 240 scripts/bench.py update --device cuda --presets camera_speed-saev-ff@4096 --num-minibatches 32 \

@@ -2,7 +2,12 @@
 kernel, the encoder and a camera preset's training give ATen's bits."""
 
 import dataclasses
+import importlib.util
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -71,11 +76,11 @@ def test_a_temperature_of_one_skips_the_division_and_nothing_else():
 
 
 def test_the_fused_epilogue_runs_only_eager_bf16_on_cuda():
-    """On the CPU a bf16 FrozenEncoder keeps ATen's ops (fused_epilogue False) and forward_fused refuses; a float32 or
-    compiled encoder never fuses; NetConfig.encoder_fused_epilogue must be a bool."""
+    """Off by default; on the CPU a bf16 FrozenEncoder asked to fuse keeps ATen's ops and forward_fused refuses; a
+    float32 or compiled encoder never fuses; NetConfig.encoder_fused_epilogue must be a bool."""
     torch.manual_seed(0)
     model = SAEV().eval()
-    assert not FrozenEncoder(model, "cpu", bf16=True).fused_epilogue
+    assert not FrozenEncoder(model, "cpu", bf16=True, fused_epilogue=True).fused_epilogue
     assert not available(torch.device("cpu"))
     encoder = InferenceEncoder(model, bf16=True)
     with pytest.raises(ConfigError, match=re.escape(
@@ -83,9 +88,9 @@ def test_the_fused_epilogue_runs_only_eager_bf16_on_cuda():
             "bf16 encoder and (2, 3, 96, 96) torch.bfloat16 on cpu")):
         encoder.forward_fused(torch.zeros(2, 3, 96, 96, dtype=torch.bfloat16))
     if torch.cuda.is_available():
-        assert not FrozenEncoder(model, "cuda").fused_epilogue  # float32
-        assert not FrozenEncoder(model, "cuda", bf16=True, fused_epilogue=False).fused_epilogue
-    assert NetConfig().encoder_fused_epilogue
+        assert not FrozenEncoder(model, "cuda", fused_epilogue=True).fused_epilogue  # float32
+        assert not FrozenEncoder(model, "cuda", bf16=True).fused_epilogue  # the default
+    assert not NetConfig().encoder_fused_epilogue
     with pytest.raises(ConfigError, match=re.escape("NetConfig.encoder_fused_epilogue must be a bool, got 'yes'")):
         NetConfig(encoder_fused_epilogue="yes")
 
@@ -200,8 +205,8 @@ def test_the_fused_encoder_gives_atens_features(layout):
     for model in (load_pretrained("saev-small", "cuda"), ConvAE().cuda().eval()):
         if layout == "space_to_depth" and isinstance(model, ConvAE):
             continue
-        fused = FrozenEncoder(model, "cuda", bf16=True, layout=layout)
-        aten = FrozenEncoder(model, "cuda", bf16=True, layout=layout, fused_epilogue=False)
+        fused = FrozenEncoder(model, "cuda", bf16=True, layout=layout, fused_epilogue=True)
+        aten = FrozenEncoder(model, "cuda", bf16=True, layout=layout)
         assert fused.fused_epilogue and not aten.fused_epilogue
         for batch in (frames, frames[:3]):
             features = fused({"image": batch})
@@ -214,7 +219,7 @@ def test_the_camera_preset_trains_the_same_with_the_fused_epilogue(tmp_path):
     """camera_speed-saev-ff (its eager bf16 encoder, the rollout as CUDA graphs), 16 envs of 80-step episodes for 3
     iterations: with the fused epilogue it ends with ATen's weights and metrics, bit for bit."""
     base = preset("camera_speed-saev-ff")
-    assert base.net.encoder_bf16 and not base.net.encoder_compile and base.net.encoder_fused_epilogue
+    assert base.net.encoder_bf16 and not base.net.encoder_compile and not base.net.encoder_fused_epilogue
     runs = []
     for fused in (False, True):
         cfg = base.replace(env=base.env.replace(num_envs=16, episode_steps=80), device="cuda",
@@ -225,3 +230,23 @@ def test_the_camera_preset_trains_the_same_with_the_fused_epilogue(tmp_path):
         runs.append((load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)), None))
     assert sum(row["episodes"] for row in runs[0][1]) >= 16
     assert_same_runs(*runs)
+
+
+INTERPRETED = Path(__file__).with_name("data") / "epilogue_interpreted.py"
+
+
+@pytest.mark.skipif(importlib.util.find_spec("triton") is None, reason="needs the triton package (the test extra)")
+def test_the_kernels_under_tritons_interpreter_give_atens_cuda_bits():
+    """The two Triton kernels run by Triton's interpreter on the CPU (its bf16 casts rounded to nearest, as the GPU's
+    cvt.rn): the bias add, the planes and, with NumPy's expm1 for libdevice's, the ELU give ATen's values bit for bit;
+    and forward_fused gives the features of ATen's CUDA order (convolution without bias, bf16 add, ELU) for SAEV in
+    both layouts and a ConvAE (tests/data/epilogue_interpreted.py prints one line per check)."""
+    done = subprocess.run([sys.executable, str(INTERPRETED)], env={**os.environ, "TRITON_INTERPRET": "1"},
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    lines = done.stdout.splitlines()
+    assert lines == [f"{check} same" for check in (
+        "bias_elu elu=True C=1 every bf16", "bias_elu elu=False C=16", "bias_elu elu=True C=16",
+        "bias_elu elu=False C=3", "bias_elu elu=True C=3", "bias_elu elu=False C=64", "bias_elu elu=True C=64",
+        "bias_to_planes (7, 16, 12, 10)", "bias_to_planes (1, 8, 5, 3)",
+        "forward_fused SAEV direct", "forward_fused SAEV space_to_depth", "forward_fused ConvAE direct")]

@@ -26,8 +26,8 @@ def test_bad_env_override_names_the_expected_form():
 
 def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     """'compiled' / 'eager' set NetConfig.encoder_compile on camera presets (the row says which), never on vector
-    ones; 'eager-aten' turns the fused epilogue off (the row says so for a bf16 encoder); 'preset' keeps each preset's
-    own; a form not in preset / eager / eager-aten / compiled is refused with them named."""
+    ones; 'eager-fused' turns the fused epilogue on (the row says so for a bf16 encoder); 'preset' keeps each preset's
+    own; a form not in preset / eager / eager-fused / compiled is refused with them named."""
     from gj_warp.benchmarks.train import _configure, _encoder_form
 
     cfg = Config(presets=["quick", "quick-camera@4"], iterations=1, warmup=0, encoder_forms=["eager", "compiled"])
@@ -38,12 +38,12 @@ def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     assert not _configure(cfg, "quick-camera", str(tmp_path), "eager").net.encoder_compile
     assert _configure(Config(), "quick-camera", str(tmp_path)).net.encoder_compile  # the preset compiles
     assert not _configure(Config(), "camera_speed-saev-ff", str(tmp_path)).net.encoder_compile
-    assert _configure(cfg, "quick-camera@4", str(tmp_path), "eager").net.encoder_fused_epilogue
-    aten = _configure(cfg, "quick-camera@4", str(tmp_path), "eager-aten", "bf16")
-    assert not aten.net.encoder_fused_epilogue and not aten.net.encoder_compile
-    assert _encoder_form(aten.net) == "bf16, ATen epilogue"
-    assert _encoder_form(_configure(cfg, "quick-camera@4", str(tmp_path), "eager-aten", "fp32").net) == "fp32"
-    refused = "--encoder-forms = ['jit']; allowed: one or more of preset, eager, eager-aten, compiled"
+    assert not _configure(cfg, "quick-camera@4", str(tmp_path), "eager").net.encoder_fused_epilogue
+    fused = _configure(cfg, "quick-camera@4", str(tmp_path), "eager-fused", "bf16")
+    assert fused.net.encoder_fused_epilogue and not fused.net.encoder_compile
+    assert _encoder_form(fused.net) == "bf16, fused epilogue"
+    assert _encoder_form(_configure(cfg, "quick-camera@4", str(tmp_path), "eager-fused", "fp32").net) == "fp32"
+    refused = "--encoder-forms = ['jit']; allowed: one or more of preset, eager, eager-fused, compiled"
     with pytest.raises(ConfigError, match=re.escape(refused)):
         Config(encoder_forms=["jit"])
 

@@ -175,7 +175,7 @@ def _encoder_rows(model, name: str, batch: int, device: torch.device, cfg: Confi
     aten = FrozenEncoder(folded_bf16, fused_epilogue=False)
     call = lambda: aten({"image": frames})  # noqa: E731
     variants.append(("transform (uint8 obs)", "bf16", call, call))
-    transform = FrozenEncoder(folded_bf16)
+    transform = FrozenEncoder(folded_bf16, fused_epilogue=True)
     if transform.fused_epilogue:
         call = lambda: transform({"image": frames})  # noqa: E731
         variants.append(("transform (uint8 obs), fused epilogue", "bf16", call, call))

@@ -22,7 +22,7 @@ from gj_warp.ppo.trainer import train
 from gj_warp.results import atomic_write_text
 
 SECTION = "train"
-ENCODER_FORMS = ("preset", "eager", "eager-aten", "compiled")
+ENCODER_FORMS = ("preset", "eager", "eager-fused", "compiled")
 ENCODER_PRECISIONS = ("preset", "bf16", "fp32")
 ENCODER_LAYOUTS = ("preset", *get_args(EncoderLayout))
 UPDATES = ("preset", "eager", "graph")
@@ -51,10 +51,9 @@ class Config:
     encoder: str = ""
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
     encoder_forms: list[str] = field(default_factory=lambda: ["preset"])
-    """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager' (in bf16
-    on CUDA with each convolution's bias and ELU fused, NetConfig.encoder_fused_epilogue), 'eager-aten' (ATen's
-    separate passes instead, the same features), 'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up
-    iterations then include the compilation)."""
+    """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager',
+    'eager-fused' (in bf16 on CUDA each convolution's bias and ELU one Triton kernel, NetConfig.encoder_fused_epilogue),
+    'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
     encoder_precisions: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per precision of the frozen encoder: 'preset' (the preset's choice on this
     machine), 'bf16', 'fp32' (NetConfig.encoder_bf16)."""
@@ -135,7 +134,7 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
                render: str = "preset"):
     run = preset_at(name, cfg.num_envs, cfg.camera_num_envs)
     compiled = run.net.encoder_compile if form == "preset" else form == "compiled" and run.env.obs_mode != "vector"
-    fused = run.net.encoder_fused_epilogue if form == "preset" else form != "eager-aten"
+    fused = run.net.encoder_fused_epilogue if form == "preset" else form == "eager-fused"
     bf16 = run.net.encoder_bf16 if precision == "preset" else precision == "bf16" and run.env.obs_mode != "vector"
     layout = run.net.encoder_layout if layout == "preset" or run.env.obs_mode == "vector" else layout
     networks_bf16 = run.net.networks_bf16 if networks == "preset" else networks == "bf16"
@@ -152,11 +151,11 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
 
 
 def _encoder_form(net) -> str:
-    """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager (an eager bf16 one with ATen's
+    """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager (an eager bf16 one with the fused
     epilogue said so), space-to-depth or direct."""
-    aten = net.encoder_bf16 and not net.encoder_compile and not net.encoder_fused_epilogue
+    fused = net.encoder_bf16 and not net.encoder_compile and net.encoder_fused_epilogue
     return (("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
-            + (", ATen epilogue" if aten else "") + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
+            + (", fused epilogue" if fused else "") + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
 
 
 def _render_layout(run_cfg) -> str:

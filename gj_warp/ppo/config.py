@@ -151,11 +151,13 @@ class NetConfig:
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
     docstring says what was measured); off in the thesis presets, whose GPU seeds were trained eager (RESULTS.md
     seeds-gpu-camera-s2d trained camera_speed-saev-ff compiled, in space-to-depth layout: ruder on two of five seeds)."""
-    encoder_fused_epilogue: bool = True
+    encoder_fused_epilogue: bool = False
     """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU (and the last one's
     conversion for the soft-argmax) as one Triton kernel instead of ATen's separate passes over each map
-    (gj_warp/sae/epilogue.py). The same features bit for bit, so training is unchanged; off runs ATen's ops, for
-    comparison. No effect on the CPU, in float32 or compiled."""
+    (gj_warp/sae/epilogue.py), meant to give the same features bit for bit, so the same training. Off by default: the
+    kernels have run only under Triton's interpreter on the CPU (tests/test_encoder_epilogue.py), not yet on a GPU,
+    so neither their speed nor their bits there are measured; where they fail or differ from ATen's on a device, the
+    encoder keeps ATen's ops with a warning. No effect on the CPU, in float32 or compiled."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,

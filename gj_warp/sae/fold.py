@@ -184,14 +184,17 @@ class InferenceEncoder(nn.Module):
         gj_warp.sae.transform.images_to_bf16_network gives). For a bf16 encoder only: gj_warp/sae/epilogue.py says
         what is fused and why the features stay those of ``forward``, bit for bit.
         """
-        from gj_warp.sae.epilogue import bias_elu_, bias_to_planes
-
         size = self.image_size
         if not self.bf16 or images.dtype != torch.bfloat16 or images.device.type != "cuda" or images.ndim != 4 \
                 or tuple(images.shape[1:]) != (3, size, size):
             raise ConfigError(f"InferenceEncoder.forward_fused needs a bf16 encoder and bf16 CUDA images of shape "
                               f"(B, 3, {size}, {size}); got a {'bf16' if self.bf16 else 'float32'} encoder and "
                               f"{tuple(images.shape)} {images.dtype} on {images.device}")
+        return self._forward_fused(images)
+
+    def _forward_fused(self, images: torch.Tensor) -> torch.Tensor:
+        from gj_warp.sae.epilogue import bias_elu_, bias_to_planes
+
         blocked = self.layout == "space_to_depth"
         h = space_to_depth(images) if blocked else images.contiguous(memory_format=torch.channels_last)
         last = len(self.convs) - 1

@@ -87,9 +87,10 @@ def _has_cpp_compiler() -> bool:
 class FrozenEncoder:
     """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients.
 
-    ``fused_epilogue`` (on by default) lets an eager bf16 encoder on CUDA run each convolution's bias and ELU as one
-    Triton kernel where Triton is installed (gj_warp/sae/epilogue.py): the same features bit for bit, faster. Off
-    runs ATen's ops, for comparison; it changes nothing on the CPU, in float32 or compiled.
+    ``fused_epilogue`` lets an eager bf16 encoder on CUDA run each convolution's bias and ELU as one Triton kernel
+    where Triton is installed (gj_warp/sae/epilogue.py), meant to give the same features bit for bit in fewer passes;
+    off by default until measured on a GPU (NetConfig.encoder_fused_epilogue says why). It changes nothing on the CPU,
+    in float32 or compiled.
     """
 
     def __init__(
@@ -102,7 +103,7 @@ class FrozenEncoder:
         compile: bool = False,
         temperature_scale: float = 1.0,
         layout: str = "direct",
-        fused_epilogue: bool = True,
+        fused_epilogue: bool = False,
     ):
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
@@ -151,7 +152,7 @@ class FrozenEncoder:
     @classmethod
     def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
                 compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct",
-                fused_epilogue: bool = True) -> "FrozenEncoder":
+                fused_epilogue: bool = False) -> "FrozenEncoder":
         """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
