@@ -3,8 +3,9 @@
 After cuDNN's bf16 convolution ATen adds the bias in a pass of its own: a broadcast over a channels-last map,
 which its vectorised kernels do not take. The ELU then reads the map again, and for the soft-argmax the last map
 is converted to float32, divided by a temperature of 1 and copied into planes. At the preset's 256 envs on an
-H100 those passes took 0.73 s of the 2.35 s of GPU time of a training run against the convolutions' 1.11 s
-(docs/profiles/2026-12-21-h100/camera_speed-saev-ff-preset.txt: the bias adds 0.31 s, the ELUs 0.14 s).
+H100 the bias adds took 0.31 s and the ELUs 0.14 s of the 2.35 s of GPU time of a training run, against the
+convolutions' 1.11 s, and the copies and divisions, some of them these, 0.19 s more
+(docs/profiles/2026-12-21-h100/camera_speed-saev-ff-preset.txt).
 
 The kernels here do that work in one pass over each map, in the same order and precision: the float32 sum of the
 bf16 map and the bf16 bias rounded to bf16 (ATen's add), then the ELU in float32, x if x > 0 else expm1(x),
