@@ -37,7 +37,8 @@ def spatial_keypoints(feature_maps: torch.Tensor, temperature: torch.Tensor | fl
     batch, channels, height, width = feature_maps.shape
     # a temperature of 1 (the folded encoder's, which divides its last convolution instead) skips a pass over the
     # maps that would leave every value as it is
-    logits = feature_maps.float() if isinstance(temperature, float) and temperature == 1.0 else feature_maps.float() / temperature
+    unit = isinstance(temperature, float) and temperature == 1.0
+    logits = feature_maps.float() if unit else feature_maps.float() / temperature
     softmax = F.softmax(logits.reshape(batch, channels, height * width), dim=-1).reshape(batch, channels, height, width)
     rows = coordinate_grid(height, feature_maps.device)
     cols = coordinate_grid(width, feature_maps.device)

@@ -27,7 +27,6 @@ import torch
 
 from gj_warp.errors import ConfigError
 from gj_warp.sae import epilogue
-from gj_warp.sae.epilogue import has_triton
 from gj_warp.sae.fold import InferenceEncoder
 from gj_warp.sae.models import ConvAE, Finn, SAEV
 
@@ -62,7 +61,7 @@ def check_compile_backend(device: torch.device) -> None:
     """ConfigError unless torch.compile can build code for ``device``: a C++ compiler on the CPU, Triton on CUDA
     (asked before the first call, which would otherwise fail deep inside the compiler)."""
     if device.type == "cuda":
-        found, needs = has_triton(), "Triton (the triton package)"
+        found, needs = epilogue.has_triton(), "Triton (the triton package)"
     else:
         found, needs = _has_cpp_compiler(), "a C++ compiler (g++ or clang++ on the PATH, or CXX)"
     if not found:
