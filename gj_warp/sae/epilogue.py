@@ -98,7 +98,7 @@ def bias_to_planes(maps: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     """
     _check_map(maps, bias)
     batch, channels, height, width = maps.shape
-    if channels & (channels - 1):
+    if not fits_planes(channels):
         raise StateError(f"bias_to_planes needs a power-of-two channel count; got {channels}")
     planes = torch.empty((batch, channels, height, width), dtype=torch.float32, device=maps.device)
     pixels = height * width
@@ -106,6 +106,11 @@ def bias_to_planes(maps: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
         _kernels()[1][(batch, triton_cdiv(pixels, PIXELS))](maps, bias.contiguous(), planes, pixels, CHANNELS=channels,
                                                               PIXELS=PIXELS)
     return planes
+
+
+def fits_planes(channels: int) -> bool:
+    """Whether bias_to_planes takes a map of this many channels: a power of two (Triton's block shapes)."""
+    return channels > 0 and not channels & (channels - 1)
 
 
 def triton_cdiv(a: int, b: int) -> int:

@@ -172,10 +172,13 @@ class InferenceEncoder(nn.Module):
         return self._head(h, images.device)
 
     def can_fuse(self, device: torch.device) -> bool:
-        """Whether forward_fused can run here: a bf16 encoder whose convolutions have biases, on CUDA with Triton."""
-        from gj_warp.sae.epilogue import available
+        """Whether forward_fused can run here: a bf16 encoder whose convolutions have biases, on CUDA with Triton, whose
+        kernels give ATen's bits there (gj_warp.sae.epilogue.check: once per device, and it synchronises, so ask before
+        a CUDA graph's capture)."""
+        from gj_warp.sae import epilogue
 
-        return self.bf16 and all(conv.bias is not None for conv in self.convs) and available(device)
+        return self.bf16 and all(conv.bias is not None for conv in self.convs) and epilogue.available(device) \
+            and epilogue.check(device).usable
 
     def forward_fused(self, images: torch.Tensor) -> torch.Tensor:
         """forward() of bf16 images on CUDA, each convolution's bias and ELU in one Triton kernel: the same bits.
@@ -193,7 +196,7 @@ class InferenceEncoder(nn.Module):
         return self._forward_fused(images)
 
     def _forward_fused(self, images: torch.Tensor) -> torch.Tensor:
-        from gj_warp.sae.epilogue import bias_elu_, bias_to_planes
+        from gj_warp.sae.epilogue import bias_elu_, bias_to_planes, fits_planes
 
         blocked = self.layout == "space_to_depth"
         h = space_to_depth(images) if blocked else images.contiguous(memory_format=torch.channels_last)
@@ -204,7 +207,7 @@ class InferenceEncoder(nn.Module):
                 # the convolution as nn.Conv2d runs it under autocast, its bias left for the kernel to add
                 h = F.conv2d(h, conv.weight, None, conv.stride, conv.padding, conv.dilation, conv.groups)
                 bias = conv.bias.to(torch.bfloat16)
-                if i == last and self.spatial and not blocked and not conv.out_channels & (conv.out_channels - 1):
+                if i == last and self.spatial and not blocked and fits_planes(conv.out_channels):
                     planes = bias_to_planes(h, bias)  # the soft-argmax's float32 planes, straight from the map
                 else:
                     h = bias_elu_(h, bias, elu=i < last or not self.spatial)

@@ -130,9 +130,8 @@ class FrozenEncoder:
         # every v/255 for v in 0..255 rounds to the same bf16 whether divided exactly, by the reciprocal or within 2 ulp.
         # Eager in bf16 on CUDA, each convolution's bias and ELU run as one Triton kernel (gj_warp/sae/epilogue.py), on
         # frames converted straight to bf16: the same features bit for bit, in fewer passes over the maps.
-        # Whether the kernels give ATen's bits here is checked now, once per device, not inside a CUDA graph's capture.
-        self.fused_epilogue = bool(fused_epilogue) and not compile and encoder.can_fuse(encoder.device) \
-            and epilogue.check(encoder.device).usable
+        # can_fuse checks here, once per device, that the kernels give ATen's bits: now, not inside a graph's capture.
+        self.fused_epilogue = bool(fused_epilogue) and not compile and encoder.can_fuse(encoder.device)
         self.takes_frames = (bool(compile) and encoder.bf16) or self.fused_epilogue
         if self.fused_epilogue:
             self._forward = lambda frames: encoder.forward_fused(images_to_bf16_network(frames))
