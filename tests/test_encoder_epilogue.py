@@ -238,7 +238,8 @@ INTERPRETED = Path(__file__).with_name("data") / "epilogue_interpreted.py"
 @pytest.mark.skipif(importlib.util.find_spec("triton") is None, reason="needs the triton package (the test extra)")
 def test_the_kernels_under_tritons_interpreter_give_atens_cuda_bits():
     """The two Triton kernels run by Triton's interpreter on the CPU (its bf16 casts rounded to nearest, as the GPU's
-    cvt.rn): the bias add, the planes and, with NumPy's expm1 for libdevice's, the ELU give ATen's values bit for bit;
+    cvt.rn): the bias add, the planes and, with NumPy's expm1 flushing subnormals for libdevice's, the ELU give
+    ATen's values bit for bit;
     and forward_fused gives the features of ATen's CUDA order (convolution without bias, bf16 add, ELU) for SAEV in
     both layouts and a ConvAE (tests/data/epilogue_interpreted.py prints one line per check)."""
     done = subprocess.run([sys.executable, str(INTERPRETED)], env={**os.environ, "TRITON_INTERPRET": "1"},

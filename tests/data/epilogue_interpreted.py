@@ -3,8 +3,8 @@
 Run with TRITON_INTERPRET=1 by tests/test_encoder_epilogue.py; prints "<check> same" or "<check> DIFFERENT" per check.
 Two stand-ins make the interpreter compute what the GPU does: its float32 -> bf16 casts truncate, where the GPU's
 cvt.rn rounds to nearest even as torch does, and its bf16 -> float32 casts lose subnormals, so torch casts both here;
-and it has no libdevice, so the ELU's expm1 is NumPy's, as in the reference below (on a GPU, epilogue.check compares
-libdevice's with ATen's over every bf16 value).
+and it has no libdevice, so the kernel's expm1 is NumPy's flushing subnormals as Triton's libdevice does, the reference's
+NumPy's as ATen's (on a GPU, epilogue.check compares libdevice's with ATen's over every bf16 value).
 """
 
 import types
@@ -35,8 +35,17 @@ def cast_to_nearest(self, src, dst_type):
 
 builder.cast_impl = cast_to_nearest
 builder.create_fp_trunc = lambda self, src, dst_type: self.cast_impl(src, dst_type)
-epilogue_kernels.libdevice = types.SimpleNamespace(expm1=lambda z: tl.tensor(
-    interpreter.TensorHandle(np.expm1(z.handle.data).astype(np.float32), tl.float32), z.type))
+
+
+def flushing_expm1(z):
+    """libdevice's expm1 as Triton links it, flushing subnormals (measured on an H200, triton 3.6: +0 for -0 and for
+    every negative subnormal, where ATen's expm1 gives z), NumPy's expm1 elsewhere."""
+    data = z.handle.data
+    flushed = np.where(np.abs(data) < np.float32(2.0**-126), np.float32(0.0), np.expm1(data)).astype(np.float32)
+    return tl.tensor(interpreter.TensorHandle(flushed, tl.float32), z.type)
+
+
+epilogue_kernels.libdevice = types.SimpleNamespace(expm1=flushing_expm1)
 # the CPU stands in for the CUDA device the host functions insist on
 epilogue._check_map = lambda maps, bias: None
 epilogue.check = lambda device: Check(True, True)
