@@ -50,10 +50,13 @@ for step in "${steps[@]}"; do
       run 240 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" --encoder-forms compiled \
         --encoder-layouts space_to_depth --updates graph --profile "$OUT/profile" ;;
     epilogue)  # the presets' eager bf16 encoder with ATen's epilogue and fused (NetConfig.encoder_fused_epilogue), the
-      # update and rollout captured, at both N and the LSTM preset's (~150 s on an H100); then the encoder alone at the
-      # presets' batch and 4,096, its transform rows in both forms (--explore checks they agree: 0); then the profile
-      run 300 scripts/bench.py train --device cuda --presets "${camera_presets[@]}" camera_speed-saev-lstm \
-        --encoder-forms eager eager-fused --updates graph --rollouts graph --record-as train-cuda-epilogue
+      # update and rollout captured (feed-forward only), at 256 envs then 4,096 (~15 s each on an H200: two invocations,
+      # as bench.py prints its rows at its end); then the encoder alone at the presets' batch and 4,096, its transform
+      # rows in both forms (--explore checks they agree: 0); then the profile
+      run 120 scripts/bench.py train --device cuda --presets camera_speed-saev-ff --encoder-forms eager eager-fused \
+        --updates graph --rollouts graph --record-as train-cuda-epilogue
+      run 120 scripts/bench.py train --device cuda --presets camera_speed-saev-ff@4096 --encoder-forms eager eager-fused \
+        --updates graph --rollouts graph --record-as train-cuda-epilogue-4096
       run 200 scripts/bench.py sae --device cuda --models saev --batch-sizes 256 4096 --train-batch 0 --explore \
         --record-as sae-cuda-epilogue
       run 120 scripts/bench.py train --device cuda --presets camera_speed-saev-ff --encoder-forms eager-fused --updates graph \

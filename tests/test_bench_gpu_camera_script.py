@@ -48,8 +48,10 @@ def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
         "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 --encoder-forms compiled "
         f"--encoder-layouts space_to_depth --updates graph --profile {out}/profile",
         "update --device cuda --presets camera_speed-saev-ff@4096 --num-minibatches 32 --record-as update-cuda",
-        "train --device cuda --presets camera_speed-saev-ff camera_speed-saev-ff@4096 camera_speed-saev-lstm "
-        "--encoder-forms eager eager-fused --updates graph --rollouts graph --record-as train-cuda-epilogue",
+        "train --device cuda --presets camera_speed-saev-ff --encoder-forms eager eager-fused --updates graph "
+        "--rollouts graph --record-as train-cuda-epilogue",
+        "train --device cuda --presets camera_speed-saev-ff@4096 --encoder-forms eager eager-fused --updates graph "
+        "--rollouts graph --record-as train-cuda-epilogue-4096",
         "sae --device cuda --models saev --batch-sizes 256 4096 --train-batch 0 --explore --record-as sae-cuda-epilogue",
         "train --device cuda --presets camera_speed-saev-ff --encoder-forms eager-fused --updates graph --rollouts graph "
         f"--profile {out}/profile",
