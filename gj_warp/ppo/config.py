@@ -154,10 +154,11 @@ class NetConfig:
     encoder_fused_epilogue: bool = False
     """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU (and the last one's
     conversion for the soft-argmax) as one Triton kernel instead of ATen's separate passes over each map
-    (gj_warp/sae/epilogue.py), meant to give the same features bit for bit, so the same training. Off by default: the
-    kernels have run only under Triton's interpreter on the CPU (tests/test_encoder_epilogue.py), not yet on a GPU,
-    so neither their speed nor their bits there are measured; where they fail or differ from ATen's on a device, the
-    encoder keeps ATen's ops with a warning. No effect on the CPU, in float32 or compiled."""
+    (gj_warp/sae/epilogue.py), meant to give the same features bit for bit, so the same training. On an H200 the same
+    features and 3 training iterations bit for bit, 62.1k env-steps/s at 256 envs against 52.2k (BENCHMARKS.md
+    train-cuda-epilogue-elu); off by default until measured on an H100 and over the camera presets' seeds. Where the
+    kernels fail or differ from ATen's on a device, the encoder keeps ATen's ops with a warning. No effect on the
+    CPU, in float32 or compiled."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,

@@ -12,9 +12,9 @@ bf16 map and the bf16 bias rounded to bf16 (ATen's add), then the ELU in float32
 rounded to bf16 (ATen's elu_kernel with alpha = scale = 1). So the features are the same bits, and a preset's
 training does not change. Triton's expm1 is libdevice's, linked flushing subnormals: on [-2**-126, 0], where
 ATen's expm1(x) is x and Triton's +0, the kernel takes x (found on an H200, 2026-12-24). That it gives ATen's bf16
-ELU is checked once per device over every bf16 value (`check`, which also compares the bias add and the planes with ATen's on random maps), and where
-it does not, the ELU stays ATen's (in place, after the fused add); where the kernels fail to build or differ, the
-encoder keeps ATen's ops. So a device where they differ is slower, never different.
+ELU is checked once per device over every bf16 value (`check`, which also compares the bias add and the planes with
+ATen's on random maps), and where it does not, the ELU stays ATen's (in place, after the fused add); where the
+kernels fail to build or differ, the encoder keeps ATen's ops. So a device where they differ is slower, never different.
 
 CUDA only, and Triton is imported on first use: the CPU path does not need it.
 """

@@ -20,8 +20,9 @@ def bias_elu(maps, bias, n, CHANNELS: tl.constexpr, ELU: tl.constexpr, BLOCK: tl
     if ELU:
         z = y.to(tl.float32)
         # Triton links libdevice flushing subnormals (its expm1 gives +0 for -0 and every negative subnormal), while
-        # ATen's expm1 gives z itself there: on [-2**-126, 0] the correctly rounded expm1(z) is z, so take z
-        y = tl.where((z > 0) | (z >= -1.1754943508222875e-38), z, libdevice.expm1(z)).to(tl.bfloat16)
+        # ATen's expm1 gives z itself there: on [-2**-126, 0] the correctly rounded expm1(z) is z, so take z there as
+        # for z > 0 (a NaN fails the comparison and stays NaN through expm1, as in ATen)
+        y = tl.where(z >= -1.1754943508222875e-38, z, libdevice.expm1(z)).to(tl.bfloat16)
     tl.store(maps + offsets, y, mask=inside)
 
 
