@@ -26,7 +26,7 @@ def test_bad_env_override_names_the_expected_form():
 
 def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     """'compiled' / 'eager' set NetConfig.encoder_compile on camera presets (the row says which), never on vector
-    ones; 'eager-fused' turns the fused epilogue on (the row says so for a bf16 encoder); 'preset' keeps each preset's
+    ones; 'eager-fused' turns the fused epilogue on (the row says so for a bf16 encoder, and where it did not run); 'preset' keeps each preset's
     own; a form not in preset / eager / eager-fused / compiled is refused with them named."""
     from gj_warp.benchmarks.train import _configure, _encoder_form
 
@@ -42,6 +42,7 @@ def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     fused = _configure(cfg, "quick-camera@4", str(tmp_path), "eager-fused", "bf16")
     assert fused.net.encoder_fused_epilogue and not fused.net.encoder_compile
     assert _encoder_form(fused.net) == "bf16, fused epilogue"
+    assert _encoder_form(fused.net, "cpu") == "bf16, fused epilogue unavailable (ATen's ops)"  # what ran there
     assert _encoder_form(_configure(cfg, "quick-camera@4", str(tmp_path), "eager-fused", "fp32").net) == "fp32"
     refused = "--encoder-forms = ['jit']; allowed: one or more of preset, eager, eager-fused, compiled"
     with pytest.raises(ConfigError, match=re.escape(refused)):

@@ -150,12 +150,30 @@ def _configure(cfg: Config, name: str, out: str, form: str = "preset", precision
                                best_every=0)  # best.pt's evaluations are not training throughput
 
 
-def _encoder_form(net) -> str:
+def _encoder_form(net, device: str | None = None) -> str:
     """How a camera run's frozen encoder ran: bf16 or float32, compiled or eager (an eager bf16 one with the fused
-    epilogue said so), space-to-depth or direct."""
+    epilogue said so), space-to-depth or direct. With ``device``, the fused epilogue as it ran there."""
     fused = net.encoder_bf16 and not net.encoder_compile and net.encoder_fused_epilogue
+    epilogue = (_fused_as_run(device) if device is not None else ", fused epilogue") if fused else ""
     return (("bf16" if net.encoder_bf16 else "fp32") + (", compiled" if net.encoder_compile else "")
-            + (", fused epilogue" if fused else "") + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
+            + epilogue + (", space-to-depth" if net.encoder_layout == "space_to_depth" else ""))
+
+
+def _fused_as_run(device: str) -> str:
+    """The fused epilogue as FrozenEncoder ran it on ``device``: a row asked to fuse whose device lacks the kernels, or
+    whose once-per-device check (gj_warp.sae.epilogue.check, cached, so asked again here for free) kept ATen's ops or
+    ATen's ELU, says so rather than claim what did not run."""
+    import torch
+
+    from gj_warp.sae import epilogue
+
+    where = torch.device(device)
+    if not epilogue.available(where):
+        return ", fused epilogue unavailable (ATen's ops)"
+    found = epilogue.check(where)
+    if not found.usable:
+        return ", fused epilogue failed its check (ATen's ops)"
+    return ", fused epilogue" if found.fuses_elu else ", fused epilogue (ATen's ELU)"
 
 
 def _render_layout(run_cfg) -> str:
@@ -185,7 +203,7 @@ def profile_run(run_cfg, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, "\n".join([
         f"{run_cfg.preset}, {run_cfg.env.num_envs} envs"
-        + (f", encoder {_encoder_form(run_cfg.net)}" if run_cfg.env.obs_mode != "vector" else "") + f", on {run_cfg.device}: "
+        + (f", encoder {_encoder_form(run_cfg.net, run_cfg.device)}" if run_cfg.env.obs_mode != "vector" else "") + f", on {run_cfg.device}: "
         f"{result.global_step} env-steps in {result.wall_s:.2f} s of training under the profiler, which slows host "
         "work (the tables also count train()'s set-up, such as the networks' initialisation)",
         f"by {device_sort}:", table.table(sort_by=device_sort, row_limit=40, max_name_column_width=70),
@@ -249,7 +267,7 @@ def _timed_row(cfg: Config, run_cfg, name: str, out: str, profile: Path | None) 
     return {"preset": name, "device": cfg.device, "N": run_cfg.env.num_envs, "T": run_cfg.ppo.num_steps,
             "hidden": "x".join(map(str, run_cfg.net.hidden)), "lstm": run_cfg.net.lstm_size,
             "networks": "bf16" if run_cfg.net.networks_bf16 else "fp32",
-            "encoder": _encoder_form(run_cfg.net) if run_cfg.env.obs_mode != "vector" else "",
+            "encoder": _encoder_form(run_cfg.net, run_cfg.device) if run_cfg.env.obs_mode != "vector" else "",
             "update": "graph" if run_cfg.captures_update else "eager",
             "rollout": "graph" if run_cfg.captures_rollout else "eager",  # train() steps a GroupJoinEnv
             "render": _render_layout(run_cfg) if run_cfg.env.obs_mode != "vector" else "",
