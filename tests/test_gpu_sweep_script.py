@@ -40,5 +40,5 @@ def test_flags_reach_the_sweep_and_only_results_and_metrics_come_back(tmp_path):
     assert row["argv"] == ["jobs.txt", "--out", f"{sw}/out", "--runs", f"{sw}/runs", "--budget-s", "480",
                            "--resume-runs", "--parallel", "3"]
     came_back = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
-    assert came_back == ["sweep/out/metrics/a-s0.jsonl", "sweep/out/results.jsonl"]
+    assert came_back == ["sweep/metrics/a-s0.jsonl", "sweep/out/results.jsonl"]  # two folders deep at most
     assert (sw / "runs" / "a-s0" / "checkpoint.pt").exists()  # stays on the machine for the next --resume-runs
