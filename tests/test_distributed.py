@@ -17,13 +17,12 @@ from distributed_worker import (ENVS_PER_RANK, NUM_STEPS, SEED, ConcatEnv, Recor
 from gj_warp.errors import CheckpointError, ConfigError
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.distributed import RANK_SEED_STRIDE, DistributedSync, check_launch
-from gj_warp.ppo.run_log import read_metrics
+from gj_warp.ppo.run_log import TIMING_METRICS, read_metrics
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.trainer import train
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = Path(__file__).with_name("distributed_worker.py")
-TIMING_KEYS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 
 
 def free_port() -> int:
@@ -96,7 +95,7 @@ def test_distributed_resume_continues_exactly(two_rank_run):
     for rank in ranks:
         for a, b in zip(rank["straight_params"], rank["resumed_params"]):
             assert torch.equal(a, b)
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_METRICS} for r in rows]
     assert len(read_metrics(out / "split")) == 4
     assert strip(read_metrics(out / "split")) == strip(read_metrics(out / "straight"))
     saved = load_checkpoint(out / "split")

@@ -13,9 +13,9 @@ from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.point_env import PointGoalEnv
+from gj_warp.ppo.run_log import TIMING_METRICS
 from gj_warp.ppo.trainer import train
 
-TIMING_KEYS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 
 
 class ConstantPolicy:
@@ -96,7 +96,7 @@ def test_best_evaluations_leave_training_unchanged(tmp_path):
     """With and without best.pt the metrics (less timings and the evaluation's columns) and final weights agree."""
     train(config(tmp_path, "with"), env=PointGoalEnv(16, episode_steps=12), best_env=PointGoalEnv(8, episode_steps=12))
     train(config(tmp_path, "without").replace(best_every=0), env=PointGoalEnv(16, episode_steps=12))
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS and not k.startswith("greedy")}
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_METRICS and not k.startswith("greedy")}
                           for r in rows]
     assert strip(rows_of(tmp_path / "with")) == strip(rows_of(tmp_path / "without"))
     assert not (tmp_path / "without" / BEST_NAME).exists() and (tmp_path / "with" / BEST_NAME).exists()

@@ -15,9 +15,9 @@ from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.point_env import PointGoalEnv
+from gj_warp.ppo.run_log import TIMING_METRICS
 from gj_warp.ppo.trainer import train
 
-TIMING_KEYS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 
 
 def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **ppo):
@@ -29,7 +29,7 @@ def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **pp
 
 
 def without_timing(rows):
-    return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+    return [{k: v for k, v in r.items() if k not in TIMING_METRICS} for r in rows]
 
 
 def test_ppo_learns_point_goal_env(tmp_path):

@@ -26,6 +26,22 @@ CURVE_EVERY_S = 30.0
 """Wall time between two redraws of the learning curve while a run goes on (the last checkpoint always redraws)."""
 
 
+TIMING_METRICS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
+"""The metrics that time an iteration rather than describe its training: two runs that train the same differ in
+these only."""
+
+
+def first_difference(a: list[dict], b: list[dict]) -> tuple[int, dict[str, tuple]] | None:
+    """The first row where two runs' metrics differ, timing aside, as (its index, {metric: (a's value, b's)}); None
+    where they agree on every row both have. Values compare exactly: JSON keeps a float's every bit."""
+    for index, (row_a, row_b) in enumerate(zip(a, b)):
+        keys = [k for k in dict.fromkeys([*row_a, *row_b]) if k not in TIMING_METRICS]
+        differing = {k: (row_a.get(k), row_b.get(k)) for k in keys if row_a.get(k) != row_b.get(k)}
+        if differing:
+            return index, differing
+    return None
+
+
 def read_metrics(path: str | os.PathLike) -> list[dict]:
     """Every row of a metrics.jsonl (a file or a run directory); a torn last line is skipped."""
     path = Path(path)
