@@ -88,8 +88,7 @@ class FrozenEncoder:
 
     ``fused_epilogue`` lets an eager bf16 encoder on CUDA run each convolution's bias and ELU as one Triton kernel
     where Triton is installed (gj_warp/sae/epilogue.py), meant to give the same features bit for bit in fewer passes;
-    off by default until measured on an H100 and over seeds (NetConfig.encoder_fused_epilogue says why). It changes nothing on the CPU,
-    in float32 or compiled.
+    off by default (NetConfig.encoder_fused_epilogue says why). It changes nothing on the CPU, in float32 or compiled.
     """
 
     def __init__(
