@@ -217,7 +217,8 @@ def test_the_fused_encoder_gives_atens_features(layout):
 @needs_triton
 def test_the_camera_preset_trains_the_same_with_the_fused_epilogue(tmp_path):
     """camera_speed-saev-ff (its eager bf16 encoder, the rollout as CUDA graphs), 16 envs of 80-step episodes for 3
-    iterations: with the fused epilogue it ends with ATen's weights and metrics, bit for bit."""
+    iterations, best.pt's greedy evaluation (16 envs) after each: with the fused epilogue it ends with ATen's weights
+    and metrics, greedy scores included, bit for bit."""
     base = preset("camera_speed-saev-ff")
     assert base.net.encoder_bf16 and not base.net.encoder_compile and not base.net.encoder_fused_epilogue
     runs = []
@@ -225,10 +226,11 @@ def test_the_camera_preset_trains_the_same_with_the_fused_epilogue(tmp_path):
         cfg = base.replace(env=base.env.replace(num_envs=16, episode_steps=80), device="cuda",
                            net=dataclasses.replace(base.net, encoder_fused_epilogue=fused),
                            total_steps=3 * 16 * base.ppo.num_steps, out=str(tmp_path / f"{fused}"), progress=False,
-                           best_every=0)
+                           best_every=1, best_episodes=16)  # the greedy scorer's own encoder, eager, between replays
         result = train(cfg)
         runs.append((load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)), None))
     assert sum(row["episodes"] for row in runs[0][1]) >= 16
+    assert all("greedy_success_rate" in row for row in runs[0][1])
     assert_same_runs(*runs)
 
 
