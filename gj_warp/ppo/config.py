@@ -158,8 +158,9 @@ class NetConfig:
     features at every batch tried, 3 training iterations bit for bit (and 60 of the preset, probed once), 62.1k
     env-steps/s at 256 envs against 52.2k (BENCHMARKS.md train-cuda-epilogue-elu); but camera_speed-saev-ff's five
     seeds at 3M with it ended elsewhere than ATen's, ruder on four (RESULTS.md seeds-gpu-camera-epilogue; under
-    another Warp release than ATen's references, and the cause not yet isolated), so it is off by default. Where the kernels fail or differ from ATen's on a device, the
-    encoder keeps ATen's ops with a warning. No effect on the CPU, in float32 or compiled."""
+    another Warp release than ATen's references, and the cause not yet isolated), so it is off by default. Where the
+    kernels fail or differ from ATen's on a device, the encoder keeps ATen's ops with a warning. No effect on the CPU,
+    in float32 or compiled."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
