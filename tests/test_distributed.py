@@ -17,7 +17,7 @@ from distributed_worker import (ENVS_PER_RANK, NUM_STEPS, SEED, ConcatEnv, Recor
 from gj_warp.errors import CheckpointError, ConfigError
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.distributed import RANK_SEED_STRIDE, DistributedSync, check_launch
-from gj_warp.ppo.run_log import TIMING_METRICS, read_metrics
+from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.trainer import train
 
@@ -95,9 +95,8 @@ def test_distributed_resume_continues_exactly(two_rank_run):
     for rank in ranks:
         for a, b in zip(rank["straight_params"], rank["resumed_params"]):
             assert torch.equal(a, b)
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_METRICS} for r in rows]
     assert len(read_metrics(out / "split")) == 4
-    assert strip(read_metrics(out / "split")) == strip(read_metrics(out / "straight"))
+    assert without_timing(read_metrics(out / "split")) == without_timing(read_metrics(out / "straight"))
     saved = load_checkpoint(out / "split")
     assert saved["world_size"] == 2 and len(saved["rank_states"]) == 2
     first, second = (state["env"]["state"]["seed"] for state in saved["rank_states"])

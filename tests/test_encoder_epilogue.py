@@ -18,7 +18,7 @@ from gj_warp.errors import ConfigError, StateError
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig
 from gj_warp.ppo.presets import preset
-from gj_warp.ppo.run_log import read_metrics
+from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
 from gj_warp.sae import SAEV, ConvAE, FrozenEncoder, InferenceEncoder, load_pretrained
 from gj_warp.sae import epilogue
@@ -26,7 +26,6 @@ from gj_warp.sae.epilogue import Check, available, bias_elu_, bias_to_planes, ch
 from gj_warp.sae.spatial import spatial_keypoints
 from gj_warp.sae.transform import images_to_bf16_network, images_to_network
 
-from test_ppo_trainer import without_timing
 from test_rollout_graph import assert_same_runs
 
 needs_triton = pytest.mark.skipif(not available(torch.device("cuda")), reason="needs CUDA and Triton")

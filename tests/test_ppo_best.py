@@ -13,9 +13,8 @@ from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.point_env import PointGoalEnv
-from gj_warp.ppo.run_log import TIMING_METRICS
+from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
-
 
 
 class ConstantPolicy:
@@ -96,8 +95,7 @@ def test_best_evaluations_leave_training_unchanged(tmp_path):
     """With and without best.pt the metrics (less timings and the evaluation's columns) and final weights agree."""
     train(config(tmp_path, "with"), env=PointGoalEnv(16, episode_steps=12), best_env=PointGoalEnv(8, episode_steps=12))
     train(config(tmp_path, "without").replace(best_every=0), env=PointGoalEnv(16, episode_steps=12))
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_METRICS and not k.startswith("greedy")}
-                          for r in rows]
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("greedy")} for r in without_timing(rows)]
     assert strip(rows_of(tmp_path / "with")) == strip(rows_of(tmp_path / "without"))
     assert not (tmp_path / "without" / BEST_NAME).exists() and (tmp_path / "with" / BEST_NAME).exists()
     a, b = load_checkpoint(tmp_path / "with"), load_checkpoint(tmp_path / "without")

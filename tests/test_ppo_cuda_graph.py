@@ -15,10 +15,10 @@ from gj_warp.ppo.cuda_graph import CapturedCall
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_dir import check_resume_config
-from gj_warp.ppo.run_log import read_metrics
+from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
 
-from test_ppo_trainer import small_config, without_timing
+from test_ppo_trainer import small_config
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 

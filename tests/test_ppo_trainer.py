@@ -15,9 +15,8 @@ from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.point_env import PointGoalEnv
-from gj_warp.ppo.run_log import TIMING_METRICS
+from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
-
 
 
 def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **ppo):
@@ -26,10 +25,6 @@ def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **pp
     return TrainConfig(env=EnvConfig(num_envs=num_envs), ppo=PPOConfig(**ppo_fields),
                        net=NetConfig(hidden=(32, 32), lstm_size=lstm), total_steps=num_envs * num_steps * iterations,
                        out=str(tmp_path / "run"), progress=False, checkpoint_every=1000)
-
-
-def without_timing(rows):
-    return [{k: v for k, v in r.items() if k not in TIMING_METRICS} for r in rows]
 
 
 def test_ppo_learns_point_goal_env(tmp_path):

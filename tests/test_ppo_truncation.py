@@ -13,10 +13,9 @@ from gj_warp.errors import TrainingError
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.point_env import PointGoalEnv
-from gj_warp.ppo.run_log import TIMING_METRICS
+from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
 from gj_warp.ppo.truncation import TruncationPlan, select_envs
-
 
 
 class UnplannedEnv(PointGoalEnv):
@@ -41,7 +40,7 @@ def config(tmp_path, name, lstm=0, iterations=6):
 
 def rows(run_dir):
     lines = (run_dir / "metrics.jsonl").read_text().splitlines()
-    return [{k: v for k, v in json.loads(x).items() if k not in TIMING_METRICS} for x in lines]
+    return without_timing([json.loads(x) for x in lines])
 
 
 def test_plan_lists_each_env_at_the_step_its_episode_reaches_the_limit():

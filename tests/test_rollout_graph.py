@@ -17,10 +17,9 @@ from gj_warp.ppo.config import NetConfig, TrainConfig
 from gj_warp.ppo.cuda_graph import CapturedCall
 from gj_warp.ppo.presets import preset
 from gj_warp.ppo.run_dir import check_resume_config
-from gj_warp.ppo.run_log import read_metrics
+from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
 
-from test_ppo_trainer import without_timing
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 

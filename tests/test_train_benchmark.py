@@ -26,8 +26,8 @@ def test_bad_env_override_names_the_expected_form():
 
 def test_encoder_forms_reach_only_the_camera_presets(tmp_path):
     """'compiled' / 'eager' set NetConfig.encoder_compile on camera presets (the row says which), never on vector
-    ones; 'eager-fused' turns the fused epilogue on (the row says so for a bf16 encoder, and where it did not run); 'preset' keeps each preset's
-    own; a form not in preset / eager / eager-fused / compiled is refused with them named."""
+    ones; 'eager-fused' turns the fused epilogue on (the row says so for a bf16 encoder, and where it did not run);
+    'preset' keeps each preset's own; a form not in preset / eager / eager-fused / compiled is refused with them named."""
     from gj_warp.benchmarks.train import _configure, _encoder_form
 
     cfg = Config(presets=["quick", "quick-camera@4"], iterations=1, warmup=0, encoder_forms=["eager", "compiled"])

@@ -31,12 +31,17 @@ TIMING_METRICS = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
 these only."""
 
 
+def without_timing(rows: list[dict]) -> list[dict]:
+    """Metrics rows less their TIMING_METRICS: what two runs that train the same have in common."""
+    return [{k: v for k, v in row.items() if k not in TIMING_METRICS} for row in rows]
+
+
 def first_difference(a: list[dict], b: list[dict]) -> tuple[int, dict[str, tuple]] | None:
     """The first row where two runs' metrics differ, timing aside, as (its index, {metric: (a's value, b's)}); None
     where they agree on every row both have. Values compare exactly: JSON keeps a float's every bit."""
-    for index, (row_a, row_b) in enumerate(zip(a, b)):
-        keys = [k for k in dict.fromkeys([*row_a, *row_b]) if k not in TIMING_METRICS]
-        differing = {k: (row_a.get(k), row_b.get(k)) for k in keys if row_a.get(k) != row_b.get(k)}
+    for index, (row_a, row_b) in enumerate(zip(without_timing(a), without_timing(b))):
+        differing = {k: (row_a.get(k), row_b.get(k)) for k in dict.fromkeys([*row_a, *row_b])
+                     if row_a.get(k) != row_b.get(k)}
         if differing:
             return index, differing
     return None
