@@ -75,11 +75,11 @@ def test_a_temperature_of_one_skips_the_division_and_nothing_else():
 
 
 def test_the_fused_epilogue_runs_only_eager_bf16_on_cuda():
-    """Off by default; on the CPU a bf16 FrozenEncoder asked to fuse keeps ATen's ops and forward_fused refuses; a
-    float32 or compiled encoder never fuses; NetConfig.encoder_fused_epilogue must be a bool."""
+    """On by default; on the CPU a bf16 FrozenEncoder keeps ATen's ops and forward_fused refuses; a float32 or compiled
+    encoder never fuses, nor one asked not to; NetConfig.encoder_fused_epilogue must be a bool."""
     torch.manual_seed(0)
     model = SAEV().eval()
-    assert not FrozenEncoder(model, "cpu", bf16=True, fused_epilogue=True).fused_epilogue
+    assert not FrozenEncoder(model, "cpu", bf16=True).fused_epilogue
     assert not available(torch.device("cpu"))
     encoder = InferenceEncoder(model, bf16=True)
     with pytest.raises(ConfigError, match=re.escape(
@@ -87,9 +87,11 @@ def test_the_fused_epilogue_runs_only_eager_bf16_on_cuda():
             "bf16 encoder and (2, 3, 96, 96) torch.bfloat16 on cpu")):
         encoder.forward_fused(torch.zeros(2, 3, 96, 96, dtype=torch.bfloat16))
     if torch.cuda.is_available():
-        assert not FrozenEncoder(model, "cuda", fused_epilogue=True).fused_epilogue  # float32
-        assert not FrozenEncoder(model, "cuda", bf16=True).fused_epilogue  # the default
-    assert not NetConfig().encoder_fused_epilogue
+        assert not FrozenEncoder(model, "cuda").fused_epilogue  # float32
+        assert not FrozenEncoder(model, "cuda", bf16=True, compile=True).fused_epilogue
+        assert not FrozenEncoder(model, "cuda", bf16=True, fused_epilogue=False).fused_epilogue
+        assert FrozenEncoder(model, "cuda", bf16=True).fused_epilogue == available(torch.device("cuda"))
+    assert NetConfig().encoder_fused_epilogue
     with pytest.raises(ConfigError, match=re.escape("NetConfig.encoder_fused_epilogue must be a bool, got 'yes'")):
         NetConfig(encoder_fused_epilogue="yes")
 
@@ -205,7 +207,7 @@ def test_the_fused_encoder_gives_atens_features(layout):
         if layout == "space_to_depth" and isinstance(model, ConvAE):
             continue
         fused = FrozenEncoder(model, "cuda", bf16=True, layout=layout, fused_epilogue=True)
-        aten = FrozenEncoder(model, "cuda", bf16=True, layout=layout)
+        aten = FrozenEncoder(model, "cuda", bf16=True, layout=layout, fused_epilogue=False)
         assert fused.fused_epilogue and not aten.fused_epilogue
         for batch in (frames, frames[:3]):
             features = fused({"image": batch})
@@ -219,7 +221,7 @@ def test_the_camera_preset_trains_the_same_with_the_fused_epilogue(tmp_path):
     iterations, best.pt's greedy evaluation (16 envs) after each: with the fused epilogue it ends with ATen's weights
     and metrics, greedy scores included, bit for bit."""
     base = preset("camera_speed-saev-ff")
-    assert base.net.encoder_bf16 and not base.net.encoder_compile and not base.net.encoder_fused_epilogue
+    assert base.net.encoder_bf16 and not base.net.encoder_compile and base.net.encoder_fused_epilogue
     runs = []
     for fused in (False, True):
         cfg = base.replace(env=base.env.replace(num_envs=16, episode_steps=80), device="cuda",

@@ -151,16 +151,16 @@ class NetConfig:
     at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
     docstring says what was measured); off in the thesis presets, whose GPU seeds were trained eager (RESULTS.md
     seeds-gpu-camera-s2d trained camera_speed-saev-ff compiled, in space-to-depth layout: ruder on two of five seeds)."""
-    encoder_fused_epilogue: bool = False
+    encoder_fused_epilogue: bool = True
     """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU (and the last one's
     conversion for the soft-argmax) as one Triton kernel instead of ATen's separate passes over each map
-    (gj_warp/sae/epilogue.py), meant to give the same features bit for bit, so the same training. On an H200 the same
-    features at every batch tried, 3 training iterations bit for bit (and 60 of the preset, probed once), 62.1k
-    env-steps/s at 256 envs against 52.2k (BENCHMARKS.md train-cuda-epilogue-elu); but camera_speed-saev-ff's five
-    seeds at 3M with it ended elsewhere than ATen's, ruder on four (RESULTS.md seeds-gpu-camera-epilogue; under
-    another Warp release than ATen's references, and the cause not yet isolated), so it is off by default. Where the
-    kernels fail or differ from ATen's on a device, the encoder keeps ATen's ops with a warning. No effect on the CPU,
-    in float32 or compiled."""
+    (gj_warp/sae/epilogue.py), giving the same features bit for bit, so the same training. On an H200 the same
+    features at every batch tried, 62.1k env-steps/s at 256 envs against 52.2k (BENCHMARKS.md train-cuda-epilogue-elu),
+    and camera_speed-saev-ff trained to ATen's numbers: seed 1's 183 iterations with best.pt's evaluations metric for
+    metric under warp 1.19.0, seeds 0-4 at 3M to the same evaluations under 1.20.1 (RESULTS.md
+    seeds-gpu-camera-epilogue, seeds-gpu-camera-warp120). So on by default; --net.no-encoder-fused-epilogue keeps
+    ATen's ops. Where Triton is missing, or the kernels fail or differ from ATen's on a device, the encoder keeps
+    ATen's ops (with a warning for the last two). No effect on the CPU, in float32 or compiled."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
     2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,

@@ -87,8 +87,9 @@ class FrozenEncoder:
     """Callable obs dict -> features [N, feature_dim + speed_dim], frozen, no gradients.
 
     ``fused_epilogue`` lets an eager bf16 encoder on CUDA run each convolution's bias and ELU as one Triton kernel
-    where Triton is installed (gj_warp/sae/epilogue.py), meant to give the same features bit for bit in fewer passes;
-    off by default (NetConfig.encoder_fused_epilogue says why). It changes nothing on the CPU, in float32 or compiled.
+    where Triton is installed and its kernels give ATen's bits there (gj_warp/sae/epilogue.py): the same features in
+    fewer passes (NetConfig.encoder_fused_epilogue says what was measured); ``fused_epilogue=False`` keeps ATen's ops.
+    It changes nothing on the CPU, in float32 or compiled.
     """
 
     def __init__(
@@ -101,7 +102,7 @@ class FrozenEncoder:
         compile: bool = False,
         temperature_scale: float = 1.0,
         layout: str = "direct",
-        fused_epilogue: bool = False,
+        fused_epilogue: bool = True,
     ):
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder obs_mode = {obs_mode!r} is not allowed; choose one of 'camera', 'camera_speed'")
@@ -149,7 +150,7 @@ class FrozenEncoder:
     @classmethod
     def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
                 compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct",
-                fused_epilogue: bool = False) -> "FrozenEncoder":
+                fused_epilogue: bool = True) -> "FrozenEncoder":
         """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
