@@ -51,9 +51,10 @@ class Config:
     encoder: str = ""
     """Camera presets: a frozen-encoder name or checkpoint path instead of the preset's (e.g. before one ships)."""
     encoder_forms: list[str] = field(default_factory=lambda: ["preset"])
-    """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager',
-    'eager-fused' (in bf16 on CUDA each convolution's bias and ELU one Triton kernel, NetConfig.encoder_fused_epilogue),
-    'compiled' (torch.compile, NetConfig.encoder_compile; its warm-up iterations then include the compilation)."""
+    """Camera presets: run each once per form of the frozen encoder: 'preset' (as the preset has it), 'eager' (ATen's
+    ops around the convolutions), 'eager-fused' (in bf16 on CUDA each convolution's bias and ELU one Triton kernel,
+    NetConfig.encoder_fused_epilogue, on by default), 'compiled' (torch.compile, NetConfig.encoder_compile; its
+    warm-up iterations then include the compilation)."""
     encoder_precisions: list[str] = field(default_factory=lambda: ["preset"])
     """Camera presets: run each once per precision of the frozen encoder: 'preset' (the preset's choice on this
     machine), 'bf16', 'fp32' (NetConfig.encoder_bf16)."""
