@@ -26,9 +26,11 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   the humans (1.1-1.7 and 1.7-6.1 intrusion steps; RESULTS.md learning-ablation and seeds-gpu-*).
   The camera presets keep 3M: in 3M camera_speed-saev-ff joins on every seed (one H200, seeds 0-4: 100 %,
   8.3-10.3 intrusion steps against straight's 10.9 and sfm's 15.7; RESULTS.md seeds-gpu-camera, and the same
-  on an H100, seeds-gpu-camera-h100); 6M is not measured. Their encoder stays direct and eager on the GPU: compiled
-  in space-to-depth layout (NetConfig.encoder_layout) it trains twice as fast and joins on every seed, but seeds 1
-  and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d). On CUDA a feed-forward preset's
+  on an H100, seeds-gpu-camera-h100, both under warp 1.19.0), but how politely is a draw that any change of the
+  numerics retakes: under warp 1.20.1, whose renderer rounds a few pixels in 100,000 otherwise, the same seeds end at
+  9.3-23.4, only seed 0 below straight (seeds-gpu-camera-warp120); 6M is not measured. Their encoder stays direct and
+  eager on the GPU: compiled in space-to-depth layout (NetConfig.encoder_layout) it trains twice as fast and joins on
+  every seed, but seeds 1 and 4 came out ruder (21.1 and 13.5 intrusion steps; seeds-gpu-camera-s2d). On CUDA a feed-forward preset's
   update runs as CUDA graphs (TrainConfig.update_graph, on by default): the same weights bit for bit
   (tests/test_ppo_cuda_graph.py, on an H100 and, with camera_speed-saev-ff's own networks, on an H200), 1.46x as
   fast at 256 envs (BENCHMARKS.md train-cuda-camera), and so does each rollout step (TrainConfig.rollout_graph): the
