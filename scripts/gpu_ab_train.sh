@@ -4,7 +4,9 @@
 #   'head'    in this tree, as the preset has it;
 #   'variant' in this tree with VARIANT_FLAGS, when given (e.g. --net.encoder-fused-epilogue);
 #   'base'    in an earlier tree, when GJ_WARP_BASE names one (here: mkdir -p .devcarry/base && git archive REV |
-#             tar -x -C .devcarry/base, sent with carry .devcarry/base).
+#             tar -x -C .devcarry/base, sent with carry .devcarry/base), or in this tree (GJ_WARP_BASE=.) under
+#             another Warp release: GJ_WARP_BASE_PATH goes ahead of the rest on base's PYTHONPATH (e.g. /tmp/gjw2/site,
+#             which scripts/prepare_second_warp.sh stages).
 # Then scripts/compare_runs.py names the first iteration where head parts from base and variant from head. Each
 # run's metrics come back as $OUT/ab/NAME.jsonl. (On an H200 on 2026-12-24, 60 of camera_speed-saev-ff's 183
 # iterations took 19-23 s in one process, set-up included; side by side each takes longer.)
@@ -31,7 +33,8 @@ fi
 if [[ -n ${GJ_WARP_BASE:-} ]]; then
   names+=(base)
   base=$(cd "$GJ_WARP_BASE" && pwd)  # its own scripts and package, ahead of this tree's on the path
-  (cd "$base" && PYTHONPATH="$base${PYTHONPATH:+:$PYTHONPATH}" timeout "$budget" python3 scripts/train.py "$preset" \
+  (cd "$base" && PYTHONPATH="$base${GJ_WARP_BASE_PATH:+:$GJ_WARP_BASE_PATH}${PYTHONPATH:+:$PYTHONPATH}" \
+    timeout "$budget" python3 scripts/train.py "$preset" \
     "${train[@]}" --out "$runs/base" >"$runs/base.log" 2>&1) &
 fi
 wait
@@ -39,6 +42,7 @@ echo "end $(date -u +%T)"
 for name in "${names[@]}"; do
   [[ -f $runs/$name/metrics.jsonl ]] && cp "$runs/$name/metrics.jsonl" "$OUT/ab/$name.jsonl"
   echo "$name: $(wc -l < "$runs/$name/metrics.jsonl" 2>/dev/null || echo 0) iterations; $(grep -v '^Warp' "$runs/$name.log" | tail -n 1)"
+  grep -m 1 '^Warp .* initialized' "$runs/$name.log" | sed "s/^/  $name: /" || true  # which release it ran under
 done
 [[ -n ${GJ_WARP_BASE:-} ]] && python3 scripts/compare_runs.py "$runs/base" "$runs/head"
 (( ${#variant[@]} )) && python3 scripts/compare_runs.py "$runs/head" "$runs/variant"
