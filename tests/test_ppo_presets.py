@@ -9,6 +9,7 @@ import torch
 
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.presets import PRESETS, preset
+from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
 
 TINY_IMAGE = 32  # small frames: an 18×18 map after the encoders' three valid convolutions
@@ -120,12 +121,9 @@ def test_resume_on_the_simulator_continues_exactly(tmp_path):
     part = base.replace(out=str(tmp_path / "part"))
     train(part.replace(stop_after_iterations=2))
     train(part.replace(resume=str(tmp_path / "part")))
-    timing = ("wall_s", "sps", "rollout_s", "update_s", "cpu_s")
-    strip = lambda rows: [{k: v for k, v in r.items() if k not in timing} for r in rows]
-    read = lambda d: [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
-    whole, resumed = read(tmp_path / "whole"), read(tmp_path / "part")
+    whole, resumed = read_metrics(tmp_path / "whole"), read_metrics(tmp_path / "part")
     assert len(resumed) == 4 and sum(r["episodes"] for r in whole) > 0
-    assert strip(resumed) == strip(whole)
+    assert without_timing(resumed) == without_timing(whole)
     a, b = load_checkpoint(tmp_path / "whole"), load_checkpoint(tmp_path / "part")
     assert all(torch.equal(a["agent"][k], b["agent"][k]) for k in a["agent"])
     assert all(torch.equal(a["env"]["state"][k], b["env"]["state"][k]) for k in a["env"]["state"])
