@@ -16,7 +16,7 @@ hosts, start on each: torchrun --nnodes=H --node-rank=h --nproc-per-node=G --rdz
 --rdzv-endpoint HOST:PORT scripts/train.py PRESET --distributed ...
 
 Presets: vector-ff, vector-lstm, camera-saev-ff, camera-saev-lstm, camera-convae-ff, camera-convae-lstm,
-camera_speed-saev-ff, camera_speed-saev-lstm, quick, quick-camera. Writes <out>/checkpoint.pt, best.pt (the checkpoint
+camera_speed-saev-ff, camera_speed-saev-lstm, camera_speed-saev-ff-n4096, quick, quick-camera. Writes <out>/checkpoint.pt, best.pt (the checkpoint
 whose deterministic policy joined most often in the evaluations every --best-every iterations; why:
 gj_warp/ppo/best.py), metrics.jsonl, learning_curve.png and config.json.
 

@@ -39,7 +39,8 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
   at 256 envs (train-cuda-rollout, train-cuda-vector-rollout). At 4,096 envs and 30M steps (seeds-gpu-camera-4096, seeds 0-2)
   camera_speed-saev-ff joined on every seed with 6.1-10.2 intrusion steps, and with its networks in bf16
   (NetConfig.networks_bf16) and the column renderer (EnvConfig.camera_layout), at 1.13x the rate, with 5.8-8.3
-  (seeds-gpu-camera-4096-bf16).
+  (seeds-gpu-camera-4096-bf16), under warp 1.20.1 with 4.8-7.4 (seeds-gpu-camera-4096-warp120, seeds 0-3): that
+  shape is the preset camera_speed-saev-ff-n4096, the one to learn from pixels with on a GPU.
 - Besides the final checkpoint every run keeps best.pt (gj_warp/ppo/best.py): the policy run
   deterministically on 128 fixed episodes every 20 iterations, the checkpoint that joined most often kept.
   It rescued runs that drifted under v0.2a; every result quoted above is of the final checkpoint.
@@ -56,6 +57,8 @@ extension of the thesis'. What differs from SPEC, and the measurement behind eac
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import torch
 
@@ -142,6 +145,41 @@ def camera_speed_saev_ff() -> TrainConfig:
 def camera_speed_saev_lstm() -> TrainConfig:
     """CameraSpeed+SAEV+LSTM."""
     return _camera("camera_speed-saev-lstm", "camera_speed", "saev-small", lstm=True)
+
+
+CAMERA_THROUGHPUT_ENVS = 4096
+"""Envs of camera_speed-saev-ff-n4096, the shape at which camera training reaches 80 % of its encoder's images/s."""
+
+
+CAMERA_THROUGHPUT_STEPS = 30_000_000
+"""Budget of camera_speed-saev-ff-n4096: 10x the thesis' 3M (its docstring says why)."""
+
+
+def camera_speed_saev_ff_n4096() -> TrainConfig:
+    """camera_speed-saev-ff in the GPU's throughput shape: 4,096 envs × 64 steps in 32 minibatches of 8,192, 30M
+    steps (114 iterations), the frozen encoder compiled in space-to-depth layout, the networks' hidden layers under
+    bf16 autocast on CUDA and the column renderer; the thesis' networks, learning rate and schedules otherwise.
+    On one H100 it trains at 153.9k env-steps/s, 81.6 % of its encoder's 188.7k images/s (BENCHMARKS.md
+    train-cuda-precision; the preset at 256 envs: 57.4k, train-cuda-epilogue-h100), so its 30M steps are about
+    3.3 minutes of training (with float32 networks and the per-pixel renderer they took 249-271 s).
+
+    Why a preset: at the preset's 3M steps how politely the policy joins is a draw that any change of the numerics
+    retakes (12 of 20 runs over four numerics pass wider than straight, RESULTS.md seeds-gpu-camera-warp120 and
+    the sections it names); in this shape 14 of 14 runs did, over three: float32 networks and the per-pixel
+    renderer under warp 1.19.0 (seeds-gpu-camera-4096, seeds 0-4, 6.1-10.2 intrusion steps), this command under
+    1.19.0 (seeds-gpu-camera-4096-bf16, 5.8-8.3) and under 1.20.1 (seeds-gpu-camera-4096-warp120, seeds 0-3,
+    4.8-7.4), against straight's 10.9, every run joining in 100 % of 1000 episodes. Its policy's log σ falls to
+    -0.15 over its 10,944 Adam steps, where the preset's 4,392 leave it at -0.03 to -0.05: the preset ends still
+    exploring. On a CPU it builds (float32 networks, as the encoder) but is not meant to run: 4,096 96×96 cameras.
+    """
+    base = camera_speed_saev_ff()
+    cuda = base.device == "cuda"
+    return dataclasses.replace(
+        base, preset="camera_speed-saev-ff-n4096", total_steps=CAMERA_THROUGHPUT_STEPS,
+        env=base.env.replace(num_envs=CAMERA_THROUGHPUT_ENVS, camera_layout="column"),
+        ppo=dataclasses.replace(base.ppo, num_minibatches=32),
+        net=dataclasses.replace(base.net, encoder_layout="space_to_depth", encoder_compile=True, networks_bf16=cuda),
+    )
 
 
 def quick() -> TrainConfig:
@@ -284,6 +322,7 @@ PRESETS = {
     "camera-convae-lstm": camera_convae_lstm,
     "camera_speed-saev-ff": camera_speed_saev_ff,
     "camera_speed-saev-lstm": camera_speed_saev_lstm,
+    "camera_speed-saev-ff-n4096": camera_speed_saev_ff_n4096,
     "quick": quick,
     "quick-camera": quick_camera,
 }
