@@ -1,9 +1,9 @@
 """The PPO update alone, per iteration: update_epochs passes of num_minibatches minibatches over one rollout's
 samples (the preset's networks: forward, PPO loss, backward, gradient clip, fused Adam), on random inputs.
 
-Each preset runs in the precision its preset trains in ('float32': TF32 matmuls on CUDA, TrainConfig.tf32) and, for
-comparison, with the networks' hidden layers under bf16 autocast ('bf16', NetConfig.networks_bf16, which no preset
-turns on). The update runs eagerly; on CUDA the row also gives the GPU time of one
+Each preset runs with its networks in float32 ('float32': TF32 matmuls on CUDA, TrainConfig.tf32, as the thesis
+presets train) and with their hidden layers under bf16 autocast ('bf16', NetConfig.networks_bf16, as
+camera_speed-saev-ff-n4096 trains on CUDA). The update runs eagerly; on CUDA the row also gives the GPU time of one
 iteration summed over its kernels by torch.profiler, the update's cost where the host is not what bounds it (as
 when it runs as CUDA graphs at 4,096 envs): issue 16's 80 % criterion weighs that time against the encoder's.
 Feed-forward presets only (a recurrent update replays sequences).
@@ -35,7 +35,7 @@ class Config:
     """Minibatches per epoch (0: the preset's, halved until they divide the samples; the 4,096-env learning runs of
     RESULTS.md seeds-gpu-camera-4096 used 32)."""
     precisions: list[str] = field(default_factory=lambda: list(PRECISIONS))
-    """'float32' (as the presets train) and/or 'bf16' (NetConfig.networks_bf16)."""
+    """'float32' (as the thesis presets train) and/or 'bf16' (NetConfig.networks_bf16)."""
     iterations: int = 2
     """Timed iterations per row, after one untimed."""
 

@@ -171,8 +171,9 @@ class NetConfig:
     the update, evaluation); their heads, the LSTM, the weights, the gradients and Adam stay float32. On an H100
     the 4,096-env update of the 3×2048 camera networks takes 0.28 s of GPU time an iteration against TF32's 0.48
     (BENCHMARKS.md update-cuda), and camera_speed-saev-ff at 4,096 envs trains 1.13x as fast (train-cuda-precision),
-    joining on five of five seeds as politely as with float32 networks (RESULTS.md seeds-gpu-camera-4096-bf16). Off in
-    every preset, whose seeds were trained in float32."""
+    joining on five of five seeds as politely as with float32 networks (RESULTS.md seeds-gpu-camera-4096-bf16). On in
+    camera_speed-saev-ff-n4096 on CUDA, whose seeds trained so; off in the other presets, whose seeds were trained in
+    float32."""
     encoder_temperature_scale: float = 1.0
     """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene

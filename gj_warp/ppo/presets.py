@@ -160,8 +160,8 @@ def camera_speed_saev_ff_n4096() -> TrainConfig:
     steps (114 iterations), the frozen encoder compiled in space-to-depth layout, the networks' hidden layers under
     bf16 autocast on CUDA and the column renderer; the thesis' networks, learning rate and schedules otherwise.
     On one H100 it trains at 153.9k env-steps/s, 81.6 % of its encoder's 188.7k images/s (BENCHMARKS.md
-    train-cuda-precision; the preset at 256 envs: 57.4k, train-cuda-epilogue-h100), so its 30M steps are about
-    3.3 minutes of training (with float32 networks and the per-pixel renderer they took 249-271 s).
+    train-cuda-precision; the preset at 256 envs: 57.4k, train-cuda-epilogue-h100), so at that rate its 30M steps
+    take 195 s (with float32 networks and the per-pixel renderer, one run at a time, they took 249-271 s).
 
     Why a preset: at the preset's 3M steps how politely the policy joins is a draw that any change of the numerics
     retakes (12 of 20 runs over four numerics pass wider than straight, RESULTS.md seeds-gpu-camera-warp120 and
