@@ -60,10 +60,12 @@ def test_preset_builds_and_trains_at_tiny_size(name, tmp_path, tiny_encoders):
         assert full.net.hidden == (2048, 2048, 2048) and not full.net.bias
         assert full.env.obs_mode == ("camera_speed" if name.startswith("camera_speed") else "camera")
         assert full.net.speed_hidden == (512, 512, 512)
-    recurrent = name.endswith("lstm") or name == "quick-camera"
+    recurrent = "-lstm" in name or name == "quick-camera"
     assert full.net.lstm_size == (64 if recurrent else 0)
     assert full.ppo.seq_len == (32 if name == "quick-camera" else 64)  # quick-camera: one 32-step rollout
-    if name.endswith("n4096"):  # 4,096 envs x 64 steps in minibatches of 8,192 samples
+    assert full.preset == name
+    gpu_shape = name.endswith("n4096") or (full.device == "cuda" and name.startswith("camera") and "-n256" not in name)
+    if gpu_shape:  # 4,096 envs x 64 steps in minibatches of 8,192 samples (or 128 sequences)
         assert full.env.num_envs == 4096 and full.env.episode_steps == 1200 and full.ppo.num_minibatches == 32
     elif not name.startswith("quick"):  # 256 envs x 64 steps in minibatches of 2048 samples (or 2 of 128 sequences), 20 s episodes
         assert full.env.num_envs == 256 and full.env.episode_steps == 1200
@@ -108,6 +110,42 @@ def test_the_throughput_camera_preset_is_the_command_its_seeds_trained(monkeypat
     assert ours.net.networks_bf16 and ours.net.encoder_bf16 and ours.net.encoder_compile and ours.captures_update
     assert (ours.env.num_envs, ours.env.camera_layout, ours.net.encoder_layout) == (4096, "column", "space_to_depth")
     assert (ours.total_steps // ours.batch_size, ours.batch_size // ours.ppo.num_minibatches) == (114, 8192)
+
+
+def test_on_cuda_each_thesis_camera_name_takes_the_gpu_shape_and_n256_keeps_the_thesis_shape(monkeypatch):
+    """With CUDA, the six camera names give 4,096 envs × 30M steps (camera-only feed-forward with 3 frames 4 steps
+    apart and the current-value bootstrap), their -n256 twins the thesis' 256 envs × 3M; vector names are unchanged;
+    on a CPU every camera name keeps the thesis' shape."""
+    from gj_warp.ppo import presets
+
+    cpu = {name: preset(name) for name in presets.THESIS_NAMES}
+    monkeypatch.setattr(presets, "_accelerator", lambda: "cuda")
+    for name in presets.THESIS_NAMES:
+        gpu, thesis = preset(name), cpu[name]
+        if name.startswith("vector"):
+            assert gpu == dataclasses.replace(thesis, device="cuda")
+            continue
+        assert (thesis.env.num_envs, thesis.total_steps, thesis.net.feature_stack) == (256, 3_000_000, 1)
+        n256 = preset(f"{name}-n256")
+        assert (n256.env.num_envs, n256.total_steps, n256.device) == (256, 3_000_000, "cuda")
+        assert (gpu.env.num_envs, gpu.total_steps, gpu.batch_size // gpu.ppo.num_minibatches) == (4096, 30_000_000, 8192)
+        assert (gpu.net.encoder_compile, gpu.net.networks_bf16, gpu.env.camera_layout) == (True, True, "column")
+        camera_only_ff = name in ("camera-saev-ff", "camera-convae-ff")
+        assert (gpu.net.feature_stack, gpu.net.feature_stack_stride) == ((3, 4) if camera_only_ff else (1, 1))
+        assert gpu.ppo.truncation_bootstrap == ("current_value" if camera_only_ff else "final_obs")
+        assert gpu.net.hidden == thesis.net.hidden and gpu.ppo.learning_rate == thesis.ppo.learning_rate
+    assert preset("camera_speed-saev-ff-n4096") == dataclasses.replace(preset("camera_speed-saev-ff"),
+                                                                    preset="camera_speed-saev-ff-n4096")
+
+
+def test_the_gpu_shape_of_camera_only_trains_at_tiny_size(tmp_path, tiny_encoders):
+    """camera-saev-ff's GPU shape, built for the CPU and shrunk (eager encoder), trains with its stacked features."""
+    from gj_warp.ppo.presets import gpu_shape
+
+    cfg = tiny(gpu_shape(preset("camera-saev-ff-n256")), tmp_path / "run", tiny_encoders)
+    cfg = dataclasses.replace(cfg, net=dataclasses.replace(cfg.net, encoder_compile=False))
+    assert train(cfg).finished
+    assert load_checkpoint(tmp_path / "run")["agent"]["policy.body.0.weight"].shape[1] == 3 * 48
 
 
 def test_quick_camera_has_its_documented_shape():

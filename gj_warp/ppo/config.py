@@ -179,6 +179,11 @@ class NetConfig:
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
     instead of jumping between pixels: saev-24's 10×10 maps trained nearly one-hot (α 0.18), and quick-camera
     learns better with them spread (the presets' docstring says what was measured)."""
+    feature_stack: int = 1
+    """Camera modes: frames of encoder features the networks see, the current one and feature_stack − 1 before it
+    (gj_warp/ppo/observations.py); 1 = the current frame only. A camera-only policy sees its own motion only so."""
+    feature_stack_stride: int = 1
+    """With feature_stack > 1: steps between the stacked frames (at 60 steps a second a frame barely moves)."""
 
     def __post_init__(self) -> None:
         if checks_are_deferred():
@@ -191,6 +196,8 @@ class NetConfig:
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)
+        _number(owner, "feature_stack", self.feature_stack, 1, 16, integer=True)
+        _number(owner, "feature_stack_stride", self.feature_stack_stride, 1, 60, integer=True)
         for name in ("bias", "encoder_bf16", "encoder_compile", "encoder_fused_epilogue", "networks_bf16"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name} must be a bool, got {getattr(self, name)!r}")
@@ -320,6 +327,11 @@ class TrainConfig:
                 f"PPOConfig.num_steps = {self.ppo.num_steps} is not allowed with an LSTM; "
                 f"expected a multiple of seq_len = {self.ppo.seq_len}"
             )
+        if self.net.feature_stack > 1 and self.ppo.truncation_bootstrap == "final_obs":
+            # the history already holds the next episode's first frame when the bootstrap would read the final one
+            raise ConfigError(f"NetConfig.feature_stack = {self.net.feature_stack} needs PPOConfig.truncation_bootstrap "
+                              "= 'current_value' or 'none'; 'final_obs' would stack the final frame on the next "
+                              "episode's")
         units = self.num_sequences if self.net.recurrent else self.batch_size
         if units % self.ppo.num_minibatches:
             what = "sequences (num_envs·num_steps/seq_len)" if self.net.recurrent else "samples (num_envs·num_steps)"

@@ -28,15 +28,19 @@ class LearnedPolicy:
         self.agent, self.normalizer, self.transform = agent.eval(), normalizer, transform
         self.num_envs, self.device, self.name = num_envs, device, name
         self.hidden = agent.policy.initial_state(num_envs, device)
+        self.history = transform.initial_history(num_envs, device)  # stacked features (NetConfig.feature_stack)
+        self.starting = torch.ones(num_envs, dtype=torch.bool, device=device)  # envs whose next obs opens an episode
 
     def __call__(self, obs) -> torch.Tensor:
         with torch.no_grad():
-            inputs = self.normalizer(self.transform(obs))
+            inputs = self.normalizer(self.transform(obs, self.history, self.starting))
+            self.starting.zero_()
             mean, self.hidden = self.agent.policy.step(inputs, self.hidden)
             return mean.clamp(-1.0, 1.0)
 
     def episode_ended(self, done: torch.Tensor) -> None:
-        """Start a fresh LSTM state in the envs where ``done``."""
+        """Start a fresh LSTM state (and feature history) in the envs where ``done``."""
+        self.starting |= done.to(torch.bool)
         if self.hidden is not None:
             keep = (~done).float().unsqueeze(-1)
             self.hidden = (self.hidden[0] * keep, self.hidden[1] * keep)

@@ -89,3 +89,5 @@ class RolloutCarry:
     value_hidden: tuple | None
     episode_terms: torch.Tensor | None = None
     term_names: tuple[str, ...] = ()
+    feature_history: torch.Tensor | None = None
+    """With NetConfig.feature_stack > 1: each env's past encoder features (ObservationTransform.initial_history)."""

@@ -176,7 +176,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             elif ppo.truncation_bootstrap == "current_value":
                 storage.write(at, truncation_values=torch.where(truncated, value, torch.zeros_like(value)))
             episode_totals = add_finished_episodes(episode_totals, carry, done, info)  # in place from the second step on
-            carry.raw.copy_(transform(obs))
+            carry.raw.copy_(transform(obs, carry.feature_history, done))
             reset_into(carry.policy_hidden, policy_hidden, done)
             reset_into(carry.value_hidden, value_hidden, done)
             carry.episode_start.copy_(done)
@@ -199,9 +199,11 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
         start_iteration, global_step, wall_before = saved["iteration"], saved["global_step"], saved["wall_s"]
     else:
         obs, _ = env.reset(seed=rank_seed)
-        carry = RolloutCarry(raw=transform(obs), episode_start=torch.ones(num_envs, device=device),
+        history = transform.initial_history(num_envs, device)
+        carry = RolloutCarry(raw=transform(obs, history, torch.ones(num_envs, device=device)),
+                             episode_start=torch.ones(num_envs, device=device),
                              policy_hidden=agent.policy.initial_state(num_envs, device),
-                             value_hidden=agent.value.initial_state(num_envs, device))
+                             value_hidden=agent.value.initial_state(num_envs, device), feature_history=history)
         start_iteration, global_step, wall_before = 0, 0, 0.0
     sync.broadcast_parameters(params)
     if sync.is_main:
