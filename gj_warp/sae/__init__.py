@@ -30,10 +30,15 @@ def pretrained_names() -> list[str]:
 
 
 def load_pretrained(name: str, device: str | torch.device = "cpu") -> SAEV | ConvAE | Finn:
-    """A shipped checkpoint by name (e.g. 'saev-small'), in eval mode on device."""
+    """A shipped checkpoint by name (e.g. 'saev-small'), in eval mode on device; an encoder too large to ship
+    ('convae-small') is trained on first use and loaded from the user's cache after (gj_warp.sae.first_use)."""
+    from gj_warp.sae.first_use import FIRST_USE, train_on_first_use
+
     path = CHECKPOINT_DIR / f"{name}.pt"
+    if not path.is_file() and name in FIRST_USE:
+        path = train_on_first_use(name, device)
     if not path.is_file():
-        available = ", ".join(map(repr, pretrained_names())) or "none"
+        available = ", ".join(map(repr, pretrained_names() + sorted(FIRST_USE))) or "none"
         raise CheckpointError(f"no pretrained checkpoint named {name!r} in {CHECKPOINT_DIR}; available: {available}")
     model, _ = load_checkpoint(path, device)
     return model
