@@ -66,7 +66,8 @@ def test_relative_performance_over_seeds_hand_worked():
 
 
 def test_plan_is_seed_major_with_baselines_per_group_size():
-    """Autoencoders first, baselines once per K, training seed-major, every training followed by its evaluation."""
+    """Autoencoders first, baselines once per K and task, training seed-major, every training followed by its
+    evaluation; the thesis-task group on v0.2a, world-frame vectors and 5 s episodes, its baselines under their own key."""
     cfg = tiny_size()
     steps = plan(cfg)
     keys = [s.key for s in steps]
@@ -77,12 +78,17 @@ def test_plan_is_seed_major_with_baselines_per_group_size():
     for i, step in enumerate(steps):
         if step.kind == "train":
             assert steps[i + 1].kind == "evaluate" and steps[i + 1].key == step.key.replace("train/", "eval/", 1)
-    assert sum(s.kind == "baseline" for s in steps) == 9  # K = 2, 3, 4
-    assert {s.group for s in steps if s.kind == "train"} == {"main", "humans3", "humans4", "ablation"}
+    assert sum(s.kind == "baseline" for s in steps) == 12  # K = 2, 3, 4 and the thesis' task with K = 2
+    assert {s.group for s in steps if s.kind == "train"} == {"main", "thesis-task", "humans3", "humans4", "ablation"}
+    assert "eval/baselines/thesis-K2/sfm" in keys
+    thesis = next(s for s in steps if s.group == "thesis-task" and s.kind == "train")
+    env = train_config(cfg, thesis).env
+    assert (thesis.config, env.reward_preset, env.obs_frame, env.episode_steps) == ("vector-ff", "v0.2a", "world", 300)
+    assert train_config(cfg, main_train[0]).env.reward_preset == "polite"
     assert {(s.group, s.config) for s in steps if s.kind == "train" and s.group.startswith("humans")} == {
         (f"humans{k}", c) for k in (3, 4) for c in ("vector-lstm", "camera_speed-saev-ff")}
-    # 2 autoencoders + 9 baselines + 2 seeds × (8 main + 2 + 2 humans + 1 ablation) × (train + evaluate)
-    assert len(steps) == 2 + 9 + 2 * 13 * 2
+    # 2 autoencoders + 12 baselines + 2 seeds × (8 main + 1 thesis-task + 2 + 2 humans + 1 ablation) × (train + evaluate)
+    assert len(steps) == 2 + 12 + 2 * 14 * 2
     vector_only = plan(cfg.replace(configs=("vector-ff",), humans=(), ablation_config=""))
     assert [s.key for s in vector_only if s.kind == "sae"] == []
 
@@ -191,11 +197,14 @@ def test_config_checks_and_sizes():
 
 
 def test_full_size_runs_the_presets_budgets_and_scores_final_checkpoints_on_1000_episodes(tmp_path):
-    """The full study trains each configuration for its preset's steps (vector 6M, camera 3M) and scores finals."""
+    """The full study trains each configuration for its preset's steps (vector 6M; camera 3M on a CPU, 30M on CUDA)
+    and scores finals; its state and report live in the repository (docs/study/state, docs/study.md)."""
     from gj_warp.ppo.presets import preset
 
     full = study_size(device="cpu").replace(out=str(tmp_path))
-    assert (full.vector_steps, full.vector_lstm_steps) == (6_000_000, 6_000_000)
+    assert (full.steps_of("vector-ff"), full.steps_of("vector-lstm")) == (6_000_000, 6_000_000)
+    assert (study_size().out, study_size().results_path, study_size().figures_dir) == (
+        "docs/study/state", "docs/study.md", "docs/study")
     for config in THESIS_CONFIGS:
         trained = train_config(full, Step("train", "k", group="main", config=config, seed=0))
         assert trained.total_steps == preset(config).total_steps, config
@@ -209,7 +218,7 @@ def test_training_configs_follow_presets_with_study_overrides(tmp_path):
     camera = train_config(full, Step("train", "k", group="main", config="camera-saev-lstm", seed=1))
     assert camera.net.hidden == (2048, 2048, 2048) and camera.net.lstm_size == 64 and camera.net.bias is False
     assert camera.net.encoder == str(sae_checkpoint(full, "saev")) and camera.env.camera_width == 96
-    assert camera.total_steps == full.camera_lstm_steps and camera.seed == 1
+    assert camera.total_steps == full.steps_of("camera-saev-lstm") == preset("camera-saev-lstm").total_steps and camera.seed == 1
     assert camera.out == str(tmp_path / "train/main/camera-saev-lstm/seed1")
     convae = train_config(full, Step("train", "k", group="humans3", config="camera-convae-ff", num_humans=3, seed=0))
     assert convae.net.encoder.endswith("convae.pt") and convae.env.num_humans == 3
@@ -282,7 +291,7 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     for name in (*THESIS_CONFIGS, "random", "sfm", "straight"):
         assert main.count(f"| {name} |") == 2, name  # one row in the random-episode and one in the demo table
     assert "| camera-saev-lstm | 2/2 |" in main and "| 56.5 |" in main and "| 63.7 |" in main
-    assert "Steps done: 63 of 63" in text and "K = 3" in text and "K = 4" in text
+    assert "Steps done: 70 of 70" in text and "K = 3" in text and "K = 4" in text
     assert "SAEV tracking error" in text and "(original lr/batch)" in text
     for name in ("trajectories.png", "learned_vs_sfm.mp4", "saev_feature_points.png", "curves-main.png"):
         assert (figures / name).stat().st_size > 1000, name
@@ -298,7 +307,7 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     script.main(args)  # everything is done: nothing is trained again, the report is rewritten
     assert (out / "train/main/vector-ff/seed0/checkpoint.pt").stat().st_mtime_ns == mtime
     lines = (out / "invocations.jsonl").read_text().splitlines()
-    assert [json.loads(line)["ran"] for line in lines] == [63, 0]
+    assert [json.loads(line)["ran"] for line in lines] == [70, 0]
 
     moved = tmp_path / "moved"  # a study folder copied elsewhere (another machine) resumes: camera runs'
     out.rename(moved)           # encoder paths name the old folder

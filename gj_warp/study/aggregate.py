@@ -141,7 +141,7 @@ def group_tables(cfg: StudyConfig, group: Group, episode_set: str, reference_gro
     reference_rows = _rows(cfg, [eval_key(source.name, reference, s) for s in range(cfg.seeds)], episode_set) \
         if reference else []
     reference_returns = [r["mean_return"] for r in reference_rows]
-    baselines = {p: _rows(cfg, [baseline_key(group.num_humans, p)], episode_set) for p in BASELINE_POLICIES}
+    baselines = {p: _rows(cfg, [baseline_key(group.num_humans, p, group.task)], episode_set) for p in BASELINE_POLICIES}
     random_rows = baselines["random"]
     random_return = random_rows[0]["mean_return"] if random_rows else None
     configs = [summarise(c, _rows(cfg, [eval_key(group.name, c, s) for s in range(cfg.seeds)], episode_set),

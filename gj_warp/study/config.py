@@ -24,6 +24,9 @@ THESIS_CONFIGS = ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lst
 
 Size = Literal["full", "quick", "tiny"]
 
+THESIS_TASK_STEPS = 300
+"""The thesis' episode limit: 5 s (SPEC §1)."""
+
 
 @dataclass(frozen=True)
 class StudyConfig:
@@ -50,6 +53,9 @@ class StudyConfig:
 
     configs: tuple[str, ...] = THESIS_CONFIGS
     """Configurations of the main study (K = 2 humans)."""
+    thesis_task_configs: tuple[str, ...] = THESIS_CONFIGS
+    """Configurations trained again on the thesis' own task (v0.2a reward, world-frame vectors, 5 s episodes; the
+    group 'thesis-task'); empty = none."""
     seeds: int = 3
     """Training seeds per configuration (seeds 0..seeds-1); at least 3 (2 at the tiny size)."""
     num_envs: int = 0
@@ -66,13 +72,13 @@ class StudyConfig:
     lstm_seq_len: int = 0
     """Sequence length of recurrent training (0 = the preset's: 64)."""
     vector_steps: int = 1_500_000
-    """Env steps of a feed-forward vector run (the thesis: 3M)."""
+    """Env steps of a feed-forward vector run (0 = the preset's)."""
     vector_lstm_steps: int = 1_000_000
-    """Env steps of a vector+LSTM run."""
+    """Env steps of a vector+LSTM run (0 = the preset's)."""
     camera_steps: int = 400_000
-    """Env steps of a feed-forward camera or camera_speed run."""
+    """Env steps of a feed-forward camera or camera_speed run (0 = the preset's)."""
     camera_lstm_steps: int = 262_144
-    """Env steps of a camera or camera_speed run with an LSTM."""
+    """Env steps of a camera or camera_speed run with an LSTM (0 = the preset's)."""
     vector_hidden: tuple[int, ...] = ()
     """Hidden widths of vector networks (() = the preset's 3×512)."""
     camera_hidden: tuple[int, ...] = ()
@@ -87,10 +93,9 @@ class StudyConfig:
     """Adam learning rate of camera runs (0 = the preset's: 1e-4)."""
     gamma: float = 0.0
     """Discount factor of every run (0 = the preset's: SPEC §8's 0.99)."""
-    camera_truncation_bootstrap: Literal["final_obs", "current_value"] = "final_obs"
-    """How camera runs bootstrap truncated episodes: 'final_obs', as the presets and vector runs do (the trainer
-    encodes final observations only for the envs that can reach the limit at a step, gj_warp/ppo/truncation.py,
-    so it no longer costs a second encoding per step), or 'current_value' (see PPOConfig.truncation_bootstrap)."""
+    camera_truncation_bootstrap: Literal["", "final_obs", "current_value"] = ""
+    """How camera runs bootstrap truncated episodes ('' = the preset's: 'final_obs', or 'current_value' where the preset
+    stacks features; see PPOConfig.truncation_bootstrap)."""
     image_size: int = 96
     """Side of the camera images and of the autoencoders' input (SPEC §6: 96; smaller only on the CPU)."""
     episode_steps: int = EnvConfig.episode_steps
@@ -166,7 +171,7 @@ class StudyConfig:
             raise ConfigError(f"StudyConfig.device = {self.device!r} is not allowed; expected 'cpu' or 'cuda[:i]'")
         if not self.configs:
             raise ConfigError("StudyConfig.configs = () is not allowed; expected at least one configuration")
-        for name in ("configs", "humans_configs"):
+        for name in ("configs", "humans_configs", "thesis_task_configs"):
             for config in getattr(self, name):
                 _choice(name, config, THESIS_CONFIGS)
         if self.ablation_config:
@@ -179,7 +184,9 @@ class StudyConfig:
         for name in ("num_envs", "num_steps", "num_minibatches", "lstm_num_minibatches", "lstm_seq_len", "lstm_size",
                      "best_every"):
             _number(name, getattr(self, name), 0, 1 << 24, integer=True)
-        for name in ("vector_steps", "vector_lstm_steps", "camera_steps", "camera_lstm_steps", "sae_steps",
+        for name in ("vector_steps", "vector_lstm_steps", "camera_steps", "camera_lstm_steps"):
+            _number(name, getattr(self, name), 0, 1 << 40, integer=True)
+        for name in ("sae_steps",
                      "sae_batch_size", "sae_num_envs", "sae_heldout_triplets", "sae_eval_every", "sae_patience",
                      "eval_episodes", "eval_num_envs", "episode_steps", "ablation_minibatch_size", "video_every"):
             _number(name, getattr(self, name), 1, 1 << 40, integer=True)
@@ -199,7 +206,7 @@ class StudyConfig:
                                   "layer widths (empty = the preset's)")
         for k in self.humans:
             _number("humans", k, 2, 8, integer=True)
-        _choice("camera_truncation_bootstrap", self.camera_truncation_bootstrap, ("final_obs", "current_value"))
+        _choice("camera_truncation_bootstrap", self.camera_truncation_bootstrap, ("", "final_obs", "current_value"))
         _choice("reward_preset", self.reward_preset, tuple(REWARD_PRESETS))
         _choice("obs_frame", self.obs_frame, ("world", "robot"))
         _choice("evaluate_checkpoint", self.evaluate_checkpoint, ("best", "final"))
@@ -209,11 +216,23 @@ class StudyConfig:
         return dataclasses.replace(self, **changes)
 
     def steps_of(self, config: str) -> int:
-        """The env-step budget of a configuration."""
+        """The env-step budget of a configuration (its preset's where the study's field is 0)."""
         lstm = config.endswith("-lstm")
         if config.startswith("vector"):
-            return self.vector_lstm_steps if lstm else self.vector_steps
-        return self.camera_lstm_steps if lstm else self.camera_steps
+            steps = self.vector_lstm_steps if lstm else self.vector_steps
+        else:
+            steps = self.camera_lstm_steps if lstm else self.camera_steps
+        if steps:
+            return steps
+        from gj_warp.ppo.presets import preset
+
+        return preset(config).total_steps
+
+    def task_env(self, task: str) -> dict:
+        """EnvConfig fields of a group's task: the study's own, or the thesis' (SPEC §1, §5, §6)."""
+        if task == "thesis":
+            return {"episode_steps": THESIS_TASK_STEPS, "reward_preset": "v0.2a", "obs_frame": "world"}
+        return {"episode_steps": self.episode_steps, "reward_preset": self.reward_preset, "obs_frame": self.obs_frame}
 
 
 def _choice(name: str, value, choices) -> None:
@@ -231,25 +250,26 @@ def _number(name: str, value, low, high, integer: bool = False, note: str = "") 
         raise ConfigError(f"StudyConfig.{name} = {value!r} is out of range; allowed: [{low:g}, {high:g}]{note}")
 
 
+FULL_STATE = "docs/study/state"
+"""Where the full study keeps its state in the repository: markers, metrics, evaluation rows and demo logs, small
+enough to commit, so that each GPU lease continues from the committed state on a fresh machine."""
+
+
 def full_size(device: str = "cuda") -> StudyConfig:
-    """The study on one GPU with the learning presets as they are (gj_warp.ppo.presets): their shape (256 envs ×
-    64 steps, minibatches of 2048 samples, 2 per epoch when recurrent), their 20 s episodes and their budgets
-    (vector 6M env steps, camera 3M; issue 15 asks for the study on the presets that learn on every seed).
+    """The study on one GPU with each configuration's preset as a user gets it there (gj_warp.ppo.presets): vector
+    256 envs × 6M steps, camera 4,096 envs × 30M steps; 20 s episodes on the default task, 5 s on the thesis'.
 
     Each autoencoder trains at most 2 minutes. Every policy's final checkpoint is scored on 1000 random
-    episodes (the standard of a learning claim; each may last 1200 steps, and a camera policy's evaluation
-    renders and encodes every step). Four workers share the GPU: most steps are bound by kernel launches and
-    leave it idle between them. The overview section reports the measured time of every step.
+    episodes (the standard of a learning claim) and the 8 demo starts. Three workers share the GPU. The state
+    lives in docs/study/state (committed after each lease; checkpoints stay behind), the report in docs/study.md.
     """
-    from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS, preset
+    from gj_warp.ppo.presets import LEARNING_EPISODE_STEPS
 
-    budget = {name: preset(name).total_steps
-              for name in ("vector-ff", "vector-lstm", "camera-saev-ff", "camera-saev-lstm")}
-    return StudyConfig(size="full", device=device, workers=4, episode_steps=LEARNING_EPISODE_STEPS,
-                       vector_steps=budget["vector-ff"], vector_lstm_steps=budget["vector-lstm"],
-                       camera_steps=budget["camera-saev-ff"], camera_lstm_steps=budget["camera-saev-lstm"],
+    return StudyConfig(size="full", device=device, workers=3, episode_steps=LEARNING_EPISODE_STEPS,
+                       vector_steps=0, vector_lstm_steps=0, camera_steps=0, camera_lstm_steps=0,
                        sae_steps=4000, sae_max_minutes=2.0, sae_patience=8, eval_episodes=1000, eval_num_envs=1000,
-                       evaluate_checkpoint="final")
+                       evaluate_checkpoint="final", out=FULL_STATE, figures_dir="docs/study",
+                       results_path="docs/study.md")
 
 
 def quick_size() -> StudyConfig:
@@ -268,6 +288,7 @@ def quick_size() -> StudyConfig:
         sae_steps=120, sae_batch_size=8, sae_num_envs=8, sae_heldout_triplets=64, sae_eval_every=40,
         sae_patience=100, sae_max_minutes=2.0,
         eval_episodes=16, eval_num_envs=16, log_eval_envs=4, eval_reserve_s=20.0, report_reserve_s=45.0,
+        thesis_task_configs=("vector-ff", "camera_speed-saev-ff"),
     )
 
 
@@ -281,7 +302,7 @@ def tiny_size() -> StudyConfig:
         vector_learning_rate=1e-3, camera_learning_rate=1e-3, image_size=24, episode_steps=40,
         sae_steps=3, sae_batch_size=4, sae_num_envs=4, sae_heldout_triplets=8, sae_eval_every=2, sae_patience=5,
         sae_max_minutes=1.0, eval_episodes=4, eval_num_envs=4, log_eval_envs=2, eval_reserve_s=0.0,
-        report_reserve_s=0.0, ablation_minibatch_size=16, video_every=4,
+        report_reserve_s=0.0, ablation_minibatch_size=16, video_every=4, thesis_task_configs=("vector-ff",),
     )
 
 

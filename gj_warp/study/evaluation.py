@@ -49,8 +49,7 @@ class RecordedEnv:
 def eval_env_config(cfg: StudyConfig, step: Step) -> EnvConfig:
     """The env config a step's policy is evaluated on (before the batch size and spawn are set)."""
     if step.kind == "baseline":
-        return EnvConfig(num_humans=step.num_humans, episode_steps=cfg.episode_steps, reward_preset=cfg.reward_preset,
-                         obs_frame=cfg.obs_frame)
+        return EnvConfig(num_humans=step.num_humans, **cfg.task_env(step.task))
     return train_config(cfg, step).env
 
 

@@ -2,8 +2,9 @@
 
 A step is one unit of work with its own folder under the study's ``out`` and a ``done.json`` marker there
 once it has finished: pretraining an autoencoder, training one (configuration, seed) of a group, evaluating
-that run, or evaluating a baseline for a group size. Groups: ``main`` (the thesis' configurations with
-K = 2), ``humans<K>`` (beyond the thesis: K humans), ``ablation`` (the original's camera learning rate and
+that run, or evaluating a baseline for a group size and task. Groups: ``main`` (the thesis' configurations with
+K = 2 on the default task), ``thesis-task`` (the same on the thesis' own task: v0.2a reward, world-frame vectors,
+5 s episodes), ``humans<K>`` (beyond the thesis: K humans), ``ablation`` (the original's camera learning rate and
 batch). Training runs go seed-major (seed 0 of every configuration first), so a study stopped by its
 time budget already has one seed of everything; each evaluation follows its training run.
 """
@@ -33,6 +34,8 @@ class Group:
     """The configurations (preset names) trained in the group."""
     ablation: bool = False
     """Trained with the original's camera learning rate and minibatch size."""
+    task: str = "default"
+    """'default' (the study's own episode limit, reward and frame) or 'thesis' (SPEC §1, §5, §6's task)."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,8 @@ class Step:
     """sae steps: 'saev' or 'convae'."""
     policy: str = ""
     """baseline steps: 'random', 'sfm' or 'straight'."""
+    task: str = "default"
+    """The group's task (Group.task)."""
 
 
 def encoder_of(config: str) -> str:
@@ -61,6 +66,8 @@ def encoder_of(config: str) -> str:
 def groups(cfg: StudyConfig) -> list[Group]:
     """The study's groups: main, then one per extra group size, then the ablation."""
     out = [Group("main", 2, cfg.configs)]
+    if cfg.thesis_task_configs:
+        out.append(Group("thesis-task", 2, cfg.thesis_task_configs, task="thesis"))
     out += [Group(f"humans{k}", k, cfg.humans_configs) for k in cfg.humans if cfg.humans_configs]
     if cfg.ablation_config:
         out.append(Group("ablation", 2, (cfg.ablation_config,), ablation=True))
@@ -77,9 +84,9 @@ def eval_key(group: str, config: str, seed: int) -> str:
     return f"eval/{group}/{config}/seed{seed}"
 
 
-def baseline_key(num_humans: int, policy: str) -> str:
-    """Folder of a baseline's evaluation with K humans."""
-    return f"eval/baselines/K{num_humans}/{policy}"
+def baseline_key(num_humans: int, policy: str, task: str = "default") -> str:
+    """Folder of a baseline's evaluation with K humans (on the thesis' task: thesis-K<K>)."""
+    return f"eval/baselines/{'thesis-' if task == 'thesis' else ''}K{num_humans}/{policy}"
 
 
 def sae_key(model: str) -> str:
@@ -102,15 +109,15 @@ def plan(cfg: StudyConfig) -> list[Step]:
     study_groups = groups(cfg)
     encoders = {encoder_of(c) for g in study_groups for c in g.configs} - {""}
     steps = [Step("sae", sae_key(m), model=m) for m in SAE_MODELS if m in encoders]
-    baselines_done: set[int] = set()
+    baselines_done: set[tuple[int, str]] = set()
     for group in study_groups:
-        if group.num_humans not in baselines_done:
-            baselines_done.add(group.num_humans)
-            steps += [Step("baseline", baseline_key(group.num_humans, p), num_humans=group.num_humans, policy=p)
-                      for p in BASELINE_POLICIES]
+        if (group.num_humans, group.task) not in baselines_done:
+            baselines_done.add((group.num_humans, group.task))
+            steps += [Step("baseline", baseline_key(group.num_humans, p, group.task), num_humans=group.num_humans,
+                           policy=p, task=group.task) for p in BASELINE_POLICIES]
         for seed in range(cfg.seeds):
             for config in group.configs:
-                common = dict(group=group.name, config=config, seed=seed, num_humans=group.num_humans)
+                common = dict(group=group.name, config=config, seed=seed, num_humans=group.num_humans, task=group.task)
                 steps.append(Step("train", run_key(group.name, config, seed), **common))
                 steps.append(Step("evaluate", eval_key(group.name, config, seed), **common))
     return steps

@@ -20,6 +20,7 @@ from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, grou
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.plan import Group, baseline_key, eval_key, plan, run_key, sae_key
 from gj_warp.study.markers import read_invocations, read_marker
+from gj_warp.study.targets import DIFFERENCES, learning_targets_markdown, thesis_table_markdown, time_target_markdown
 
 SIZE_LABELS = {
     "full": "full size, one GPU",
@@ -158,12 +159,16 @@ def targets_markdown(cfg: StudyConfig, spent_s: float, wall_s: float = 0.0) -> l
             note = f" ({', '.join(never)} never joined, so fewer says little there)" if never else ""
             lines.append(f"- every learned configuration has fewer {label} than straight ({limit:.3g}): "
                          f"**{verdict}**{note}.")
+    complete = all(s.seeds == s.planned for s in learned) and len(learned) == len(tables["configs"])
+    if lines and not complete:
+        measured = sum(s.seeds for s in learned)
+        planned = sum(s.planned for s in tables["configs"])
+        lines = [line.replace(":", f" (so far: {measured} of {planned} runs evaluated):", 1) if "fewer" in line else line
+                 for line in lines]
+    lines += learning_targets_markdown(cfg)
     if cfg.size == "full":
         # with several workers the steps overlap, so the GPU was held for the invocations' wall time
-        held_s = wall_s or spent_s
-        verdict = "met" if held_s < 15 * 60 else "missed"
-        lines.append(f"- the full study needs under 15 minutes of one GPU: **{verdict}** ({held_s / 60:.1f} min of "
-                     f"wall time in the invocations; the steps' own times add up to {spent_s / 60:.1f} min).")
+        lines.append(time_target_markdown(cfg, wall_s or spent_s))
     return lines or ["- (no evaluated configuration yet)"]
 
 
@@ -178,8 +183,8 @@ def overview_markdown(cfg: StudyConfig) -> str:
     budget_rows = [
         {"budget": "seeds per configuration", "value": cfg.seeds},
         {"budget": "env steps: vector-ff / vector-lstm / camera ff / camera lstm",
-         "value": " / ".join(f"{n:,}" for n in (cfg.vector_steps, cfg.vector_lstm_steps, cfg.camera_steps,
-                                                 cfg.camera_lstm_steps))},
+         "value": " / ".join(f"{cfg.steps_of(c):,}" for c in ("vector-ff", "vector-lstm", "camera-saev-ff",
+                                                                 "camera-saev-lstm"))},
         {"budget": "minibatches per epoch: feed-forward / LSTM (0 = preset)",
          "value": f"{cfg.num_minibatches} / {cfg.lstm_num_minibatches or cfg.num_minibatches}"},
         {"budget": "steps run at once (worker processes)", "value": cfg.workers},
@@ -201,8 +206,16 @@ def overview_markdown(cfg: StudyConfig) -> str:
     ]
     time_rows = [{"steps": kind, "seconds": round(seconds, 1)} for kind, seconds in sorted(spent.items())]
     time_rows.append({"steps": "all", "seconds": round(total, 1)})
+    status = "complete" if done == planned else f"in progress, {done} of {planned} steps done"
     lines = [
-        f"## Study, {SIZE_LABELS[cfg.size]}",
+        f"## Study, {SIZE_LABELS[cfg.size]}: {status}",
+        "",
+        "### The thesis' table beside ours (main study, K = 2)",
+        "",
+        *thesis_table_markdown(cfg),
+        DIFFERENCES,
+        "",
+        "### How the study ran",
         "",
         f"Steps done: {done} of {planned}" + ("" if done == planned else " (the study is incomplete: rerun the "
                                               "command to resume)") + f"; {len(invocations)} invocation(s), "
@@ -217,7 +230,7 @@ def overview_markdown(cfg: StudyConfig) -> str:
         "",
         markdown_table(time_rows),
         "",
-        "Targets of issue 7 (main study, random episodes):",
+        "Targets (main study, random episodes; issue 56):",
         "",
         *targets_markdown(cfg, total, sum(i["seconds"] for i in invocations)),
     ]
@@ -352,6 +365,12 @@ def write_report(cfg: StudyConfig, log: Callable[[str], None] = print) -> None:
     update_section(path, f"{prefix}-main", "\n".join(
         ["### Main study: the thesis' configurations (K = 2)", "", *group_markdown(cfg, main, original=True),
          original_note, "", *curves_markdown(cfg, main)]))
+    if "thesis-task" in groups:
+        task = groups["thesis-task"]
+        update_section(path, f"{prefix}-thesis-task", "\n".join(
+            ["### The thesis' own task: v0.2a reward, world-frame vectors, 5 s episodes (K = 2)", "",
+             *learning_targets_markdown(cfg, "thesis-task"), "", *group_markdown(cfg, task, original=True),
+             *curves_markdown(cfg, task)]))
     humans = [g for g in groups.values() if g.name.startswith("humans")]
     humans_parts = ["### Beyond the thesis: groups of more humans", "",
                     f"Configurations {', '.join(cfg.humans_configs)} only (a subset of the main study's), trained and "

@@ -178,8 +178,9 @@ def step_fingerprint(cfg: StudyConfig, step: Step) -> dict:
     evaluation = {"episodes": cfg.eval_episodes, "num_envs": min(cfg.eval_num_envs, cfg.eval_episodes),
                   "seed": cfg.eval_seed, "log_envs": cfg.log_eval_envs}
     if step.kind == "baseline":
-        return {"policy": step.policy, "num_humans": step.num_humans, "episode_steps": cfg.episode_steps,
-                "reward_preset": cfg.reward_preset, **evaluation}
+        task = cfg.task_env(step.task)
+        return {"policy": step.policy, "num_humans": step.num_humans, "episode_steps": task["episode_steps"],
+                "reward_preset": task["reward_preset"], **evaluation}
     fields = learning_fields(train_config(cfg, step))
     fields.pop("device", None)
     encoder = Path(fields["net"]["encoder"])
@@ -220,6 +221,44 @@ def record_invocation(cfg: StudyConfig, outcome: RunOutcome, command: str) -> No
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+FORGOTTEN = "forgotten.jsonl"
+"""<out>/forgotten.jsonl: the steps a fresh machine had to redo because their weights stayed on a lost one."""
+
+
+def forget_lost_weights(cfg: StudyConfig, steps: list[Step], log: Callable[[str], None] = print) -> list[str]:
+    """Unmark the done steps whose weights a later step still needs but that the state does not hold.
+
+    The committed state of a study keeps markers, metrics and evaluations but no training checkpoints (a camera
+    run's is ~200 MB) and no ConvAE (0.5 GB). On a fresh machine a run that was trained but not yet evaluated
+    therefore trains again, and so does an autoencoder whose configurations are not all trained yet (the runs
+    trained before keep the earlier pretraining; <out>/forgotten.jsonl records each such step)."""
+    from gj_warp.ppo.checkpoint import CHECKPOINT_NAME
+    from gj_warp.study.plan import eval_key, encoder_of
+    from gj_warp.study.training import sae_checkpoint
+
+    out = Path(cfg.out)
+    done = {s.key for s in steps if marker_path(out, s.key).is_file()}
+    forgotten: list[tuple[str, str]] = []
+    for step in steps:
+        if (step.kind == "train" and step.key in done and eval_key(step.group, step.config, step.seed) not in done
+                and not (out / step.key / CHECKPOINT_NAME).is_file()):
+            forgotten.append((step.key, "trained, not evaluated, checkpoint absent"))
+    untrained = {s.config for s in steps if s.kind == "train" and (s.key not in done or s.key in dict(forgotten))}
+    for step in steps:
+        needed = any(encoder_of(config) == step.model for config in untrained)
+        if step.kind == "sae" and step.key in done and needed and not sae_checkpoint(cfg, step.model).is_file():
+            forgotten.append((step.key, "pretrained, weights absent, configurations left to train"))
+    lines = (out / FORGOTTEN).read_text().splitlines() if (out / FORGOTTEN).is_file() else []
+    for key, why in forgotten:
+        marker_path(out, key).unlink()
+        log(f"[study] {key}: {why}; it runs again")
+        lines.append(json.dumps({"key": key, "why": why,
+                                 "date": datetime.datetime.now().isoformat(timespec="seconds")}))
+    if forgotten:
+        atomic_write_text(out / FORGOTTEN, "\n".join(lines) + "\n")
+    return [key for key, _ in forgotten]
+
+
 def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = print) -> RunOutcome:
     """Run (or resume) the study, then write its figures and RESULTS.md sections."""
     from gj_warp.study.report import write_report
@@ -230,8 +269,10 @@ def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = 
     outcome = RunOutcome()
     if not cfg.report_only:
         deadline = started + 60.0 * cfg.max_minutes - cfg.report_reserve_s if cfg.max_minutes else math.inf
+        steps = plan(cfg)
+        forget_lost_weights(cfg, steps, log)
         with _executor(cfg) as executor:
-            outcome = run_steps(plan(cfg), out, functools.partial(run_study_step, cfg),
+            outcome = run_steps(steps, out, functools.partial(run_study_step, cfg),
                                 lambda step: step_fingerprint(cfg, step), deadline,
                                 lambda step: step_reserve(cfg, step), log, executor, cfg.workers, prerequisites)
         outcome.seconds = time.monotonic() - started

@@ -46,9 +46,8 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
     base = preset(step.config)
     camera = base.env.obs_mode != "vector"
     env = base.env.replace(
-        num_envs=cfg.num_envs or base.env.num_envs, num_humans=step.num_humans, episode_steps=cfg.episode_steps,
-        reward_preset=cfg.reward_preset, obs_frame=cfg.obs_frame, camera_width=cfg.image_size,
-        camera_height=cfg.image_size)
+        num_envs=cfg.num_envs or base.env.num_envs, num_humans=step.num_humans, **cfg.task_env(step.task),
+        camera_width=cfg.image_size, camera_height=cfg.image_size)
     net = base.net
     hidden = cfg.camera_hidden if camera else cfg.vector_hidden
     net = dataclasses.replace(
@@ -74,7 +73,7 @@ def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
         base.ppo, num_steps=num_steps, num_minibatches=num_minibatches, learning_rate=learning_rate,
         gamma=cfg.gamma or base.ppo.gamma,
         seq_len=cfg.lstm_seq_len or base.ppo.seq_len,
-        truncation_bootstrap=cfg.camera_truncation_bootstrap if camera else "final_obs")
+        truncation_bootstrap=(cfg.camera_truncation_bootstrap or base.ppo.truncation_bootstrap) if camera else "final_obs")
     best_every = 0 if cfg.evaluate_checkpoint == "final" else cfg.best_every or base.best_every
     return dataclasses.replace(
         base, env=env, ppo=ppo, net=net, total_steps=cfg.steps_of(step.config), seed=step.seed, device=cfg.device,
