@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from gj_warp.errors import ConfigError
+from gj_warp.ppo.presets import preset
 from gj_warp.study import THESIS_CONFIGS, StudyConfig, quick_size, study_size, tiny_size
 from gj_warp.study.aggregate import MeanStd, mean_std, per_seed_relative, reference_caveat, study_groups, summarise
 from gj_warp.study.plan import Step, plan, prerequisites
@@ -325,7 +326,7 @@ def _write_evaluations(out: Path, results: dict) -> None:
 
 def test_best_learned_joins_most_often_then_has_the_higher_return(tmp_path):
     """The figure's policy: highest mean success over seeds beats a higher return; the seed by the same order."""
-    from gj_warp.study.report import best_learned
+    from gj_warp.study.trajectories import best_learned
 
     cfg = tiny_size().replace(out=str(tmp_path), configs=("vector-ff", "camera-saev-lstm"), humans=(),
                               ablation_config="")

@@ -169,27 +169,38 @@ def plot_trajectories(runs: dict[str, list], path: Path, labels: dict[str, str],
 def write_side_by_side(left: list, right: list, path: Path, labels: tuple[str, str], dt: float, every: int = 2,
                        size: int = 256) -> Path:
     """MP4 of two policies from the same demo starts: left and right panels, one start after another."""
+    return write_panels([left, right], path, list(labels), dt, every, size, columns=2)
+
+
+def write_panels(runs: list[list], path: Path, labels: list[str], dt: float, every: int = 2, size: int = 256,
+                 columns: int = 2) -> Path:
+    """MP4 of several policies from the same demo starts, a panel each in rows of ``columns``, one start after
+    another, every panel of a start in the same frame of the world so that the paths compare at a glance."""
     from gj_warp.episodes.replay import TopDownView
     from gj_warp.topdown import auto_frame
 
+    rows = -(-len(runs) // columns)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.mp4")
     video = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), max(1.0, 1.0 / (dt * every)),
-                            (2 * size, size))
+                            (columns * size, rows * size))
     if not video.isOpened():
         raise EpisodeLogError(f"OpenCV cannot write an MP4 (mp4v) to {tmp}")
+    blank = np.zeros((size, size, 3), dtype=np.uint8)
     try:
-        for start, (a, b) in enumerate(zip(left, right)):
-            views = [TopDownView(a, size=size), TopDownView(b, size=size)]
-            ta, tb = a.trajectory, b.trajectory
-            centre, half = auto_frame(ta["robot_pos"], ta["human_pos"], tb["robot_pos"], tb["human_pos"])
-            for view in views:  # one frame for both panels, so the two paths compare at a glance
+        for start, episodes in enumerate(zip(*runs)):
+            views = [TopDownView(ep, size=size) for ep in episodes]
+            centre, half = auto_frame(*[ep.trajectory[k] for ep in episodes for k in ("robot_pos", "human_pos")])
+            for view in views:
                 view.view_center, view.half_extent = centre, half
-            last = max(a.length, b.length)
+            last = max(ep.length for ep in episodes)
             for t in list(range(0, last + 1, every)) + ([last] if last % every else []):
                 panels = [view.draw(min(t, ep.length), f"start {start} {label} t={min(t, ep.length) * dt:.2f}s")
-                          for view, ep, label in zip(views, (a, b), labels)]
-                video.write(np.ascontiguousarray(np.concatenate(panels, axis=1)[..., ::-1]))
+                          for view, ep, label in zip(views, episodes, labels)]
+                panels += [blank] * (rows * columns - len(panels))
+                grid = np.concatenate([np.concatenate(panels[r * columns:(r + 1) * columns], axis=1)
+                                       for r in range(rows)], axis=0)
+                video.write(np.ascontiguousarray(grid[..., ::-1]))
     finally:
         video.release()
     os.replace(tmp, path)

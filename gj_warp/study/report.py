@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime
 import math
-import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,8 +17,9 @@ from gj_warp.results import git_commit, markdown_table, update_section
 from gj_warp.study import figures
 from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
 from gj_warp.study.config import StudyConfig
-from gj_warp.study.plan import Group, baseline_key, eval_key, plan, run_key, sae_key
+from gj_warp.study.plan import Group, plan, run_key, sae_key
 from gj_warp.study.markers import read_invocations, read_marker
+from gj_warp.study.trajectories import _link, figures_dir, trajectories_markdown
 from gj_warp.study.targets import DIFFERENCES, learning_targets_markdown, thesis_table_markdown, time_target_markdown
 
 SIZE_LABELS = {
@@ -29,18 +29,6 @@ SIZE_LABELS = {
              "configurations can learn",
     "tiny": "tiny test size: a handful of PPO iterations, numbers without meaning",
 }
-
-
-def figures_dir(cfg: StudyConfig) -> Path:
-    """Where the study's figures go."""
-    return Path(cfg.figures_dir) if cfg.figures_dir else Path(cfg.out) / "figures"
-
-
-def _link(cfg: StudyConfig, path: Path | None) -> str:
-    """A markdown path of ``path`` relative to the results file ('(missing)' when there is none)."""
-    if path is None:
-        return "(missing)"
-    return Path(os.path.relpath(Path(path).resolve(), Path(cfg.results_path).resolve().parent)).as_posix()
 
 
 def summary_table(summaries: list[ConfigSummary], original: bool = False) -> str:
@@ -237,68 +225,6 @@ def overview_markdown(cfg: StudyConfig) -> str:
     return "\n".join(lines)
 
 
-def best_learned(cfg: StudyConfig) -> tuple[str, int] | None:
-    """(configuration, seed) of the main study whose policy the trajectory figure and the MP4 show: the
-    configuration that joined most often on random episodes (mean over seeds; ties: higher mean return),
-    then its seed by the same order. Success comes first because the figure shows how a policy joins: at
-    small budgets the highest return can belong to a policy that stays where it starts."""
-    tables = group_tables(cfg, study_groups(cfg)["main"], "random")
-    trained = [s for s in tables["configs"] if s.seeds]
-    if not trained:
-        return None
-
-    def order(success: float, ret: float) -> tuple[float, float]:
-        return tuple(v if math.isfinite(v) else -math.inf for v in (success, ret))
-
-    best = max(trained, key=lambda s: order(s.metrics["success_rate"].mean, s.metrics["mean_return"].mean))
-    rows = {s: read_marker(cfg.out, eval_key("main", best.name, s)) for s in range(cfg.seeds)}
-    rows = {s: m["result"]["random"] for s, m in rows.items() if m is not None}
-    seed = max(rows, key=lambda s: order(rows[s]["success_rate"], rows[s]["mean_return"]))
-    return best.name, seed
-
-
-def trajectories_markdown(cfg: StudyConfig) -> str:
-    from gj_warp.episodes import read_episodes
-    from gj_warp.study.evaluation import DEMO_LOG
-
-    best = best_learned(cfg)
-    logs = {"sfm": Path(cfg.out) / baseline_key(2, "sfm") / DEMO_LOG,
-            "straight": Path(cfg.out) / baseline_key(2, "straight") / DEMO_LOG}
-    if best is not None:
-        logs = {"learned": Path(cfg.out) / eval_key("main", *best) / DEMO_LOG, **logs}
-    if best is None or not all(p.is_file() for p in logs.values()):
-        return ("### Trajectory comparison\n\nNot yet: it needs an evaluated learned policy and the sfm and straight "
-                "demo logs.")
-    runs = {name: figures.first_episodes(read_episodes(path)) for name, path in logs.items()}
-    label = f"learned: {best[0]} seed {best[1]}"
-    picture = figures.plot_trajectories(runs, figures_dir(cfg) / "trajectories.png",
-                                        {"learned": label, "sfm": "sfm", "straight": "straight"})
-    video = figures.write_side_by_side(runs["learned"], runs["sfm"], figures_dir(cfg) / "learned_vs_sfm.mp4",
-                                       (label, "sfm"), dt=1.0 / 60.0, every=cfg.video_every)
-    rows = []
-    for start in range(8):
-        row = {"demo start": start}
-        for name, episodes in runs.items():
-            episode = episodes[start]
-            row[f"{name}: joined"] = "yes" if episode.summary.success else "no"
-            row[f"{name}: steps"] = episode.length
-        rows.append(row)
-    return "\n".join([
-        "### Trajectory comparison (the thesis' demo starts)",
-        "",
-        "Best learned policy of the main study (highest success rate on random episodes, then mean return): "
-        f"**{best[0]}, seed {best[1]}**, against sfm and straight from the same 8 starts; drawn from the "
-        "evaluation's MCAP logs.",
-        "",
-        f"![trajectories]({_link(cfg, picture)})",
-        "",
-        "Side by side, the learned policy (left) and sfm (right) from each start in turn: "
-        f"[{video.name}]({_link(cfg, video)})",
-        "",
-        markdown_table(rows),
-    ])
-
-
 def sae_markdown(cfg: StudyConfig) -> str:
     lines = ["### Autoencoders pretrained for the study (SPEC §7)", ""]
     rows, tracking = [], []
@@ -357,7 +283,8 @@ def write_report(cfg: StudyConfig, log: Callable[[str], None] = print) -> None:
     groups = study_groups(cfg)
     prefix = f"study-{cfg.size}"
     path = cfg.results_path
-    update_section(path, f"{prefix}-overview", overview_markdown(cfg), title="Results")
+    title = "Results" if Path(path).name == "RESULTS.md" else "The thesis' study on one GPU (generated by scripts/study.py)"
+    update_section(path, f"{prefix}-overview", overview_markdown(cfg), title=title)
     main = groups["main"]
     original_note = ("The original's early numbers (SPEC §9, probably with the v0.1a reward): random −1.18 (0 %), "
                      "Vector+LSTM 0.88 (100 %), CameraOnly+SAEV+LSTM −0.014 (56.5 %), CameraOnly+ConvAE+LSTM 0.133 "

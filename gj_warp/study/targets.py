@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from gj_warp.study.aggregate import ORIGINAL_EARLY, ConfigSummary, group_tables, mean_std, study_groups
+from gj_warp.study.aggregate import ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
 from gj_warp.study.config import StudyConfig
 from gj_warp.study.markers import read_marker
 from gj_warp.study.plan import plan
