@@ -315,13 +315,28 @@ def test_study_quick_tiny_end_to_end(tmp_path):
     script.main([a if a != str(out) else str(moved) for a in args])
     assert json.loads((moved / "invocations.jsonl").read_text().splitlines()[-1])["ran"] == 0
 
+    # the committed state on a fresh tree, as gpu_study.sh packs it (no checkpoints but the study's SAEV, no random
+    # episodes' logs), from a lease that ended between a ConvAE run's training and its evaluation
+    committed = tmp_path / "committed"
+    for path in moved.rglob("*"):
+        keep = path.is_file() and (path.suffix != ".pt" or path.match("sae/saev/saev.pt"))
+        if keep and path.name != "random_episodes.mcap":
+            (committed / path.relative_to(moved)).parent.mkdir(parents=True, exist_ok=True)
+            (committed / path.relative_to(moved)).write_bytes(path.read_bytes())
+    (committed / "eval/main/camera-convae-ff/seed1" / MARKER).unlink()
+    script.main([a if a != str(out) else str(committed) for a in args])
+    forgotten = [json.loads(line)["key"] for line in (committed / "forgotten.jsonl").read_text().splitlines()]
+    assert forgotten == ["train/main/camera-convae-ff/seed1", "sae/convae"]  # the run's weights, then the ConvAE's
+    assert json.loads((committed / "invocations.jsonl").read_text().splitlines()[-1])["ran"] == 3
+    assert "Steps done: 70 of 70" in results.read_text()
+
 
 def _write_evaluations(out: Path, results: dict) -> None:
     """Evaluation markers as the study writes them: {(key, seed or None): evaluation row} → done.json."""
     for (key, seed), row in results.items():
         path = out / key / (f"seed{seed}" if seed is not None else "") / MARKER
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"result": {"random": row, "demo": row}}))
+        path.write_text(json.dumps({"result": {"random": row, "demo": row}, "wall_s": 30.0}))
 
 
 def test_best_learned_joins_most_often_then_has_the_higher_return(tmp_path):
@@ -365,6 +380,35 @@ def test_report_caveats_a_reference_that_did_not_learn_and_policies_that_never_j
                           "**met** (camera_speed-saev-ff never joined, so fewer says little there).")
     assert target.startswith("- camera_speed+SAEV reaches ≥ 90 % relative performance: **not measurable**, the "
                              "reference's mean return (-1.65 over 2 seeds")
+
+
+def test_learning_and_time_targets_say_met_missed_or_not_yet_measured_from_the_steps_done(tmp_path):
+    """Hand-made partial state (straight 10 intrusion steps, sfm return 0): a configuration with no evaluated seed is
+    not yet measured, one passing on 1 of 2 seeds is met so far only, one failing a seed is missed with its numbers;
+    the 60-minute budget is not yet measured while steps are left, missed once over it."""
+    from gj_warp.study.targets import learning_targets_markdown, time_target_markdown
+
+    cfg = tiny_size().replace(out=str(tmp_path), configs=("vector-ff", "vector-lstm", "camera-saev-ff"), humans=(),
+                              ablation_config="", thesis_task_configs=())
+
+    def row(joined, ret, steps):
+        return {"success_rate": joined, "mean_return": ret, "intrusion_steps": steps}
+
+    _write_evaluations(tmp_path, {
+        ("eval/main/vector-ff", 0): row(1.0, 1.5, 2.0),
+        ("eval/main/vector-lstm", 0): row(1.0, 1.2, 3.0), ("eval/main/vector-lstm", 1): row(0.9, 1.2, 11.0),
+        ("eval/baselines/K2/random", None): row(0.0, -1.0, 0.0), ("eval/baselines/K2/sfm", None): row(1.0, 0.0, 15.0),
+        ("eval/baselines/K2/straight", None): row(1.0, 0.5, 10.0)})
+    lines = learning_targets_markdown(cfg)
+    bar = "(≥ 95 % success on each seed, fewer intrusion steps than straight (10) and a return above sfm's (0))"
+    assert lines == [
+        f"- main, vector-ff learns {bar}: met on the 1 of 2 seeds evaluated so far, **not yet measured** on the rest.",
+        f"- main, vector-lstm learns {bar}: **missed** on 1 of 2 evaluated seeds (success 90.0 %, 11 intrusion steps).",
+        f"- main, camera-saev-ff learns {bar}: **not yet measured**."]
+    assert time_target_markdown(cfg, held_s=600.0).startswith(
+        "- the full study needs ≤ 60 minutes of one GPU: **not yet measured** (10.0 min held so far")
+    assert time_target_markdown(cfg, held_s=3700.0).startswith(
+        "- the full study needs ≤ 60 minutes of one GPU: **missed** (61.7 min held so far, with steps left")
 
 
 def test_fingerprints_name_the_studys_own_encoder_relative_to_its_folder():
