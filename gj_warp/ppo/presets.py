@@ -27,7 +27,13 @@ VECTOR_LEARNING_RATE = 3e-4
 CAMERA_LEARNING_RATE = 1e-4
 
 
+_DEVICE_TYPE: list[str] = []
+"""The device type preset() was asked to build for (empty: this machine's accelerator)."""
+
+
 def _accelerator() -> str:
+    if _DEVICE_TYPE:
+        return _DEVICE_TYPE[-1]
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
@@ -252,10 +258,17 @@ PRESETS = {
 }
 
 
-def preset(name: str) -> TrainConfig:
-    """The config of a named preset; ConfigError listing the names when unknown."""
+def preset(name: str, device: str = "") -> TrainConfig:
+    """The config of a named preset, for ``device`` ('cpu', 'cuda[:i]'; '' = this machine's accelerator), which picks
+    the shape (module docstring); ConfigError listing the names when unknown."""
     from gj_warp.errors import ConfigError
 
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return PRESETS[name]()
+    if not device:
+        return PRESETS[name]()
+    _DEVICE_TYPE.append("cuda" if device.startswith("cuda") else "cpu")
+    try:
+        return dataclasses.replace(PRESETS[name](), device=device)
+    finally:
+        _DEVICE_TYPE.pop()

@@ -226,7 +226,7 @@ class StudyConfig:
             return steps
         from gj_warp.ppo.presets import preset
 
-        return preset(config).total_steps
+        return preset(config, self.device).total_steps
 
     def task_env(self, task: str) -> dict:
         """EnvConfig fields of a group's task: the study's own, or the thesis' (SPEC §1, §5, §6)."""

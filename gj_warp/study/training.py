@@ -43,7 +43,7 @@ def sae_train_config(cfg: StudyConfig, model: str):
 
 def train_config(cfg: StudyConfig, step: Step) -> TrainConfig:
     """The TrainConfig of a training (or evaluation) step: preset + study budgets, output in the step's folder."""
-    base = preset(step.config)
+    base = preset(step.config, cfg.device)  # the shape of the study's device, wherever the report is drawn
     camera = base.env.obs_mode != "vector"
     env = base.env.replace(
         num_envs=cfg.num_envs or base.env.num_envs, num_humans=step.num_humans, **cfg.task_env(step.task),

@@ -117,8 +117,9 @@ def all_configurations_video(cfg: StudyConfig) -> str:
             labels.append(policy)
     if len(runs) < 2:
         return "All configurations side by side: not yet (fewer than two evaluated policies)."
+    # small panels at half the frame rate: ten policies in one MP4 of a few MB
     video = figures.write_panels(runs, figures_dir(cfg) / "all_configurations.mp4", labels, dt=1.0 / 60.0,
-                                 every=cfg.video_every, size=192, columns=5)
+                                 every=2 * cfg.video_every, size=128, columns=5)
     note = f" (not yet evaluated: {', '.join(missing)})" if missing else ""
     return (f"All configurations side by side from the same 8 starts, each its best seed on random episodes, with sfm "
             f"and straight{note}: [{video.name}]({_link(cfg, video)})")
