@@ -4,20 +4,19 @@ Each script that measures something owns one named section of a markdown file an
 section, between ``<!-- BEGIN name -->`` and ``<!-- END name -->`` markers, so several scripts can
 contribute to one file and no number in it is typed by hand. The file is replaced atomically, and the
 read-modify-write holds an exclusive lock on ``<file>.lock``, so processes recording at the same time
-(parallel training runs, the study's workers) cannot drop each other's sections.
+(parallel training runs, the study's workers) cannot drop each other's sections (gj_warp.sections). RESULTS.md
+and BENCHMARKS.md are front pages whose sections live in topic files (gj_warp.results_index).
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import os
 import platform
-import re
 import subprocess
 from pathlib import Path
 
-from gj_warp.atomic import atomic_path
+from gj_warp.results_index import front_page, route, write_section
+from gj_warp.sections import atomic_write_text, check_name, replace_section  # noqa: F401  (atomic_write_text: callers import it from here)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -66,36 +65,24 @@ def device_name(device) -> str:
     return f"{cpu_model()} ({torch.backends.cpu.get_cpu_capability()}), {torch.get_num_threads()} torch threads"
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename, so readers never see half a file."""
-    with atomic_path(path) as tmp, open(tmp, "w") as f:
-        f.write(text)
-
-
 def update_section(path: str | os.PathLike, name: str, markdown: str, title: str | None = None) -> None:
-    """Replace section ``name`` of the markdown file at ``path`` (appending it if absent)."""
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        raise ValueError(f"section name must be letters, digits, '_', '.', '-'; got {name!r}")
-    path = Path(path)
-    begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
-    block = f"{begin}\n{markdown.strip()}\n{end}"
-    pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.DOTALL)
-    with _locked(path):
-        text = path.read_text() if path.exists() else (f"# {title}\n\n" if title else "")
-        if pattern.search(text):
-            text = pattern.sub(lambda _: block, text)
-        else:
-            text = text.rstrip("\n") + "\n\n" + block + "\n"
-        atomic_write_text(path, text)
+    """Replace section ``name`` of the markdown file at ``path`` (appending it if absent).
+
+    When ``path`` is a generated front page (RESULTS.md, BENCHMARKS.md: gj_warp.results_index), the section goes
+    into the topic file that holds it, or that its name's prefix picks, and the front page is rewritten.
+    """
+    check_name(name)
+    page = front_page(path)
+    if page is None:
+        replace_section(path, name, markdown, title)
+    else:
+        write_section(Path(path), page, name, markdown)
 
 
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive advisory lock beside ``path`` (the file itself is replaced by rename, so it cannot hold
-    one); closing the lock file releases it."""
-    with open(path.with_name(path.name + ".lock"), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        yield
+def section_path(path: str | os.PathLike, name: str) -> Path:
+    """The file that ``update_section(path, name, ...)`` writes: ``path`` itself, or a front page's topic file."""
+    page = front_page(path)
+    return Path(path) if page is None else route(Path(path), page, name)
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:

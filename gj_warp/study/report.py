@@ -14,7 +14,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from gj_warp.results import git_commit, markdown_table, update_section
+from gj_warp.results import git_commit, markdown_table, section_path, update_section
 from gj_warp.study import figures
 from gj_warp.study.aggregate import METRICS, ORIGINAL_EARLY, ConfigSummary, group_tables, study_groups
 from gj_warp.study.config import StudyConfig
@@ -36,10 +36,11 @@ def figures_dir(cfg: StudyConfig) -> Path:
 
 
 def _link(cfg: StudyConfig, path: Path | None) -> str:
-    """A markdown path of ``path`` relative to the results file ('(missing)' when there is none)."""
+    """A markdown path of ``path`` relative to the file the sections land in ('(missing)' when there is none)."""
     if path is None:
         return "(missing)"
-    return Path(os.path.relpath(Path(path).resolve(), Path(cfg.results_path).resolve().parent)).as_posix()
+    results_file = section_path(cfg.results_path, f"study-{cfg.size}-overview")  # a front page's topic file
+    return Path(os.path.relpath(Path(path).resolve(), results_file.resolve().parent)).as_posix()
 
 
 def summary_table(summaries: list[ConfigSummary], original: bool = False) -> str:
