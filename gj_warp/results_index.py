@@ -237,15 +237,16 @@ def _sections(count: int) -> str:
 
 
 def front_page_text(root: Path, page: Page) -> str:
-    """The whole front page: marker, title, the claims table, the topic files with their section counts."""
+    """The whole front page: marker, title, the claims table, the topic files with a link to each section."""
     found = all_sections(root / page.name, page)
-    counts: dict[str, int] = {}
-    for where, _ in found.values():
-        counts[where] = counts.get(where, 0) + 1
     listed = [(t.file, t.title, t.about) for t in page.topics]
     if (root / page.folder / page.fallback).exists():
         listed.append((page.fallback, "other sections", "sections no topic's prefix names"))
-    topics = [f"- [{title}]({page.folder}/{file}): {about} ({_sections(counts.get(f'{page.folder}/{file}', 0))})"
+    names: dict[str, list[str]] = {}
+    for name, (where, _) in found.items():
+        names.setdefault(where, []).append(f"[{name}]({where}#{name})")
+    topics = [f"- [{title}]({page.folder}/{file}): {about} ({_sections(len(names.get(f'{page.folder}/{file}', [])))}"
+              + (": " + ", ".join(names[f"{page.folder}/{file}"]) if f"{page.folder}/{file}" in names else "") + ")"
               for file, title, about in listed]
     return "\n".join([MARKER.format(folder=page.folder), f"# {page.title}", "", page.intro, "",
                       "## Where things stand", "", claims_table(root, page), "",

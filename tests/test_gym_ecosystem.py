@@ -1,4 +1,4 @@
-"""Third-party code on the gymnasium faces: gymnasium's vector wrappers, SB3, a CleanRL-shaped loop, the README."""
+"""Third-party code on the gymnasium faces: gymnasium's vector wrappers, SB3, a CleanRL-shaped loop, the docs' snippets."""
 
 import re
 import warnings
@@ -14,12 +14,12 @@ from gymnasium.wrappers import vector as vw
 import gj_warp  # noqa: F401  (registers the env id)
 
 ID = "gj_warp/GroupJoin-v0"
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "environment.md"  # the snippets left the README with issue 58
 SECTION = "## Using gj_warp with gymnasium, SB3 and CleanRL"
 
 
 def readme_snippets() -> list[str]:
-    """The python blocks of the README's gymnasium/SB3/CleanRL section, in order."""
+    """The python blocks of docs/environment.md's gymnasium/SB3/CleanRL section, in order."""
     text = README.read_text()
     section = text[text.index(SECTION):]
     section = section[:section.index("\n## ", len(SECTION))]
@@ -98,14 +98,14 @@ def test_sb3_check_env_passes_without_warnings(obs_mode):
 
 
 def test_readme_gymnasium_snippet_runs(tmp_path, monkeypatch):
-    """The README's gymnasium snippet runs as written and records a video of the first episode."""
+    """docs/environment.md's gymnasium snippet runs as written and records a video of the first episode."""
     monkeypatch.chdir(tmp_path)
     exec(readme_snippets()[0], {})
     assert (tmp_path / "videos" / "rl-video-episode-0.mp4").stat().st_size > 0
 
 
 def test_readme_sb3_snippet_learns_on_the_single_env_and_a_vec_env(tmp_path, monkeypatch):
-    """The README's SB3 snippet runs PPO.learn on the env and on a DummyVecEnv of it; success_rate is fed."""
+    """docs/environment.md's SB3 snippet runs PPO.learn on the env and on a DummyVecEnv of it; success_rate is fed."""
     monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's logger folder, /tmp/SB3-<date> otherwise
     namespace = {}
     exec(readme_snippets()[1], namespace)
@@ -114,7 +114,7 @@ def test_readme_sb3_snippet_learns_on_the_single_env_and_a_vec_env(tmp_path, mon
 
 
 def test_readme_cleanrl_snippet_sees_every_episode(capsys):
-    """The README's CleanRL-shaped loop runs on make_vec unchanged and reports at least two ended episodes per env
+    """docs/environment.md's CleanRL-shaped loop runs on make_vec unchanged and reports at least two ended episodes per env
     (two truncations of 200 steps in 600, more where the linear policy happens to join)."""
     exec(readme_snippets()[2], {})
     lines = capsys.readouterr().out.splitlines()

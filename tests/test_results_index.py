@@ -8,7 +8,7 @@ import pytest
 
 from gj_warp.errors import ConfigError
 from gj_warp.results import section_path, update_section
-from gj_warp.results_index import MARKER, PAGES, claims_table, front_page_text
+from gj_warp.results_index import MARKER, PAGES, README_TABLES, claims_table, front_page_text
 
 REPO = Path(__file__).resolve().parents[1]
 SEED_TABLE = """### a made-up seed table
@@ -44,7 +44,7 @@ def test_a_section_lands_where_it_lives_else_by_its_longest_prefix_and_the_front
     assert "<!-- BEGIN zzz -->\nother" in (topics / "other.md").read_text()
     text = front.read_text()
     assert "<!-- BEGIN" not in text and text.startswith(MARKER.format(folder="docs/results"))
-    assert "- [camera learning on one GPU](docs/results/camera-gpu.md): " in text and "(1 section)" in text
+    assert "(1 section: [seeds-gpu-camera-y](docs/results/camera-gpu.md#seeds-gpu-camera-y))" in text
     assert "- [other sections](docs/results/other.md)" in text
     assert section_path(front, "seeds-x") == topics / "camera-cpu.md"
 
@@ -88,8 +88,10 @@ def test_a_speed_claim_quotes_only_what_its_section_says(tmp_path):
 
 @pytest.mark.parametrize("name", sorted(PAGES))
 def test_the_committed_front_pages_and_readme_tables_are_as_generated(name):
-    """RESULTS.md and BENCHMARKS.md equal what python -m gj_warp.results_index writes."""
+    """RESULTS.md, BENCHMARKS.md and the README's tables equal what python -m gj_warp.results_index writes."""
     assert (REPO / name).read_text() == front_page_text(REPO, PAGES[name])
+    table, block = claims_table(REPO, PAGES[name]), README_TABLES[name]
+    assert f"<!-- BEGIN {block} -->\n{table}\n<!-- END {block} -->" in (REPO / "README.md").read_text()
 
 
 def test_every_row_and_job_file_of_docs_learning_is_in_its_index():
