@@ -16,7 +16,8 @@ import subprocess
 from pathlib import Path
 
 from gj_warp.results_index import front_page, route, write_section
-from gj_warp.sections import atomic_write_text, check_name, replace_section  # noqa: F401  (atomic_write_text: callers import it from here)
+# atomic_write_text: callers have always imported it from here
+from gj_warp.sections import atomic_write_text, check_name, replace_section  # noqa: F401
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 

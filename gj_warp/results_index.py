@@ -39,31 +39,48 @@ class Page:
     more: tuple[str, ...] = ()   # lines after the topic list
 
 
+RESULTS_TOPICS = (
+    Topic("default-task.md", "the default task",
+          "the rewards measured with the baselines, and every run tried on the way to the default task",
+          ("reward-", "learning-ablation")),
+    Topic("vector.md", "vector observations: seed tables",
+          "quick, vector-ff and vector-lstm over seeds on the default task", ("seeds-",)),
+    Topic("camera-cpu.md", "camera learning on the CPU",
+          "quick-camera: its seeds, budgets, views, memory and encoders",
+          ("seeds-cpu-quick-camera", "learning-quick-camera", "train-quick-camera")),
+    Topic("camera-gpu.md", "camera learning on one GPU",
+          "camera_speed-saev-ff over seeds at 3M and 30M steps, under each change of the numerics",
+          ("seeds-gpu-camera",)),
+    Topic("runs.md", "single runs and evaluations",
+          "train.py and evaluate.py records, most on the thesis' task before the default task", ("train-", "eval-")),
+    Topic("encoders.md", "autoencoders and probes",
+          "the trained SAEV and ConvAE encoders and the probes of their feature points", ("sae-", "probe-")),
+    Topic("study.md", "the thesis study", "the study's sections (scripts/study.py)", ("study-",)),
+)
+BENCHMARKS_TOPICS = (
+    Topic("notes.md", "notes", "how the tables were measured, and the issues' targets one by one, dated", ("notes",)),
+    Topic("env.md", "environment, logging and gymnasium faces",
+          "vector env steps, episode logging and the gymnasium wrappers", ("env-", "logging-", "gym-")),
+    Topic("camera.md", "camera rendering",
+          "frames/s of each traversal and layout, and camera-mode env steps", ("camera-",)),
+    Topic("encoder.md", "state representation",
+          "encoder images/s and autoencoder training throughput", ("sae-",)),
+    Topic("training.md", "PPO training",
+          "env-steps/s end to end and the update alone, per preset, shape and precision", ("train-", "update-")),
+)
 PAGES = {page.name: page for page in (
     Page("RESULTS.md", "docs/results", "Results",
          "What the learners and the encoders achieved, each number written by the command under its section. The "
          "thesis study, every configuration of the thesis compared on a GPU, is in progress: see "
          "[docs/study.md](docs/study.md). Intrusion steps: steps with the robot inside someone's 1.2 m personal space, "
          "mean over 1000 random episodes of the default task, per seed, beside the baselines straight and sfm.",
-         (Topic("default-task.md", "the default task", "the rewards measured with the baselines, and every run tried on the way to the default task", ("reward-", "learning-ablation")),
-          Topic("vector.md", "vector observations: seed tables", "quick, vector-ff and vector-lstm over seeds on the default task", ("seeds-",)),
-          Topic("camera-cpu.md", "camera learning on the CPU", "quick-camera: its seeds, budgets, views, memory and encoders", ("seeds-cpu-quick-camera", "learning-quick-camera", "train-quick-camera")),
-          Topic("camera-gpu.md", "camera learning on one GPU", "camera_speed-saev-ff over seeds at 3M and 30M steps, under each change of the numerics", ("seeds-gpu-camera",)),
-          Topic("runs.md", "single runs and evaluations", "train.py and evaluate.py records, most on the thesis' task before the default task", ("train-", "eval-")),
-          Topic("encoders.md", "autoencoders and probes", "the trained SAEV and ConvAE encoders and the probes of their feature points", ("sae-", "probe-")),
-          Topic("study.md", "the thesis study", "the study's sections (scripts/study.py)", ("study-",))),
-         "other.md",
+         RESULTS_TOPICS, "other.md",
          ("- [the guide that opened RESULTS.md until aca6471](docs/results/guide.md): the sections above as they were "
           "introduced, in the words of the time",
           "- [docs/learning](docs/learning/README.md): the rows and job files the seed tables were made from")),
     Page("BENCHMARKS.md", "docs/benchmarks", "Benchmarks",
          "How fast each part runs, each table written by `scripts/bench.py AREA --record` with its command and commit.",
-         (Topic("notes.md", "notes", "how the tables were measured, and the issues' targets one by one, dated", ("notes",)),
-          Topic("env.md", "environment, logging and gymnasium faces", "vector env steps, episode logging and the gymnasium wrappers", ("env-", "logging-", "gym-")),
-          Topic("camera.md", "camera rendering", "frames/s of each traversal and layout, and camera-mode env steps", ("camera-",)),
-          Topic("encoder.md", "state representation", "encoder images/s and autoencoder training throughput", ("sae-",)),
-          Topic("training.md", "PPO training", "env-steps/s end to end and the update alone, per preset, shape and precision", ("train-", "update-"))),
-         "other.md",
+         BENCHMARKS_TOPICS, "other.md",
          ("", "Isaac Lab and PufferLib: BENCHMARKS records no rate of theirs measured beside ours, so those anchors "
           "stay empty until one is.")),
 )}
@@ -103,7 +120,10 @@ def write_section(front: Path, page: Page, name: str, markdown: str) -> Path:
             if not target.exists():
                 atomic_write_text(target, topic_header(front, page, title, about))
     replace_section(target, name, markdown, with_anchor=True)
-    write_front_page(front)
+    try:
+        write_front_page(front)
+    except ConfigError as e:  # the section is safe; what no longer fits is the claims list
+        raise ConfigError(f"section {name} was written to {target}, but {front.name} was not rewritten: {e}") from e
     return target
 
 
@@ -168,9 +188,12 @@ def short(number: str, unit: str) -> str:
 
 def seed_summary(name: str, body: str, label: str | None) -> dict[str, str]:
     """Success, intrusion steps, straight's and sfm's, and the seeds, from a seed table (gj_warp/seed_table.py)."""
+    if label and f"**{label}**" not in body:
+        raise ConfigError(f"{CLAIMS}: section {name} has no table labelled **{label}**")
     start = body.index(f"**{label}**") if label else 0
-    rows = next((t for t in tables(body[start:]) if t and "intrusion steps" in t[0]), None)
-    if rows is None:
+    rows = next((t for t in tables(body[start:]) if t and {"seed", "success", "intrusion steps"} <= t[0].keys()
+                 and {"straight", "sfm"} <= {r["seed"] for r in t}), None)
+    if rows is None:  # seed_table.py's layout: a row per seed, then straight's and sfm's
         raise ConfigError(f"{CLAIMS}: section {name} has no seed table" + (f" after **{label}**" if label else ""))
     seeds = [r for r in rows if r["seed"].isdigit()]
     by_name = {r["seed"]: r for r in rows}

@@ -39,7 +39,8 @@ def test_a_section_lands_where_it_lives_else_by_its_longest_prefix_and_the_front
     update_section(front, "seeds-z", "vector")
     update_section(front, "zzz", "other")
     assert "<!-- BEGIN seeds-x -->\nnew\n<!-- END seeds-x -->" in (topics / "camera-cpu.md").read_text()
-    assert '<a id="seeds-gpu-camera-y"></a>\n<!-- BEGIN seeds-gpu-camera-y -->\ncamera' in (topics / "camera-gpu.md").read_text()
+    camera_gpu = (topics / "camera-gpu.md").read_text()
+    assert '<a id="seeds-gpu-camera-y"></a>\n<!-- BEGIN seeds-gpu-camera-y -->\ncamera' in camera_gpu
     assert "<!-- BEGIN seeds-z -->\nvector" in (topics / "vector.md").read_text()
     assert "<!-- BEGIN zzz -->\nother" in (topics / "other.md").read_text()
     text = front.read_text()
@@ -58,7 +59,8 @@ def test_a_file_without_the_marker_keeps_its_sections_itself(tmp_path):
 
 
 def test_the_claims_table_reads_its_numbers_from_the_seed_table_it_links_to(tmp_path):
-    """Success 95-100 %, intrusion steps 1.23-2.31 on seeds 0-1, straight 10.9, sfm 15.7: worked from SEED_TABLE."""
+    """Success 95-100 %, intrusion steps 1.23-2.31 on seeds 0-1, straight 10.9, sfm 15.7 (worked from SEED_TABLE);
+    a claim section rewritten without its table keeps the write and names what no longer fits."""
     front = _front(tmp_path)
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "claims.json").write_text(json.dumps({"RESULTS.md": [
@@ -66,6 +68,12 @@ def test_the_claims_table_reads_its_numbers_from_the_seed_table_it_links_to(tmp_
     update_section(front, "seeds-q", SEED_TABLE)
     row = "| [q](docs/results/vector.md#seeds-q) | 95-100 % | 1.23-2.31 | 10.9 | 15.7 | 0-1 | a CPU |"
     assert row in front.read_text().splitlines()
+    topic = tmp_path / "docs" / "results" / "vector.md"
+    message = (f"section seeds-q was written to {topic}, but RESULTS.md was not rewritten: "
+               "docs/claims.json: section seeds-q has no seed table")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        update_section(front, "seeds-q", "no table now")
+    assert "<!-- BEGIN seeds-q -->\nno table now" in topic.read_text() and row in front.read_text().splitlines()
 
 
 def test_a_speed_claim_quotes_only_what_its_section_says(tmp_path):
@@ -98,5 +106,28 @@ def test_every_row_and_job_file_of_docs_learning_is_in_its_index():
     """docs/learning/README.md has a line for each jsonl and job file there."""
     folder = REPO / "docs" / "learning"
     index = (folder / "README.md").read_text()
-    missing = [p.name for p in sorted(folder.iterdir()) if p.suffix in (".jsonl", ".txt") and f"]({p.name})" not in index]
+    missing = [p.name for p in sorted(folder.iterdir())
+               if p.suffix in (".jsonl", ".txt") and f"]({p.name})" not in index]
     assert not missing
+
+
+def _front_writer(front, worker):
+    for i in range(5):
+        update_section(front, f"seeds-w{worker}-{i}", f"worker {worker} write {i}")
+
+
+def test_concurrent_writers_to_a_front_page_keep_every_section_and_the_front_page_lists_them_all(tmp_path):
+    """Four processes each add 5 sections through the front page at once: all 20 are in vector.md and linked."""
+    import multiprocessing
+
+    front = _front(tmp_path)
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_front_writer, args=(front, w)) for w in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    names = [f"seeds-w{w}-{i}" for w in range(4) for i in range(5)]
+    topic, text = (tmp_path / "docs" / "results" / "vector.md").read_text(), front.read_text()
+    assert all(p.exitcode == 0 for p in procs)
+    assert [n for n in names if f"<!-- BEGIN {n} -->" not in topic or f"(docs/results/vector.md#{n})" not in text] == []
