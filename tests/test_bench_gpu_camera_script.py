@@ -19,16 +19,19 @@ NAIVE = "import sys\nopen('BENCHMARKS.md', 'a').write('naive ' + ' '.join(sys.ar
 
 def test_steps_run_their_benchmarks_and_benchmarks_md_comes_back(tmp_path):
     """camera: naive, render rows, fast-math rows, naive; sae, train (own section), rollout, precision, profile, update,
-    epilogue: their flags; bad step."""
+    epilogue: their flags; bad step; docs/benchmarks comes back beside BENCHMARKS.md."""
     repo, out = tmp_path / "repo", tmp_path / "out"
     (repo / "scripts").mkdir(parents=True)
     (repo / "scripts" / "bench.py").write_text(BENCH)
     (repo / "naive.py").write_text(NAIVE)
     (repo / "BENCHMARKS.md").write_text("")
+    (repo / "docs" / "benchmarks").mkdir(parents=True)  # where a generated front page's sections live
+    (repo / "docs" / "benchmarks" / "training.md").write_text("a topic file")
     done = subprocess.run(["bash", str(SCRIPT), "naive.py", "camera", "sae", "train", "nope", "rollout",
                            "precision", "profile", "update", "epilogue"], cwd=repo,
                           env={**os.environ, "OUT": str(out)}, capture_output=True, text=True, check=True)
     assert "unknown step nope (camera sae train rollout precision profile update epilogue ab)" in done.stdout
+    assert (out / "benchmarks" / "training.md").read_text() == "a topic file"
     assert (out / "BENCHMARKS.md").read_text().splitlines() == [
         "naive 16384",
         "camera --device cuda --layouts pixel column strip --record",

@@ -31,7 +31,7 @@ def test_pack_then_restore_keeps_markers_and_retrains_only_what_lost_its_checkpo
         folder.mkdir(parents=True)
     (lost / "scripts" / "study.py").write_text("print('study ran')\n")  # stands in for the study itself
     s = "runs/study"
-    _touch(lost, "RESULTS.md", "docs/study/trajectories.png",
+    _touch(lost, "RESULTS.md", "docs/results/study.md", "docs/study/trajectories.png",
            f"{s}/sae/saev/done.json", f"{s}/sae/saev/saev.pt", f"{s}/sae/convae/done.json", f"{s}/sae/convae/convae.pt",
            f"{s}/train/main/vector-ff/seed0/done.json", f"{s}/train/main/vector-ff/seed0/checkpoint.pt",
            f"{s}/train/main/vector-ff/seed0/metrics.csv", f"{s}/eval/main/vector-ff/seed0/done.json",
@@ -43,7 +43,7 @@ def test_pack_then_restore_keeps_markers_and_retrains_only_what_lost_its_checkpo
 
     printed = _run(fresh, parts, "restore", str(parts))
     kept = sorted(str(p.relative_to(fresh)) for p in fresh.rglob("*") if p.is_file())
-    assert kept == ["RESULTS.md", "docs/study/trajectories.png", f"{s}/eval/main/vector-ff/seed0/done.json",
+    assert kept == ["RESULTS.md", "docs/results/study.md", "docs/study/trajectories.png", f"{s}/eval/main/vector-ff/seed0/done.json",
                     f"{s}/eval/main/vector-ff/seed0/random_episodes.mcap", f"{s}/sae/saev/done.json",
                     f"{s}/sae/saev/saev.pt", f"{s}/study-1.log", f"{s}/train/main/vector-ff/seed0/done.json",
                     f"{s}/train/main/vector-ff/seed0/metrics.csv"]
