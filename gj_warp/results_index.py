@@ -222,8 +222,10 @@ def value(found: dict, spec: dict) -> tuple[str, str]:
     if name not in found:
         raise ConfigError(f"{CLAIMS}: no section {name} in any topic file")
     where, body = found[name]
-    text = quoted(name, body, spec["quote"]) if "quote" in spec else \
-        short(cell(name, body, spec["row"], spec["column"]), spec["unit"])
+    if "quote" in spec:
+        text = quoted(name, body, spec["quote"]) + (f" {spec['unit']}" if "unit" in spec else "")
+    else:
+        text = short(cell(name, body, spec["row"], spec["column"]), spec["unit"])
     return text, f"{where}#{name}"
 
 

@@ -59,8 +59,7 @@ def test_a_file_without_the_marker_keeps_its_sections_itself(tmp_path):
 
 
 def test_the_claims_table_reads_its_numbers_from_the_seed_table_it_links_to(tmp_path):
-    """Success 95-100 %, intrusion steps 1.23-2.31 on seeds 0-1, straight 10.9, sfm 15.7 (worked from SEED_TABLE);
-    a claim section rewritten without its table keeps the write and names what no longer fits."""
+    """Row worked from SEED_TABLE (95-100 %, 1.23-2.31, 10.9, 15.7, 0-1); a section losing its table keeps the write."""
     front = _front(tmp_path)
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "claims.json").write_text(json.dumps({"RESULTS.md": [
