@@ -56,6 +56,10 @@ def test_a_call_seeds_the_live_state_from_the_committed_one_and_packs_it_without
                       "train/main/vector-ff/seed0/done.json", "train/main/vector-ff/seed1/metrics.jsonl"]
     with tarfile.open(out / "report.tgz") as tar:
         assert sorted(m.name for m in tar.getmembers() if m.isfile()) == ["docs/study.md", "docs/study/curves-main.png"]
+    _touch(host, "RESULTS.md", "docs/results/study.md")  # sections written through the front page come back too
+    _run(host, out, "run", "1")
+    with tarfile.open(out / "report.tgz") as tar:
+        assert {"RESULTS.md", "docs/results/study.md"} <= {m.name for m in tar.getmembers() if m.isfile()}
 
     (host / f"{s}/sae/saev/done.json").unlink()  # a later call of the same lease works on the live copy, not on this
     _run(host, out, "run", "1")

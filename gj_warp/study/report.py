@@ -239,7 +239,10 @@ def sae_markdown(cfg: StudyConfig) -> str:
                      "mean-frame MSE": result["heldout_mean_frame_mse"],
                      "held-out presence ρ": heldout.get("presence_mean", "")})
         name = "saev_feature_points.png" if model == "saev" else f"{model}_reconstructions.png"
-        figure = figures.copy_figure(result["figures"]["reconstructions"], figures_dir(cfg) / name)
+        source = Path(result["figures"]["reconstructions"])
+        if not source.is_file():  # recorded where the study ran (another machine's live copy): it is in its folder
+            source = Path(cfg.out) / sae_key(model) / source.name
+        figure = figures.copy_figure(source, figures_dir(cfg) / name)
         lines_fig = f"{label} inputs and reconstructions" + (" with the 16 feature points" if model == "saev" else "")
         tracking += [f"{lines_fig}: ![{model}]({_link(cfg, figure)})", ""]
         if model == "saev":

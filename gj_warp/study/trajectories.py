@@ -7,7 +7,7 @@ import math
 import os
 from pathlib import Path
 
-from gj_warp.results import markdown_table
+from gj_warp.results import markdown_table, section_path
 from gj_warp.study import figures
 from gj_warp.study.aggregate import group_tables, study_groups
 from gj_warp.study.config import StudyConfig
@@ -16,10 +16,11 @@ from gj_warp.study.plan import baseline_key, eval_key
 
 
 def _link(cfg: StudyConfig, path: Path | None) -> str:
-    """A markdown path of ``path`` relative to the results file ('(missing)' when there is none)."""
+    """A markdown path of ``path`` relative to the file the sections land in ('(missing)' when there is none)."""
     if path is None:
         return "(missing)"
-    return Path(os.path.relpath(Path(path).resolve(), Path(cfg.results_path).resolve().parent)).as_posix()
+    results_file = section_path(cfg.results_path, f"study-{cfg.size}-overview")  # a front page's topic file
+    return Path(os.path.relpath(Path(path).resolve(), results_file.resolve().parent)).as_posix()
 
 
 def figures_dir(cfg: StudyConfig) -> Path:
