@@ -421,3 +421,20 @@ def test_fingerprints_name_the_studys_own_encoder_relative_to_its_folder():
     vector = step_fingerprint(tiny_size().replace(out="runs/a"), Step("train", "k", config="vector-ff", seed=0))
     assert vector["train"]["net"]["encoder"] == train_config(tiny_size(), Step("train", "k", config="vector-ff",
                                                                                  seed=0)).net.encoder
+
+
+def test_whole_steps_reserves_each_training_run_its_configurations_measured_time(tmp_path):
+    """With whole_steps, a run's reserve is its configuration's mean training time (else the longest run done), so
+    the last call of a lease starts no run it cannot finish; without it, training runs need no reserve."""
+    from gj_warp.study.runner import step_reserve, training_estimates
+
+    cfg = tiny_size().replace(out=str(tmp_path), whole_steps=True, configs=("vector-ff", "camera-saev-lstm"))
+    for key, seconds in (("train/main/vector-ff/seed0", 30.0), ("train/main/vector-ff/seed1", 50.0),
+                         ("train/main/camera-saev-lstm/seed0", 400.0)):
+        (tmp_path / key).mkdir(parents=True)
+        (tmp_path / key / MARKER).write_text(json.dumps({"result": {"train_wall_s": seconds}, "wall_s": seconds}))
+    estimates = training_estimates(cfg, plan(cfg))
+    ff = Step("train", "k", group="main", config="vector-ff", seed=1)
+    other = Step("train", "k", group="humans3", config="vector-lstm", seed=0)
+    assert step_reserve(cfg, ff, estimates) == 40.0 and step_reserve(cfg, other, estimates) == 400.0
+    assert step_reserve(cfg.replace(whole_steps=False), ff, estimates) == 0.0

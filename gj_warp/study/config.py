@@ -47,6 +47,10 @@ class StudyConfig:
     new step starts, and the next invocation resumes where this one stopped."""
     report_only: bool = False
     """Run nothing: regenerate the figures and the RESULTS.md sections from what <out> holds."""
+    whole_steps: bool = False
+    """With max_minutes: start a training step only when the time its configuration took before (else the longest
+    training step done) fits in what is left, for the last call of a GPU lease, whose unfinished runs are lost with
+    the machine."""
     workers: int = 1
     """Steps run at once, each in its own process sharing the device (1 = one after another, in this process).
     Most steps leave a GPU idle between small kernel launches, so 3 make better use of one GPU; on a CPU, 1."""
@@ -196,6 +200,8 @@ class StudyConfig:
         for name in ("vector_learning_rate", "camera_learning_rate", "gamma"):
             _number(name, getattr(self, name), 0.0, 1.0)
         _number("ablation_learning_rate", self.ablation_learning_rate, 1e-12, 1.0)
+        if not isinstance(self.whole_steps, bool):
+            raise ConfigError(f"StudyConfig.whole_steps must be a bool, got {self.whole_steps!r}")
         for name in ("max_minutes", "sae_max_minutes", "eval_reserve_s", "report_reserve_s"):
             _number(name, getattr(self, name), 0.0, 1e7)
         for name in ("vector_hidden", "camera_hidden", "speed_hidden"):

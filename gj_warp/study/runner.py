@@ -189,8 +189,22 @@ def step_fingerprint(cfg: StudyConfig, step: Step) -> dict:
     return {"train": fields, **(evaluation if step.kind == "evaluate" else {})}
 
 
-def step_reserve(cfg: StudyConfig, step: Step) -> float:
+def training_estimates(cfg: StudyConfig, steps: list[Step]) -> dict[tuple[str, str], float]:
+    """(configuration, task) → the mean training time of its done runs; ("", "") → the longest done run's."""
+    seconds: dict[tuple[str, str], list[float]] = {}
+    for step in steps:
+        marker = read_marker(cfg.out, step.key) if step.kind == "train" else None
+        if marker is not None:
+            seconds.setdefault((step.config, step.task), []).append(float(marker["result"].get("train_wall_s", 0.0)))
+    estimates = {key: sum(v) / len(v) for key, v in seconds.items()}
+    estimates[("", "")] = max((max(v) for v in seconds.values()), default=0.0)
+    return estimates
+
+
+def step_reserve(cfg: StudyConfig, step: Step, estimates: dict | None = None) -> float:
     """Seconds a step needs left to start (beyond the report's reserve)."""
+    if step.kind == "train" and cfg.whole_steps and estimates:
+        return estimates.get((step.config, step.task), estimates[("", "")])
     if step.kind == "sae":
         return 60.0 * cfg.sae_max_minutes
     if step.kind in ("evaluate", "baseline"):
@@ -271,10 +285,12 @@ def run_study(cfg: StudyConfig, command: str = "", log: Callable[[str], None] = 
         deadline = started + 60.0 * cfg.max_minutes - cfg.report_reserve_s if cfg.max_minutes else math.inf
         steps = plan(cfg)
         forget_lost_weights(cfg, steps, log)
+        estimates = training_estimates(cfg, steps) if cfg.whole_steps else None
         with _executor(cfg) as executor:
             outcome = run_steps(steps, out, functools.partial(run_study_step, cfg),
                                 lambda step: step_fingerprint(cfg, step), deadline,
-                                lambda step: step_reserve(cfg, step), log, executor, cfg.workers, prerequisites)
+                                lambda step: step_reserve(cfg, step, estimates), log, executor, cfg.workers,
+                                prerequisites)
         outcome.seconds = time.monotonic() - started
         record_invocation(cfg, outcome, command)
     write_report(cfg, log=log)
