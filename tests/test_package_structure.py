@@ -1,4 +1,4 @@
-"""The package's rooms: no import circle among gj_warp's modules and no module over 400 lines (issue 58)."""
+"""The package's rooms: no import circle among gj_warp's modules, no module over 400 lines, no symlink (issue 58)."""
 
 import ast
 import os
@@ -121,3 +121,9 @@ def test_no_module_over_400_lines_but_the_allowed_ones():
     long = {name for name, lines in lengths.items() if lines > MAX_LINES}
     assert sorted(long - ALLOWED_LONG_MODULES) == []
     assert sorted(ALLOWED_LONG_MODULES - long) == [], "a module is short now: take it off ALLOWED_LONG_MODULES"
+
+
+def test_the_package_holds_no_symlinks():
+    """gj_warp/kernels is a real subpackage, not a symlink to ../kernels (git makes no symlinks on some systems)."""
+    assert [p for p in PACKAGE.rglob("*") if p.is_symlink()] == []
+    assert not (PACKAGE.parent / "kernels").exists()

@@ -19,7 +19,7 @@ import math
 import torch
 
 BODY_TOP = 0.93
-"""Height of the top of a human's body cone, metres (kernels/camera.py BODY_TOP)."""
+"""Height of the top of a human's body cone, metres (gj_warp/kernels/camera.py BODY_TOP)."""
 TORSO_HEIGHT = 0.5 * BODY_TOP
 """Height of the torso point that is tracked: the body cone's mid-height."""
 
