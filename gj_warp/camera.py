@@ -23,18 +23,18 @@ import warp as wp
 from gj_warp.config import CameraLayout, Traversal
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera as kernels
-from gj_warp.kernels import camera_sdf
+from gj_warp.kernels import camera_analytic, camera_sdf
 from gj_warp.warp_runtime import init_warp, resolve_device
 
 Layout = CameraLayout
 LAYOUTS: tuple[str, ...] = get_args(Layout)
 
 _PIXEL_KERNELS = {
-    ("analytic", "pixel"): kernels.render_analytic_kernel,
-    ("analytic", "quad"): kernels.render_analytic_quad_kernel,
-    ("analytic", "column"): kernels.render_analytic_columns_kernel,
-    ("analytic", "strip"): kernels.render_analytic_strips_kernel,
-    ("analytic", "row"): kernels.render_analytic_rows_kernel,
+    ("analytic", "pixel"): camera_analytic.render_analytic_kernel,
+    ("analytic", "quad"): camera_analytic.render_analytic_quad_kernel,
+    ("analytic", "column"): camera_analytic.render_analytic_columns_kernel,
+    ("analytic", "strip"): camera_analytic.render_analytic_strips_kernel,
+    ("analytic", "row"): camera_analytic.render_analytic_rows_kernel,
     ("sphere", "pixel"): camera_sdf.render_sphere_kernel,
     ("sphere", "quad"): camera_sdf.render_sphere_quad_kernel,
     ("sphere", "row"): camera_sdf.render_sphere_rows_kernel,
@@ -321,7 +321,7 @@ def set_cuda_fast_math(enabled: bool) -> None:
     """Compile the camera kernels for CUDA with fast math (approximate division, square root and transcendentals,
     denormals flushed to zero) or, the default, without.
 
-    Process-wide, like TF32 for the trainer: Warp rebuilds the two camera modules at their next launch. The CPU
+    Process-wide, like TF32 for the trainer: Warp rebuilds the three camera modules at their next launch. The CPU
     build ignores it, so CPU frames are the same bytes either way. On an H200 (2026-12-21) it rendered the
     analytic column layout 1.21x and sphere tracing 1.45x as fast, and changed 2 to 3 pixels in 100,000 (analytic)
     and 3 in 1,000,000 (sphere) of 16,384 frames, which is why it is not the default: the GPU camera runs of
@@ -329,7 +329,7 @@ def set_cuda_fast_math(enabled: bool) -> None:
     """
     if not isinstance(enabled, bool):
         raise ConfigError(f"set_cuda_fast_math takes True or False; got {enabled!r}")
-    for module in (kernels, camera_sdf):
+    for module in (kernels, camera_analytic, camera_sdf):
         wp.set_module_options({"fast_math": enabled}, module=module)
 
 

@@ -11,7 +11,7 @@ from gj_warp.camera import CameraRenderer
 from gj_warp.errors import ConfigError
 from gj_warp.kernels import camera as camera_kernels
 from gj_warp.kernels import camera_obs as camera_obs_kernels
-from gj_warp.kernels import camera_sdf
+from gj_warp.kernels import camera_analytic, camera_sdf
 from test_camera import labels
 
 SMALL = dict(camera_width=24, camera_height=16)
@@ -91,7 +91,7 @@ def test_set_state_rerenders_the_group_seen_from_the_south():
 def count_camera_launches(monkeypatch):
     launched = []
     real_launch = wp.launch
-    camera_modules = {camera_kernels.__name__, camera_sdf.__name__, camera_obs_kernels.__name__}
+    camera_modules = {m.__name__ for m in (camera_kernels, camera_analytic, camera_sdf, camera_obs_kernels)}
 
     def spy(kernel, *args, **kwargs):
         if kernel.module.name in camera_modules:

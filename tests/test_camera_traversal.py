@@ -126,23 +126,23 @@ def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
 
 
 def test_cuda_fast_math_is_a_switch_the_cpu_build_ignores():
-    """set_cuda_fast_math sets both camera modules' option and back; CPU frames are the same bytes with it on."""
+    """set_cuda_fast_math sets the three camera modules' option and back; CPU frames are the same bytes with it on."""
     import warp as wp
 
     from gj_warp.camera import set_cuda_fast_math
     from gj_warp.kernels import camera as camera_kernels
-    from gj_warp.kernels import camera_sdf
+    from gj_warp.kernels import camera_analytic, camera_sdf
 
     scene = tensors(*crowded_scenes(4, 2, seed=21))
     renderer = CameraRenderer(4, 2, width=20, height=16, traversal="sphere")
     plain = renderer.render(*scene).clone()
     try:
         set_cuda_fast_math(True)
-        assert all(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_sdf))
+        assert all(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_analytic, camera_sdf))
         assert torch.equal(renderer.render(*scene), plain)
     finally:
         set_cuda_fast_math(False)
-    assert not any(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_sdf))
+    assert not any(wp.get_module_options(m)["fast_math"] for m in (camera_kernels, camera_analytic, camera_sdf))
     with pytest.raises(ConfigError, match=re.escape("set_cuda_fast_math takes True or False; got 'yes'")):
         set_cuda_fast_math("yes")
 
@@ -178,9 +178,9 @@ def test_cuda_layouts_and_fast_math_agree_with_the_pixel_kernel():
 
 def test_cuda_kernels_keep_their_register_caps():
     """The pixel, column and sphere kernels keep the CUDA register caps their GPU rates rest on (BENCHMARKS.md)."""
-    from gj_warp.kernels import camera, camera_sdf
+    from gj_warp.kernels import camera_analytic, camera_sdf
 
     # uncapped, ptxas gave them 56, 91 and 79 registers; CPU CI cannot time the GPU, so the caps are pinned here
-    assert camera.render_analytic_kernel.options.get("cuda_max_registers") == 48
-    assert camera.render_analytic_columns_kernel.options.get("cuda_max_registers") == 64
+    assert camera_analytic.render_analytic_kernel.options.get("cuda_max_registers") == 48
+    assert camera_analytic.render_analytic_columns_kernel.options.get("cuda_max_registers") == 64
     assert camera_sdf.render_sphere_kernel.options.get("cuda_max_registers") == 48

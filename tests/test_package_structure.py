@@ -15,7 +15,6 @@ ALLOWED_CIRCLES = [
 ALLOWED_LONG_MODULES = {
     "gj_warp/camera.py",
     "gj_warp/env.py",
-    "gj_warp/kernels/camera.py",
 }
 
 

@@ -1,4 +1,4 @@
-"""Sphere tracing of the camera scene's signed distance field: the reference traversal of kernels/camera.py.
+"""Sphere tracing of the camera scene's signed distance field: the reference traversal of camera_analytic.py.
 
 It marches min(floor, walls, humans) with the same primitives, culled lists and shading as the analytic
 traversal, stops within a fraction of a pixel's footprint of a surface, and shades the primitive nearest to
@@ -215,7 +215,7 @@ def sphere_rgb(
     return shade_hit(prim, local, wp.vec2(h[2], h[3]), base, params)
 
 
-# Thread layouts as in kernels/camera.py: a thread per pixel or per 4 pixels (1-D launches) on the GPU, per row
+# Thread layouts as in camera.py: a thread per pixel or per 4 pixels (1-D launches) on the GPU, per row
 # on the CPU.
 
 
