@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from gj_warp.atomic import atomic_path
-from gj_warp.camera import HUMAN_COLOURS
+from gj_warp.camera_geometry import HUMAN_COLOURS
 
 HUMAN_RADIUS = 0.28
 ROBOT_RADIUS = 0.25

@@ -13,7 +13,6 @@ ALLOWED_CIRCLES = [
     {"gj_warp.gym_api", "gj_warp.gym_single", "gj_warp.gym_vector"},
 ]
 ALLOWED_LONG_MODULES = {
-    "gj_warp/camera.py",
     "gj_warp/env.py",
 }
 
@@ -126,3 +125,28 @@ def test_the_package_holds_no_symlinks():
     """gj_warp/kernels is a real subpackage, not a symlink to ../kernels (git makes no symlinks on some systems)."""
     assert [p for p in PACKAGE.rglob("*") if p.is_symlink()] == []
     assert not (PACKAGE.parent / "kernels").exists()
+
+
+def imports_warp(path: Path) -> bool:
+    """Whether a module imports Warp anywhere in its body."""
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+        if any(name == "warp" or name.startswith("warp.") for name in names):
+            return True
+    return False
+
+
+def test_the_cameras_readers_reach_no_warp_even_through_deferred_imports():
+    """The camera's geometry module, and the SAE transform, feature tracking, top-down view, Foxglove scene and study
+    figures that read it, import no module that imports Warp, directly or through any chain of (deferred) imports."""
+    files, graph = module_files(), import_graph()
+    for start in ("gj_warp.camera_geometry", "gj_warp.sae.transform", "gj_warp.sae.tracking", "gj_warp.topdown",
+                  "gj_warp.episodes.foxglove", "gj_warp.study.figures"):
+        reached, todo = set(), [start]
+        while todo:
+            name = todo.pop()
+            if name not in reached:
+                reached.add(name)
+                todo.extend(graph[name])
+        assert sorted(name for name in reached if imports_warp(files[name])) == [], start

@@ -20,7 +20,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from gj_warp.camera import HUMAN_COLOURS
+from gj_warp.camera_geometry import HUMAN_COLOURS
 from gj_warp.episodes.schema import env_frame
 
 ROBOT_RADIUS, ROBOT_HEIGHT = 0.25, 1.0

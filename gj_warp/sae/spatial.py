@@ -84,7 +84,7 @@ def points_to_pixels(points: torch.Tensor, height: int, width: int) -> torch.Ten
     """(x, y) in [-1, 1] -> (column, row) in continuous pixel coordinates of an H×W image.
 
     x is the row coordinate and y the column one (SPEC §7); the result is ordered (column, row) like
-    gj_warp.camera.project_points. Pixel i spans [i, i + 1), so its centre is i + 0.5; the decoder's
+    gj_warp.camera_geometry.project_points. Pixel i spans [i, i + 1), so its centre is i + 0.5; the decoder's
     grid puts -1 on the centre of pixel 0 and +1 on the centre of pixel n − 1. This is the convention
     of the figures and of the tracking measurement.
     """

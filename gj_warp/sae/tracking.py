@@ -2,9 +2,9 @@
 
 A human's torso is the mid-height of its body cone (the renderer's Pepper-like figure: a truncated
 cone from the floor to 0.93 m, a head above it), projected with the renderer's own pinhole geometry
-(``gj_warp.camera.project_points``: camera 1.0 m high, 0.1 m ahead of the robot, looking along its
+(``gj_warp.camera_geometry.project_points``: camera 1.0 m high, 0.1 m ahead of the robot, looking along its
 forward vector, square pixels). Pixel coordinates are (column, row), pixel (i, j) covering
-[j, j+1) × [i, i+1), as in gj_warp.camera.
+[j, j+1) × [i, i+1), as in gj_warp.camera_geometry.
 
 For each human the measurement picks the feature point whose mean distance to the projected torso,
 over the held-out frames where the torso is in view, is smallest, and reports that distance. As a
@@ -18,16 +18,14 @@ import math
 
 import torch
 
-BODY_TOP = 0.93
-"""Height of the top of a human's body cone, metres (gj_warp/kernels/camera.py BODY_TOP)."""
+from gj_warp.camera_geometry import BODY_TOP, project_points
+
 TORSO_HEIGHT = 0.5 * BODY_TOP
 """Height of the torso point that is tracked: the body cone's mid-height."""
 
 
 def project_torsos(robot_pos: torch.Tensor, robot_forward: torch.Tensor, human_pos: torch.Tensor, env_config) -> torch.Tensor:
     """Torso pixels (N, K, 2) as (column, row) of humans at human_pos (N, K, 2); NaN where not in view."""
-    from gj_warp.camera import project_points
-
     points = torch.cat([human_pos, torch.full_like(human_pos[..., :1], TORSO_HEIGHT)], dim=-1)
     projected = project_points(points, robot_pos, robot_forward, width=env_config.camera_width,
                                height=env_config.camera_height, fov_deg=float(env_config.camera_fov_deg))

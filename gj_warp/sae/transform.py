@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gj_warp.camera_geometry import to_network
 from gj_warp.errors import ConfigError
 from gj_warp.sae import epilogue
 from gj_warp.sae.fold import InferenceEncoder
@@ -37,12 +38,9 @@ OBS_MODES = ("camera", "camera_speed")
 def images_to_network(images: torch.Tensor) -> torch.Tensor:
     """uint8 [N, H, W, 3] -> float32 [N, 3, H, W] in [0, 1]: the camera's canonical network form.
 
-    gj_warp.camera.to_network is a permute (so the result is channels-last in memory, what the folded
-    encoder wants) and one uint8 -> float conversion. Imported on first use, so that importing
-    gj_warp.sae does not import Warp.
+    gj_warp.camera_geometry.to_network is a permute (so the result is channels-last in memory, what the folded
+    encoder wants) and one uint8 -> float conversion.
     """
-    from gj_warp.camera import to_network
-
     return to_network(images)
 
 
@@ -136,8 +134,6 @@ class FrozenEncoder:
         if self.fused_epilogue:
             self._forward = lambda frames: encoder.forward_fused(images_to_bf16_network(frames))
         elif self.takes_frames:
-            from gj_warp.camera import to_network
-
             self._forward = torch.compile(lambda frames: encoder(to_network(frames)))
         else:
             self._forward = torch.compile(encoder) if compile else encoder

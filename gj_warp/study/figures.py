@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gj_warp.atomic import save_figure  # noqa: E402
-from gj_warp.camera import HUMAN_COLOURS  # noqa: E402
+from gj_warp.camera_geometry import HUMAN_COLOURS  # noqa: E402
 from gj_warp.errors import EpisodeLogError  # noqa: E402
 
 POLICY_COLOURS = {"learned": "#d62728", "sfm": "#9467bd", "straight": "#7f7f7f"}
