@@ -196,6 +196,16 @@ class CameraRenderer:
     def height(self) -> int:
         return self.config.height
 
+    @property
+    def stream(self) -> wp.Stream | None:
+        """The Warp stream render() launches on: torch's current CUDA stream at construction, None on the CPU. Set it
+        to launch elsewhere, e.g. on the stream a CUDA graph captures from (GroupJoinEnv.launching_on does)."""
+        return self._stream
+
+    @stream.setter
+    def stream(self, stream: wp.Stream | None) -> None:
+        self._stream = checked_stream("CameraRenderer", stream, self._wp_device)
+
     def render(self, robot_pos, robot_forward, human_pos, human_heading, mask: torch.Tensor | None = None):
         """Render every env (or those whose ``mask`` entry is nonzero) into ``frames`` and return it.
 
@@ -251,6 +261,16 @@ class CameraRenderer:
             raise StateError(f"{name} must be a contiguous float32 tensor of shape {tensor_shape} on {self.device}; "
                              f"got {describe(x)}")
         return wp.from_torch(x, dtype=dtype)
+
+
+def checked_stream(owner: str, stream, device: wp.Device) -> wp.Stream | None:
+    """``stream`` if ``owner`` on Warp device ``device`` can launch on it (a wp.Stream of that CUDA device, or None for
+    the device's current Warp stream; None on the CPU), else a ConfigError."""
+    if stream is None or (isinstance(stream, wp.Stream) and device.is_cuda and stream.device == device):
+        return stream
+    allowed = f"a wp.Stream of {device} or None" if device.is_cuda else "None on the CPU"
+    got = f"a wp.Stream of {stream.device}" if isinstance(stream, wp.Stream) else type(stream).__name__
+    raise ConfigError(f"{owner}.stream must be {allowed}; got {got}")
 
 
 def set_cuda_fast_math(enabled: bool) -> None:

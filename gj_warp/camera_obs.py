@@ -20,7 +20,7 @@ import torch
 import warp as wp
 from gymnasium.vector.utils import batch_space
 
-from gj_warp.camera import CameraConfig, CameraRenderer, describe
+from gj_warp.camera import CameraConfig, CameraRenderer, checked_stream, describe
 from gj_warp.env_checks import MAX_SPEED
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera_obs as kernels
@@ -75,6 +75,16 @@ class CameraObservation:
         if self.with_speed:
             self._obs["speed"] = self.speed
             self._final_obs["speed"] = self.final_speed
+
+    @property
+    def stream(self) -> wp.Stream | None:
+        """The Warp stream its own kernels (speeds, final-frame copies) launch on, as CameraRenderer.stream is its
+        renderer's: torch's current CUDA stream at construction, None on the CPU."""
+        return self._stream
+
+    @stream.setter
+    def stream(self, stream: wp.Stream | None) -> None:
+        self._stream = checked_stream("CameraObservation", stream, self._wp_device)
 
     def capture_final(self, done: torch.Tensor) -> None:
         """Render the state after the physics step and keep finished envs' frames and speeds as final obs."""

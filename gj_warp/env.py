@@ -274,18 +274,18 @@ class GroupJoinEnv:
         if stream is None or self.device.type != "cuda":
             yield
             return
-        launch = wp.stream_from_torch(stream)
-        holders = [(self, "_launch_stream")]
-        if self._camera is not None:
-            holders += [(self._camera, "_stream"), (self._camera.renderer, "_stream")]
-        saved = [getattr(holder, name) for holder, name in holders]
-        for holder, name in holders:
-            setattr(holder, name, launch)
+        launch, saved = wp.stream_from_torch(stream), self._launch_stream
+        cameras = [] if self._camera is None else [self._camera, self._camera.renderer]
+        saved_cameras = [camera.stream for camera in cameras]
+        self._launch_stream = launch
+        for camera in cameras:
+            camera.stream = launch
         try:
             yield
         finally:
-            for (holder, name), value in zip(holders, saved):
-                setattr(holder, name, value)
+            self._launch_stream = saved
+            for camera, value in zip(cameras, saved_cameras):
+                camera.stream = value
 
     def _launch_device_step(self) -> None:
         """The kernels of one step (no graph): physics, and in the camera modes the frames around auto-reset."""

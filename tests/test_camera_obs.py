@@ -1,6 +1,8 @@
 """The camera observation modes inside GroupJoinEnv: spaces, contents, final observations, and no rendering
 in the vector mode."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -143,3 +145,29 @@ def test_the_env_renders_in_the_layout_its_config_names():
     with pytest.raises(ConfigError) as err:
         make_env("camera", num_envs=2, camera_width=30, camera_layout="quad")
     assert str(err.value) == "CameraRenderer layout 'quad' needs a width that is a multiple of 4; got 30 (use layout 'pixel')"
+
+
+def test_the_camera_launches_on_a_stream_it_checks():
+    """The renderer's and the observation's launch stream is public, None on the CPU, and a wrong one is refused."""
+    env = make_env("camera_speed", num_envs=2)
+    camera = env._camera
+    assert camera.stream is None and camera.renderer.stream is None
+    with env.launching_on(None):
+        assert camera.stream is None and camera.renderer.stream is None
+    camera.renderer.stream = None
+    with pytest.raises(ConfigError, match=re.escape("CameraRenderer.stream must be None on the CPU; got str")):
+        camera.renderer.stream = "cuda:0"
+    with pytest.raises(ConfigError, match=re.escape("CameraObservation.stream must be None on the CPU; got int")):
+        camera.stream = 0
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_launching_on_moves_the_cameras_kernels_to_the_stream_and_back():
+    """Inside env.launching_on(stream) the observation's and the renderer's kernels launch on that stream; after it,
+    on the stream of construction again."""
+    env = GroupJoinEnv(EnvConfig(num_envs=2, obs_mode="camera_speed", **SMALL), device="cuda")
+    camera, side = env._camera, torch.cuda.Stream()
+    before = (camera.stream, camera.renderer.stream)
+    with env.launching_on(side):
+        assert camera.stream.cuda_stream == camera.renderer.stream.cuda_stream == side.cuda_stream
+    assert (camera.stream, camera.renderer.stream) == before
