@@ -20,15 +20,13 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from gj_warp.config import DEMO_STARTS, REWARD_TERMS, EnvConfig
-from gj_warp.env_checks import check_actions, to_env_ids, to_mask, to_state_values
+from gj_warp.env_checks import DeferredActionErrors, check_actions, to_env_ids, to_mask, to_state_values
+from gj_warp.env_params import HUMAN_RADIUS, ROBOT_RADIUS, make_params
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.kernels.params import SimParams
 from gj_warp.kernels.state import SimState, StepOutputs
 from gj_warp.kernels.step import autoreset_kernel, check_actions_kernel, derive_kernel, reset_kernel, step_kernel
 from gj_warp.warp_runtime import resolve_device, view
 
-ROBOT_RADIUS = 0.25
-HUMAN_RADIUS = 0.28
 VEC2_FIELDS = frozenset(
     ("robot_pos", "robot_vel", "robot_forward", "robot_force", "human_pos", "human_vel", "human_force", "center")
 )
@@ -42,40 +40,6 @@ class TensorViews(dict):
             return self[name]
         except KeyError:
             raise AttributeError(name) from None
-
-
-def make_params(config: EnvConfig) -> SimParams:
-    """The kernels' parameter struct; the constants are SPEC §1-6."""
-    w = config.reward
-    p = SimParams()
-    p.num_humans = config.num_humans
-    p.episode_steps = config.episode_steps
-    p.dt = config.dt
-    p.room_half_size = config.room_half_size
-    p.robot_radius = ROBOT_RADIUS
-    p.human_radius = HUMAN_RADIUS
-    p.ospace_radius = config.ospace_radius
-    p.spawn_demo = int(config.spawn == "demo")
-    p.center_range = config.center_range
-    p.robot_range = config.robot_range
-    p.min_start_distance = config.min_start_distance
-    p.public_radius, p.social_radius, p.personal_radius = 8.0, 5.0, 1.2
-    p.settled_band = 0.1
-    p.force_scale, p.drag = 30.0, 10.0
-    p.accel_per_step, p.soft_speed_sq, p.soft_speed_decay = 0.05, 25.0, 0.95
-    p.egoism_weight = w.egoism_weight
-    p.potential_gain = w.potential_gain
-    p.bonus = w.bonus
-    p.bonus_per_potential = w.bonus_per_potential
-    p.speed_cost = w.speed_cost
-    p.step_cost = w.step_cost
-    p.progress_gain = w.progress_gain
-    p.intrusion_step_cost = w.intrusion_step_cost
-    p.intrusion_scale = 3.8
-    p.success_reward = 1.0
-    p.obs_scale = 0.1
-    p.obs_robot_frame = int(config.obs_frame == "robot")
-    return p
 
 
 class GroupJoinEnv:
@@ -158,9 +122,7 @@ class GroupJoinEnv:
         }
         self._graph = None
         self._use_graph = self.device.type == "cuda" and config.use_cuda_graph and self._camera is None
-        self._error_host = torch.zeros(1, dtype=torch.int32, pin_memory=self.device.type == "cuda")
-        self._error_event = torch.cuda.Event() if self.device.type == "cuda" else None
-        self._error_pending = False
+        self._action_errors = DeferredActionErrors(self._action_error, n)
         self.reset(seed=None)
 
     # ---- construction helpers -------------------------------------------------------------------
@@ -222,7 +184,7 @@ class GroupJoinEnv:
         else:
             self.state.episode += env_mask.to(torch.int32)  # arithmetic, not a masked index: no host sync on CUDA
         self._action_error.zero_()
-        self._error_pending = False
+        self._action_errors.forget()
         self._start_episodes(env_mask)
         return self._observation(), self._info
 
@@ -244,7 +206,7 @@ class GroupJoinEnv:
 
     def step(self, actions: torch.Tensor):
         """Advance every env by one step of SPEC §5 and return ``(obs, reward, terminated, truncated, info)``."""
-        self._raise_deferred_action_error()
+        self._action_errors.raise_reported()
         check_actions(actions, self.num_envs, self.device)
         self._actions.copy_(actions)
         if self._use_graph:
@@ -252,7 +214,7 @@ class GroupJoinEnv:
         else:
             self._launch_device_step()
         if self.device.type == "cuda":
-            self._watch_action_error()
+            self._action_errors.watch()
         return self._observation(), self._reward, self._terminated, self._truncated, self._info
 
     def step_on_device(self, actions: torch.Tensor):
@@ -330,26 +292,9 @@ class GroupJoinEnv:
             return
         wp.capture_launch(self._graph, stream=self._stream)
 
-    # ---- finiteness on CUDA: counted on the device, reported without a host sync per step ---------
-    def _watch_action_error(self) -> None:
-        self._error_host.copy_(self._action_error, non_blocking=True)
-        self._error_event.record(torch.cuda.current_stream(self.device))
-        self._error_pending = True
-
-    def _raise_deferred_action_error(self, wait: bool = False) -> None:
-        if not self._error_pending or not (wait or self._error_event.query()):
-            return
-        self._error_event.synchronize()
-        bad = int(self._error_host[0])
-        if bad != 0:
-            raise ActionError(
-                f"actions must be finite; a step received NaN or inf in {bad} of {self.num_envs} envs, so that step "
-                "and every later one was refused on the device (nothing was stepped); call reset() to continue"
-            )
-
     def check_errors(self) -> None:
         """Wait for the device and raise the ActionError of any non-finite action not yet reported."""
-        self._raise_deferred_action_error(wait=True)
+        self._action_errors.raise_reported(wait=True)
 
     # ---- placing agents -------------------------------------------------------------------------
     def set_state(self, robot_pos=None, robot_vel=None, human_pos=None, human_vel=None, center=None,
@@ -416,7 +361,7 @@ class GroupJoinEnv:
     # ---- copies and pickles: rebuilt from the config, then the state copied in ----------------------
     def __getstate__(self) -> dict:
         """The config, device, seed and every state and observation tensor (on the CPU): enough to rebuild."""
-        self._raise_deferred_action_error(wait=self.device.type == "cuda")
+        self._action_errors.raise_reported(wait=self.device.type == "cuda")
         return {"config": self.config, "device": str(self.device), "autoreset": self.autoreset, "seed": self.seed,
                 "state": {name: t.detach().cpu().clone() for name, t in self.state.items()},
                 "obs": self._obs.detach().cpu().clone()}

@@ -1,4 +1,5 @@
-"""Validation of what callers hand the environment: actions, masks, env ids and states.
+"""Validation of what callers hand the environment (actions, masks, env ids and states), and the report of non-finite
+actions counted on CUDA.
 
 Every check raises the error of gj_warp.errors naming what was expected, before any kernel runs.
 """
@@ -22,6 +23,44 @@ def check_actions(actions, num_envs: int, device: torch.device) -> None:
         raise ActionError(f"actions must have dtype torch.float32; got {actions.dtype}")
     if actions.device != device:
         raise ActionError(f"actions must be on device {device}; got {actions.device}")
+
+
+class DeferredActionErrors:
+    """Non-finite actions on CUDA, counted on the device and reported without a host sync per step: after each step
+    the count is copied to pinned host memory behind an event, and the next step (or check_errors) raises once the
+    copy has landed. ``counter`` is the (1,) int32 device count of the env's ``num_envs`` that its action check kernel
+    writes."""
+
+    def __init__(self, counter: torch.Tensor, num_envs: int):
+        self.counter = counter
+        self.num_envs = num_envs
+        cuda = counter.device.type == "cuda"
+        self._host = torch.zeros(1, dtype=torch.int32, pin_memory=cuda)
+        self._event = torch.cuda.Event() if cuda else None
+        self._pending = False
+
+    def watch(self) -> None:
+        """After a step on CUDA: start the count's copy to the host."""
+        self._host.copy_(self.counter, non_blocking=True)
+        self._event.record(torch.cuda.current_stream(self.counter.device))
+        self._pending = True
+
+    def forget(self) -> None:
+        """After a reset: nothing is left to report."""
+        self._pending = False
+
+    def raise_reported(self, wait: bool = False) -> None:
+        """Raise the ActionError of the last watched step if it counted non-finite actions, once its copy has landed
+        (``wait``: wait for it)."""
+        if not self._pending or not (wait or self._event.query()):
+            return
+        self._event.synchronize()
+        bad = int(self._host[0])
+        if bad != 0:
+            raise ActionError(
+                f"actions must be finite; a step received NaN or inf in {bad} of {self.num_envs} envs, so that step "
+                "and every later one was refused on the device (nothing was stepped); call reset() to continue"
+            )
 
 
 MAX_SPEED = 100.0

@@ -12,9 +12,7 @@ MAX_LINES = 400
 ALLOWED_CIRCLES = [
     {"gj_warp.gym_api", "gj_warp.gym_single", "gj_warp.gym_vector"},
 ]
-ALLOWED_LONG_MODULES = {
-    "gj_warp/env.py",
-}
+ALLOWED_LONG_MODULES: set[str] = set()  # paths relative to the repository, e.g. "gj_warp/env.py"
 
 
 def module_files(root: Path = PACKAGE) -> dict[str, Path]:
