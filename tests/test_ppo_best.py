@@ -12,9 +12,9 @@ from gj_warp.errors import ConfigError
 from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_score
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
+from point_env import PointGoalEnv
 
 
 class ConstantPolicy:

@@ -12,9 +12,9 @@ import torch
 
 from gj_warp.errors import CheckpointError
 from gj_warp.ppo.checkpoint import FORMAT, load_checkpoint, snapshot
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
+from point_env import PointGoalEnv
 from test_ppo_trainer import small_config
 
 

@@ -13,11 +13,11 @@ from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, TrainConfig
 from gj_warp.ppo.cuda_graph import CapturedCall
 from gj_warp.ppo.nan_guard import NanGuard
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_dir import check_resume_config
 from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
 
+from point_env import PointGoalEnv
 from test_ppo_trainer import small_config
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

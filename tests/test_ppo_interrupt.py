@@ -14,11 +14,11 @@ import torch
 
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.checkpoint import load_checkpoint
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.outcome import TrainingInterrupted
 from gj_warp.ppo.trainer import train
 
+from point_env import PointGoalEnv
 from test_ppo_trainer import small_config
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train.py"

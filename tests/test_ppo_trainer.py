@@ -14,9 +14,9 @@ from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
 from gj_warp.ppo.nan_guard import NanGuard
 from gj_warp.ppo.networks import Agent
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
+from point_env import PointGoalEnv
 
 
 def small_config(tmp_path, num_envs=16, num_steps=16, iterations=4, lstm=0, **ppo):

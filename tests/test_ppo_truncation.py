@@ -12,10 +12,10 @@ from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import TrainingError
 from gj_warp.ppo.checkpoint import load_checkpoint
 from gj_warp.ppo.config import NetConfig, PPOConfig, TrainConfig
-from gj_warp.ppo.point_env import PointGoalEnv
 from gj_warp.ppo.run_log import without_timing
 from gj_warp.ppo.trainer import train
 from gj_warp.ppo.truncation import TruncationPlan, select_envs
+from point_env import PointGoalEnv
 
 
 class UnplannedEnv(PointGoalEnv):
