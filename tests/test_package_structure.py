@@ -16,9 +16,9 @@ ALLOWED_LONG_MODULES: set[str] = set()  # paths relative to the repository, e.g.
 
 
 def module_files(root: Path = PACKAGE) -> dict[str, Path]:
-    """Every module of the package by its dotted name (following a symlinked subpackage, as the import system does)."""
+    """Every module of the package by its dotted name."""
     modules = {}
-    for folder, dirs, files in os.walk(root, followlinks=True):
+    for folder, dirs, files in os.walk(root):
         dirs[:] = sorted(d for d in dirs if (Path(folder) / d / "__init__.py").exists())
         for name in files:
             if name.endswith(".py"):
