@@ -20,7 +20,8 @@ import torch
 import warp as wp
 from gymnasium.vector.utils import batch_space
 
-from gj_warp.camera import CameraConfig, CameraRenderer, checked_stream, describe
+from gj_warp.camera import CameraRenderer, checked_stream
+from gj_warp.camera_geometry import CameraConfig, describe
 from gj_warp.env_checks import MAX_SPEED
 from gj_warp.errors import ConfigError, StateError
 from gj_warp.kernels import camera_obs as kernels
