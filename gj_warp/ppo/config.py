@@ -143,37 +143,20 @@ class NetConfig:
     """Camera modes: the frozen encoder, a name for gj_warp.sae.load_pretrained or a checkpoint path."""
     encoder_bf16: bool = False
     """Camera modes: run the frozen encoder's convolutions under bf16 autocast (its soft-argmax stays float32);
-    on an H200 1.7x the float32 encoder's images/s (BENCHMARKS.md sae-cuda). The camera presets turn it on for CUDA."""
+    the camera presets turn it on for CUDA (speed: BENCHMARKS.md sae-cuda)."""
     encoder_compile: bool = False
-    """Camera modes: run the frozen encoder through torch.compile (each process compiles it on its first calls,
-    about 20 s on this 2-core CPU; needs a C++ compiler on the CPU, Triton on CUDA). On this CPU saev-24 on 16
-    frames of 24×24 takes 3.8 ms compiled against 5.0 ms eager; issue 16 measured the 96×96 encoder on an H200
-    at 98k images/s compiled against 69k. On in quick-camera (its training 1.3-1.5x faster on this CPU, the presets'
-    docstring says what was measured); off in the thesis presets, whose GPU seeds were trained eager (RESULTS.md
-    seeds-gpu-camera-s2d trained camera_speed-saev-ff compiled, in space-to-depth layout: ruder on two of five seeds)."""
+    """Camera modes: run the frozen encoder through torch.compile (each process compiles it on its first calls;
+    needs a C++ compiler on the CPU, Triton on CUDA). Why each preset has it on or off: docs/presets.md."""
     encoder_fused_epilogue: bool = True
-    """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU (and the last one's
-    conversion for the soft-argmax) as one Triton kernel instead of ATen's separate passes over each map
-    (gj_warp/sae/epilogue.py), giving the same features bit for bit, so the same training. On an H200 the same
-    features at every batch tried, 62.1k env-steps/s at 256 envs against 52.2k (BENCHMARKS.md train-cuda-epilogue-elu),
-    and camera_speed-saev-ff trained to ATen's numbers: seed 1's 183 iterations with best.pt's evaluations metric for
-    metric under warp 1.19.0, seeds 0-4 at 3M to the same evaluations under 1.20.1 (RESULTS.md
-    seeds-gpu-camera-epilogue, seeds-gpu-camera-warp120). So on by default; --net.no-encoder-fused-epilogue keeps
-    ATen's ops. Where Triton is missing, or the kernels fail or differ from ATen's on a device, the encoder keeps
-    ATen's ops (with a warning for the last two). No effect on the CPU, in float32 or compiled."""
+    """Camera modes, an eager bf16 encoder on CUDA with Triton: each convolution's bias and ELU as one Triton kernel
+    (gj_warp/sae/epilogue.py), the same features bit for bit as ATen's separate passes, and faster (BENCHMARKS.md
+    train-cuda-epilogue-*). Where Triton is missing, or the kernels fail or differ from ATen's, ATen's ops are kept."""
     encoder_layout: EncoderLayout = "direct"
     """Camera modes: how the frozen encoder runs its convolutions: 'direct', or 'space_to_depth' (the same function on
-    2×2 pixel blocks, wider convolutions for tensor cores at 1.42x the multiply-adds; gj_warp/sae/space_to_depth.py,
-    needs an even image size). Compiled on an H100 it encodes 189.8k images/s against the direct layout's 92.2k
-    (BENCHMARKS.md sae-cuda); on this CPU 'direct' is faster (sae-cpu)."""
+    2×2 pixel blocks, wider convolutions for tensor cores; gj_warp/sae/space_to_depth.py, needs an even image size)."""
     networks_bf16: bool = False
-    """Run the policy's and the value network's hidden layers under bf16 autocast, wherever they run (the rollout,
-    the update, evaluation); their heads, the LSTM, the weights, the gradients and Adam stay float32. On an H100
-    the 4,096-env update of the 3×2048 camera networks takes 0.28 s of GPU time an iteration against TF32's 0.48
-    (BENCHMARKS.md update-cuda), and camera_speed-saev-ff at 4,096 envs trains 1.13x as fast (train-cuda-precision),
-    joining on five of five seeds as politely as with float32 networks (RESULTS.md seeds-gpu-camera-4096-bf16). On in
-    camera_speed-saev-ff-n4096 on CUDA, whose seeds trained so; off in the other presets, whose seeds were trained in
-    float32."""
+    """Run the policy's and the value network's hidden layers under bf16 autocast, wherever they run; their heads, the
+    LSTM, the weights, the gradients and Adam stay float32. On in the GPU shape of the camera presets."""
     encoder_temperature_scale: float = 1.0
     """Camera modes, SAEV and Finn encoders: multiply the frozen encoder's soft-argmax temperature α (softmax(h/α))
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
@@ -236,21 +219,13 @@ class TrainConfig:
     times faster for the 3×2048 camera networks, and PPO's noisy gradients do not need more precision."""
     update_graph: bool = True
     """Run each PPO minibatch's forward, loss, backward, gradient norms and clip as one captured CUDA graph where it
-    can (CUDA, a feed-forward net, one process: ``captures_update``; elsewhere the same function runs eagerly; a
-    recurrent update's shapes depend on where episodes start). Adam's step stays eager. The same kernels, launched
-    by one host call instead of a few hundred, for batches so small that launching bounds the update: at the camera
-    presets' 256 envs on an H100 1.46x the training rate (BENCHMARKS.md train-cuda-camera), the same weights bit for
-    bit (tests/test_ppo_cuda_graph.py, also on the camera preset's own networks on an H200)."""
+    can (``captures_update``; elsewhere the same function runs eagerly): the same weights bit for bit
+    (tests/test_ppo_cuda_graph.py), launched by one host call instead of a few hundred. Adam's step stays eager."""
     rollout_graph: bool = True
     """Run each rollout step, from the network input through the policy, the env's step and its camera frames to the
-    next network input (the frozen encoder included), as one captured CUDA graph where it can (CUDA, one process, an
-    env with step_on_device such as GroupJoinEnv: ``captures_rollout`` and the env; elsewhere the same function runs
-    eagerly; LSTM states are carried in place, so recurrent nets are captured too). The truncation bootstrap of the few envs the plan lists and the episode recorder
-    stay eager around it. At the camera presets' 256 envs a step is a few hundred launches that the host, not the GPU,
-    bounds; captured it is one: on one H100 camera_speed-saev-ff went from 43.3k to 47.8k env-steps/s (45.2k to 93.5k
-    with the block encoder compiled), vector-ff from 167k to 480k and vector-lstm from 102k to 177k (BENCHMARKS.md
-    train-cuda-rollout, train-cuda-vector-rollout, train-cuda-lstm-rollout). The same actions and weights as the eager step, bit for bit (tests/test_rollout_graph.py;
-    the preset's five seeds at 3M: RESULTS.md seeds-gpu-camera-rollout-graph)."""
+    next network input, as one captured CUDA graph where it can (``captures_rollout`` and an env with step_on_device);
+    the same actions and weights as the eager step, bit for bit (tests/test_rollout_graph.py). The truncation
+    bootstrap of the few envs the plan lists and the episode recorder stay eager around it."""
     out: str = ""
     """Run directory (checkpoint, metrics.jsonl, learning_curve.png); default runs/<preset>-seed<seed>."""
     resume: str = ""
