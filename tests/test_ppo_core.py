@@ -191,6 +191,33 @@ def test_lstm_replay_matches_stepping_in_value_and_gradient(device):
     assert grads_step[1][1].abs().sum() > 0
 
 
+def test_stepwise_lstm_replay_is_the_step_loop_and_matches_the_fused_replay():
+    """step_lstm (NetConfig.lstm_replay = 'stepwise', static shapes for a CUDA graph) gives the fused replay's states
+    and gradients over sequences with episode starts, and a Stream replays with the one its config names."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.ppo.networks import Stream, replay_lstm, step_lstm
+
+    torch.manual_seed(2)
+    cell = torch.nn.LSTMCell(3, 4)
+    starts = torch.zeros(6, 3)
+    starts[0, 0] = starts[2, 1] = starts[5, 2] = 1.0
+    x, h0, c0 = torch.randn(6, 3, 3), torch.randn(3, 4), torch.randn(3, 4)
+
+    def grads(replay):
+        cell.zero_grad()
+        xs = x.clone().requires_grad_(True)
+        out = replay(cell, xs, starts, (h0, c0))
+        (out * torch.linspace(-1, 2, 4)).sum().backward()
+        return out.detach(), [xs.grad] + [p.grad.clone() for p in cell.parameters()]
+
+    (fused, fused_grads), (stepwise, stepwise_grads) = grads(replay_lstm), grads(step_lstm)
+    torch.testing.assert_close(stepwise, fused, rtol=1e-5, atol=1e-6)
+    for a, b in zip(stepwise_grads, fused_grads):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    net = NetConfig(hidden=(4,), lstm_size=4, lstm_replay="stepwise")
+    assert Stream(3, 0, 2, 0.01, net).replay is step_lstm and Stream(3, 0, 2, 0.01, NetConfig(lstm_size=4)).replay is replay_lstm
+
+
 def test_storage_sequences_layout():
     """sequences() cuts [T, N] into seq_len chunks: column s·N + n is env n's steps s·L … s·L + L − 1."""
     from gj_warp.ppo.storage import RolloutStorage

@@ -59,6 +59,7 @@ def test_update_is_captured_only_where_a_graph_can_run():
     assert not TrainConfig(device="cuda", update_graph=False).captures_update
     assert not TrainConfig().captures_update  # the CPU
     assert not TrainConfig(device="cuda", net=NetConfig(lstm_size=8)).captures_update
+    assert TrainConfig(device="cuda", net=NetConfig(lstm_size=8, lstm_replay="stepwise")).captures_update
     assert not TrainConfig(device="cuda", distributed=True).captures_update
     with pytest.raises(ConfigError, match=re.escape("TrainConfig.update_graph must be a bool, got 1")):
         TrainConfig(update_graph=1)
@@ -108,6 +109,26 @@ def test_captured_update_trains_exactly_as_the_eager_update(tmp_path, monkeypatc
         result = train(cfg, env=PointGoalEnv(16, device="cuda"))
         (call,) = [made for made in CountingCall.made if made.fn.__name__ == "minibatch_gradients"]
         assert call.captured == captured and call.calls == (4 if captured else 5 * 8)
+        runs[captured] = (load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)))
+    (eager_agent, eager_rows), (graph_agent, graph_rows) = runs[False], runs[True]
+    for name, tensor in eager_agent.items():
+        assert torch.equal(graph_agent[name], tensor), name
+    assert graph_rows == eager_rows
+
+
+@needs_cuda
+def test_captured_stepwise_lstm_update_trains_exactly_as_the_eager_one(tmp_path, monkeypatch):
+    """On CUDA, an LSTM replayed stepwise trains 3 iterations with its update as a CUDA graph to the eager stepwise
+    run's weights, bit for bit: the rollout's sequences reach the graph through its fixed inputs."""
+    monkeypatch.setattr(trainer_module, "CapturedCall", CountingCall)
+    runs = {}
+    for captured in (False, True):
+        CountingCall.made.clear()
+        cfg = small_config(tmp_path / str(captured), iterations=3, lstm=8).replace(device="cuda", update_graph=captured)
+        cfg = cfg.replace(net=dataclasses.replace(cfg.net, lstm_replay="stepwise"))
+        result = train(cfg, env=PointGoalEnv(16, device="cuda"))
+        (call,) = [made for made in CountingCall.made if made.fn.__name__ == "minibatch_gradients"]
+        assert call.captured == captured
         runs[captured] = (load_checkpoint(result.run_dir)["agent"], without_timing(read_metrics(result.run_dir)))
     (eager_agent, eager_rows), (graph_agent, graph_rows) = runs[False], runs[True]
     for name, tensor in eager_agent.items():

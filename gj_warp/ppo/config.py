@@ -162,6 +162,10 @@ class NetConfig:
     by this; 1 keeps the encoder as trained. Above 1 its maps spread, so its points move smoothly with the scene
     instead of jumping between pixels: saev-24's 10×10 maps trained nearly one-hot (α 0.18), and quick-camera
     learns better with them spread (the presets' docstring says what was measured)."""
+    lstm_replay: Literal["fused", "stepwise"] = "fused"
+    """How the recurrent update replays sequences: 'fused' (one torch.lstm call over the pieces between episode
+    starts, whose count sets its shapes) or 'stepwise' (one LSTMCell call per step, static shapes, so that on CUDA
+    the recurrent update can run as a captured graph, TrainConfig.update_graph)."""
     feature_stack: int = 1
     """Camera modes: frames of encoder features the networks see, the current one and feature_stack − 1 before it
     (gj_warp/ppo/observations.py); 1 = the current frame only. A camera-only policy sees its own motion only so."""
@@ -179,6 +183,7 @@ class NetConfig:
         _number(owner, "lstm_size", self.lstm_size, 0, 1 << 14, integer=True)
         _number(owner, "init_log_std", self.init_log_std, -5.0, 2.0)
         _number(owner, "encoder_temperature_scale", self.encoder_temperature_scale, 0.0, 1000.0, low_open=True)
+        _choice(owner, "lstm_replay", self.lstm_replay, ("fused", "stepwise"))
         _number(owner, "feature_stack", self.feature_stack, 1, 16, integer=True)
         _number(owner, "feature_stack_stride", self.feature_stack_stride, 1, 60, integer=True)
         for name in ("bias", "encoder_bf16", "encoder_compile", "encoder_fused_epilogue", "networks_bf16"):
@@ -327,9 +332,10 @@ class TrainConfig:
 
     @property
     def captures_update(self) -> bool:
-        """Whether the update runs as CUDA graphs: update_graph, on CUDA, feed-forward, in one process."""
-        return (self.update_graph and self.device.startswith("cuda") and not self.net.recurrent
-                and not self.distributed)
+        """Whether the update runs as CUDA graphs: update_graph, on CUDA, in one process, feed-forward or replaying its
+        LSTM stepwise (the fused replay's shapes depend on where episodes start)."""
+        return (self.update_graph and self.device.startswith("cuda") and not self.distributed
+                and (not self.net.recurrent or self.net.lstm_replay == "stepwise"))
 
     @property
     def captures_rollout(self) -> bool:

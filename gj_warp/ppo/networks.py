@@ -83,6 +83,18 @@ def replay_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor
     return out[at, piece]
 
 
+def step_lstm(cell: nn.LSTMCell, z: torch.Tensor, episode_starts: torch.Tensor, hidden: Hidden) -> torch.Tensor:
+    """replay_lstm's recurrence as one LSTMCell call per step: more launches, but every shape is static, so a CUDA
+    graph can capture the recurrent update (NetConfig.lstm_replay = 'stepwise')."""
+    h, c = hidden
+    steps = []
+    for t in range(z.shape[0]):
+        keep = (1.0 - episode_starts[t]).unsqueeze(-1)
+        h, c = cell(z[t], (h * keep, c * keep))
+        steps.append(h)
+    return torch.stack(steps)
+
+
 class Stream(nn.Module):
     """Input (…, input_dim) → head (…, head_dim); the last ``speed_dim`` inputs go through their own branch."""
 
@@ -96,6 +108,7 @@ class Stream(nn.Module):
             self.speed_body = _mlp(speed_dim, net.speed_hidden, True, net.activation)
             width += net.speed_hidden[-1]
         self.lstm = nn.LSTMCell(width, net.lstm_size) if net.lstm_size else None
+        self.replay = step_lstm if net.lstm_replay == "stepwise" else replay_lstm
         self.head = nn.Linear(net.lstm_size or width, head_dim)
         nn.init.orthogonal_(self.head.weight, head_gain)
         nn.init.zeros_(self.head.bias)
@@ -126,7 +139,7 @@ class Stream(nn.Module):
         z = self.encode(x)
         if self.lstm is None:
             return self.head(z)
-        return self.head(replay_lstm(self.lstm, z, episode_starts, hidden))
+        return self.head(self.replay(self.lstm, z, episode_starts, hidden))
 
     def initial_state(self, batch: int, device: torch.device) -> Hidden | None:
         """Zero LSTM state for ``batch`` envs (None when feed-forward)."""
