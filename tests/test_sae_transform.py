@@ -263,3 +263,15 @@ def test_the_compiled_bf16_encoder_takes_frames_with_its_features_on_cuda(layout
     with torch.no_grad():
         features = alone(images_to_network(obs["image"]))
     assert torch.equal(transform(obs)[:, :-2], features)
+
+
+def test_the_encoder_settings_travel_whole_from_the_net_config():
+    """NetConfig.encoder_settings carries its five encoder_* fields as one EncoderSettings, which for_env takes."""
+    from gj_warp.ppo.config import NetConfig
+    from gj_warp.sae.transform import EncoderSettings
+
+    net = NetConfig(encoder_bf16=True, encoder_compile=True, encoder_temperature_scale=2.0,
+                    encoder_layout="space_to_depth", encoder_fused_epilogue=False)
+    assert net.encoder_settings == EncoderSettings(bf16=True, compile=True, temperature_scale=2.0,
+                                                   layout="space_to_depth", fused_epilogue=False)
+    assert NetConfig().encoder_settings == EncoderSettings()

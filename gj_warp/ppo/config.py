@@ -197,6 +197,15 @@ class NetConfig:
         """Whether the networks carry an LSTM state."""
         return self.lstm_size > 0
 
+    @property
+    def encoder_settings(self):
+        """The encoder_* fields as one gj_warp.sae.transform.EncoderSettings, passed whole to the frozen encoder."""
+        from gj_warp.sae.transform import EncoderSettings
+
+        return EncoderSettings(bf16=self.encoder_bf16, compile=self.encoder_compile,
+                               temperature_scale=self.encoder_temperature_scale, layout=self.encoder_layout,
+                               fused_epilogue=self.encoder_fused_epilogue)
+
 
 @dataclass(frozen=True)
 class TrainConfig:

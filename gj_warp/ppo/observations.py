@@ -80,8 +80,7 @@ def make_observation_transform(env, net: NetConfig) -> ObservationTransform:
         raise ConfigError(f"obs_mode = {mode!r} needs the frozen encoder of gj_warp.sae, which failed to import: {err}") from err
     model = load_encoder(net.encoder, env.device)  # a shipped checkpoint's name, or a path to one
     scale = net.encoder_temperature_scale
-    encoder = FrozenEncoder.for_env(model, env, bf16=net.encoder_bf16, compile=net.encoder_compile, temperature_scale=scale,
-                                    layout=net.encoder_layout, fused_epilogue=net.encoder_fused_epilogue)
+    encoder = FrozenEncoder.for_env(model, env, settings=net.encoder_settings)
     how = [name for name, on in (("bf16", net.encoder_bf16), ("compiled", net.encoder_compile),
                                  ("fused epilogue", encoder.fused_epilogue),
                                  ("space-to-depth", net.encoder_layout == "space_to_depth"),

@@ -18,6 +18,9 @@ under load by gj_warp/benchmarks/sae.py) costs far more than the copies.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import os
 import shutil
 
@@ -79,6 +82,22 @@ def _has_cpp_compiler() -> bool:
     except Exception:  # torch raises its own InvalidCxxCompiler, whose home moves between releases
         return False
     return True
+
+
+@dataclass(frozen=True)
+class EncoderSettings:
+    """How the frozen encoder runs, passed whole from a run's NetConfig (NetConfig.encoder_settings) to the encoder."""
+
+    bf16: bool = False
+    """The convolutions under bf16 autocast (the soft-argmax stays float32)."""
+    compile: bool = False
+    """Through torch.compile."""
+    temperature_scale: float = 1.0
+    """Soft-argmax temperature multiplied by this (SAEV and Finn)."""
+    layout: str = "direct"
+    """'direct' or 'space_to_depth'."""
+    fused_epilogue: bool = True
+    """Each convolution's bias and ELU as one Triton kernel where it can (eager bf16 on CUDA)."""
 
 
 class FrozenEncoder:
@@ -144,15 +163,13 @@ class FrozenEncoder:
         self.speed_dim = SPEED_DIM if obs_mode == "camera_speed" else 0
 
     @classmethod
-    def for_env(cls, model, env, device: str | torch.device | None = None, bf16: bool = False,
-                compile: bool = False, temperature_scale: float = 1.0, layout: str = "direct",
-                fused_epilogue: bool = True) -> "FrozenEncoder":
-        """The transform for env's obs_mode; the encoder goes to device, or else to env.device."""
+    def for_env(cls, model, env, device: str | torch.device | None = None,
+                settings: EncoderSettings = EncoderSettings()) -> "FrozenEncoder":
+        """The transform for env's obs_mode, run as ``settings`` say; the encoder goes to device, or else to env.device."""
         obs_mode = env.config.obs_mode
         if obs_mode not in OBS_MODES:
             raise ConfigError(f"FrozenEncoder needs a camera env; env.config.obs_mode = {obs_mode!r}")
-        return cls(model, device if device is not None else env.device, obs_mode=obs_mode, bf16=bf16, compile=compile,
-                   temperature_scale=temperature_scale, layout=layout, fused_epilogue=fused_epilogue)
+        return cls(model, device if device is not None else env.device, obs_mode=obs_mode, **dataclasses.asdict(settings))
 
     @property
     def device(self) -> torch.device:
