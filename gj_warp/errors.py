@@ -27,3 +27,12 @@ class CheckpointError(GjWarpError):
 
 class TrainingError(GjWarpError, RuntimeError):
     """Training hit a non-finite loss, gradient or parameter."""
+
+
+class RunInUseError(GjWarpError):
+    """A run folder is held by another writer (a train or resume still running); the message names it."""
+
+
+class StorageError(GjWarpError, OSError):
+    """A write failed (disk full, folder read-only, quota): the message names the path and the cause; what was
+    written before stays as it was."""

@@ -1,15 +1,25 @@
 """A run's directory: whether train() may start in it, and whether a resumed config continues the saved one.
 
 A directory holding a run is never overwritten unless the user asks (TrainConfig.overwrite); a bad --out is
-refused before any training, so it costs nothing.
+refused before any training, so it costs nothing. A run folder has one writer at a time: train() holds its lock
+file (RunDirLock) from before it looks at the folder until it returns, so two runs started into one --out within a
+second cannot both write there (before, both exited 0 and one run was silently gone).
 """
 
 from __future__ import annotations
 
+import datetime
+import errno
+import fcntl
+import functools
+import inspect
+import json
 import os
+import socket
+import sys
 from pathlib import Path
 
-from gj_warp.errors import ConfigError
+from gj_warp.errors import ConfigError, RunInUseError
 from gj_warp.ppo.best import BEST_NAME
 from gj_warp.ppo.checkpoint import CHECKPOINT_NAME
 from gj_warp.ppo.config import TrainConfig, config_to_dict
@@ -76,3 +86,73 @@ def claim_run_dir(cfg: TrainConfig, run_dir: Path, is_main: bool) -> None:
         logs = [p.name for p in run_dir.glob("episodes*.mcap*")]
         for name in (*RUN_FILES, CURVE_NAME, *logs):
             (run_dir / name).unlink(missing_ok=True)
+
+
+LOCK_NAME = ".lock"
+"""The run folder's lock file: flock()ed by its writer, so the kernel releases it when that process ends however it
+ends (a SIGKILL leaves no stale lock); inside, who holds it, for the refusal's message."""
+
+
+class RunDirLock:
+    """``with RunDirLock(run_dir):`` holds the run folder for this process; RunInUseError naming the writer that holds
+    it already."""
+
+    def __init__(self, run_dir: str | os.PathLike):
+        self.path = Path(run_dir) / LOCK_NAME
+        self._fd: int | None = None
+
+    def __enter__(self) -> RunDirLock:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise RunInUseError(f"{self.path.parent} is in use by another writer ({self.holder()}); wait for it "
+                                    "to finish, or choose another --out") from None
+            if err.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):  # a file system without locks
+                return self
+            raise
+        writer = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv),
+                  "since": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+        os.ftruncate(fd, 0)
+        os.write(fd, (json.dumps(writer) + "\n").encode())
+        self._fd = fd
+        return self
+
+    def holder(self) -> str:
+        """Who holds the lock, as its file says (it may not have written it yet)."""
+        try:
+            writer = json.loads(self.path.read_text())
+            return f"pid {writer['pid']} on {writer['host']} since {writer['since']}: {writer['command']}"
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"its lock {self.path} names no writer yet"
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            os.ftruncate(self._fd, 0)  # before the unlock: the next writer's details are never cut
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+
+def owns_run_dir(train_fn):
+    """Decorates train(cfg, ..., sync=...): the main process holds the run folder's RunDirLock for the whole call
+    (ranks other than the main one write nothing there). The folder is checked, and made, first: the lock lives
+    in it."""
+    signature = inspect.signature(train_fn)
+
+    @functools.wraps(train_fn)
+    def train(*args, **kwargs):
+        arguments = signature.bind(*args, **kwargs).arguments
+        cfg, sync = arguments["cfg"], arguments.get("sync")
+        if (sync is None and cfg.distributed) or (sync is not None and not sync.is_main):
+            return train_fn(*args, **kwargs)
+        run_dir = Path(cfg.resume or cfg.run_dir)
+        check_writable_dir(cfg, run_dir)
+        if not run_dir.is_dir():  # a resume of no directory: load_checkpoint's error, nothing to hold
+            return train_fn(*args, **kwargs)
+        with RunDirLock(run_dir):
+            return train_fn(*args, **kwargs)
+
+    return train

@@ -38,7 +38,7 @@ from gj_warp.ppo.networks import Agent, reset_into
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.outcome import TrainResult, interrupted
-from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir
+from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir, owns_run_dir
 from gj_warp.ppo.run_log import (
     CURVE_NAME, CurveWriter, MetricsLog, iteration_row, open_episode_recorder, progress_bar, read_host, window_summary,
 )
@@ -47,6 +47,7 @@ from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.truncation import TruncationPlan
 from gj_warp.results import atomic_write_text
 
+@owns_run_dir  # one writer per run folder
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
     """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device. ``best_env`` is
     where best.pt is chosen (gj_warp/ppo/best.py): by default a GroupJoinEnv of cfg.env with best_episodes
