@@ -25,7 +25,7 @@ for name in "${presets[@]:1}"; do
 done
 for model in ${SAE_MODELS-saev convae}; do
   python3 scripts/train_sae.py --model "$model" --device cuda --max-minutes "${SAE_MINUTES:-3}" \
-    --output-dir "docs/$model-gpu" --checkpoint-path "$out/$model.pt" --results-section "sae-$model-gpu" \
+    --output-dir "docs/$model-gpu" --checkpoint-path "$out/$model.pt" --results-section "sae-$model-gpu" --record \
     > "$out/sae-$model.log" 2>&1 &
   pids+=($!)
 done

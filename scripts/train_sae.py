@@ -3,11 +3,11 @@
     python scripts/train_sae.py --model saev                          # GPU: converges in minutes
     python scripts/train_sae.py --model convae --batch-size 64
     python scripts/train_sae.py --model saev --device cpu --max-minutes 14 --batch-size 16 \
-        --checkpoint-path gj_warp/checkpoints/saev-small.pt --overwrite --results-section sae-saev-small
+        --checkpoint-path gj_warp/checkpoints/saev-small.pt --overwrite --record --results-section sae-saev-small
 
 Writes the best checkpoint (atomically; a path that already holds one, like the shipped saev-small.pt above,
 is refused before training unless --overwrite), a loss-curve PNG, a figure of inputs, reconstructions and
-feature points, and the run's section of RESULTS.md. The options and their defaults are
+feature points, and with --record the run's section of RESULTS.md (never without it). The options and their defaults are
 gj_warp.sae.train.SAETrainConfig (its module docstring says why the defaults are what they are).
 """
 

@@ -115,9 +115,10 @@ def test_mean_image_mse_by_hand():
 
 
 def test_full_run_writes_checkpoint_figures_heldout_and_results(tmp_path):
-    """run_training on the simulator (tiny images) leaves a loadable checkpoint, two PNGs, the .npz and a RESULTS section."""
+    """run_training on the simulator (tiny images) leaves a loadable checkpoint, two PNGs, the .npz and (--record) a
+    RESULTS section."""
     cfg = SAETrainConfig(image_size=24, steps=2, batch_size=4, eval_every=1, heldout_triplets=4, num_envs=4, stride=2,
-                         device="cpu", output_dir=str(tmp_path / "run"), export_heldout=True)
+                         device="cpu", output_dir=str(tmp_path / "run"), export_heldout=True, record=True)
     summary = run_training(cfg, command="pytest", results_path=tmp_path / "RESULTS.md", progress=False)
     model, metadata = load_checkpoint(summary["checkpoint"])
     assert isinstance(model, SAEV) and metadata["command"] == "pytest"
@@ -127,6 +128,17 @@ def test_full_run_writes_checkpoint_figures_heldout_and_results(tmp_path):
     text = (tmp_path / "RESULTS.md").read_text()
     assert "<!-- BEGIN sae-saev -->" in text and "held-out reconstruction MSE" in text and "nearest point" in text
     assert [row["human"] for row in summary["tracking"]] == [0, 1]
+
+
+def test_a_run_without_record_leaves_results_md_alone(tmp_path):
+    """Without --record (SAETrainConfig.record) a run writes no RESULTS.md section: the recorded file keeps its bytes."""
+    results = tmp_path / "RESULTS.md"
+    results.write_text("<!-- BEGIN sae-saev -->\nrecorded\n<!-- END sae-saev -->\n")
+    before = results.read_bytes()
+    cfg = SAETrainConfig(image_size=24, steps=1, batch_size=4, eval_every=1, heldout_triplets=4, num_envs=4, stride=2,
+                         device="cpu", output_dir=str(tmp_path / "run"))
+    run_training(cfg, command="pytest", results_path=results, progress=False)
+    assert results.read_bytes() == before
 
 
 def test_a_run_onto_an_existing_checkpoint_is_refused_unless_overwrite(tmp_path):

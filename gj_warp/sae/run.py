@@ -4,7 +4,7 @@
 held-out set from a different seed (more envs, a longer stride, so its frames are spread over many
 episodes), trains with early stopping, measures the held-out reconstruction error and, for SAEV and
 Finn, whether feature points follow the humans (gj_warp.sae.tracking), draws the figures, and
-rewrites the run's section of RESULTS.md with the numbers it measured.
+with SAETrainConfig.record rewrites the run's section of RESULTS.md with the numbers it measured.
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def run_training(cfg: SAETrainConfig, command: str = "", results_path: str | Pat
         "reconstructions": plot_reconstructions(result.model, heldout, output / f"{cfg.model}_reconstructions.png"),
     }
     baseline = mean_image_mse(heldout)
-    if results_path is not None:
+    if results_path is not None and cfg.record:  # only when asked: RESULTS.md holds recorded results
         markdown = results_markdown(cfg, result, heldout, tracking, figures, command, baseline)
         update_section(results_path, cfg.results_section or f"sae-{cfg.model}", markdown, title="Results")
     return {

@@ -85,8 +85,11 @@ class SAETrainConfig:
     """Replace a checkpoint already at that path (without it a run onto one is refused before it trains)."""
     export_heldout: bool = False
     """Also write the held-out triplets to output_dir/heldout.npz, for reproducibility."""
+    record: bool = False
+    """Write the run's section of RESULTS.md (results_section). Off by default: a trial run never replaces a recorded
+    result (before, every run rewrote sae-<model> unasked)."""
     results_section: str = ""
-    """Section of RESULTS.md the run writes; '' means sae-<model>."""
+    """Section of RESULTS.md the run writes with --record; '' means sae-<model>."""
     num_threads: int = 0
     """CPU threads for torch (0: torch's default). On a busy 2-core machine 1 thread can be faster."""
 
