@@ -6,31 +6,53 @@ A reader (or a crash) then sees either the old file or the whole new one, never 
 from __future__ import annotations
 
 import contextlib
+import errno
 import glob
 import os
 import tempfile
 from pathlib import Path
 
-from gj_warp.errors import ConfigError
+from gj_warp.errors import ConfigError, StorageError
+
+
+@contextlib.contextmanager
+def storing(path: str | os.PathLike):
+    """Turn an OSError of the writes inside (a full disk, a read-only folder) into one StorageError naming
+    ``path`` and the cause; a StorageError passes unchanged."""
+    try:
+        yield
+    except StorageError:
+        raise
+    except OSError as exc:
+        raise StorageError(path, exc) from exc
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
-    """Yield a temporary path to write; on success it is fsynced and renamed to ``path`` (mode 0644)."""
+    """Yield a temporary path to write; on success it is fsynced and renamed to ``path`` (mode 0644). A failed
+    write (the body's or the fsync's OSError) is a StorageError naming ``path``, with the old file untouched."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.fchmod(fd, 0o644)  # mkstemp makes private 0600 files; these are documents and checkpoints to share
-    os.close(fd)
-    try:
-        yield tmp
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with storing(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+        os.fchmod(fd, 0o644)  # mkstemp makes private 0600 files; these are documents and checkpoints to share
+        os.close(fd)
+        try:
+            yield tmp
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+
+def write_bytes(path: str | os.PathLike, data) -> None:
+    """Write ``data`` to ``path`` with plain file writes, so a full disk is an OSError naming ENOSPC (torch.save
+    straight into a file turned it into "RuntimeError: [enforce fail at inline_container.cc] unexpected pos")."""
+    with open(path, "wb") as f:
+        f.write(data)
 
 
 def refuse_to_replace(paths, overwrite: bool) -> None:
@@ -50,6 +72,8 @@ def writable_out(out: str | os.PathLike, expected: str = "a directory"):
     try:
         yield
     except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # a full disk is no fault of the --out given
+            raise (exc if isinstance(exc, StorageError) else StorageError(exc.filename or out, exc)) from exc
         raise ConfigError(f"--out {str(out)!r} must be {expected} gj_warp can create or write to: "
                           f"{exc.strerror or exc}") from exc
 

@@ -35,4 +35,12 @@ class RunInUseError(GjWarpError):
 
 class StorageError(GjWarpError, OSError):
     """A write failed (disk full, folder read-only, quota): the message names the path and the cause; what was
-    written before stays as it was."""
+    written before stays as it was. An OSError too, so handlers of failed writes still see it as one."""
+
+    def __init__(self, path, cause: OSError, hint: str = "files written before it are unchanged"):
+        super().__init__(cause.errno, cause.strerror or str(cause), str(path))
+        self.cause = cause
+        self.message = f"cannot write {path}: {cause.strerror or cause}; {hint}"
+
+    def __str__(self) -> str:
+        return self.message

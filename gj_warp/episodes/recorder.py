@@ -37,7 +37,8 @@ from gj_warp.episodes.schema import (
     VERSIONS_METADATA,
 )
 from gj_warp.episodes.writer import EpisodeWriter
-from gj_warp.errors import ConfigError, EpisodeLogError
+from gj_warp.atomic import storing
+from gj_warp.errors import ConfigError, EpisodeLogError, StorageError
 
 PACKAGES = ("gj_warp", "warp-lang", "torch", "numpy", "gymnasium", "opencv-python-headless", "mcap",
             "mcap-protobuf-support", "foxglove-schemas-protobuf", "protobuf")
@@ -108,9 +109,10 @@ class EpisodeRecorder:
 
         self._path = None if hasattr(output, "write") else Path(output)
         if self._path is not None:
-            self._path.parent.mkdir(parents=True, exist_ok=True)
             self._partial = self._path.with_name(self._path.name + ".partial")
-            self._stream = open(self._partial, "wb")
+            with storing(self._partial):  # an unwritable folder: one line naming the file
+                self._path.parent.mkdir(parents=True, exist_ok=True)
+                self._stream = open(self._partial, "wb")
         else:
             self._stream = output
         try:
@@ -225,7 +227,8 @@ class EpisodeRecorder:
         finally:
             self._thread.join()
             if self._path is not None:
-                self._stream.close()
+                with storing(self._partial):
+                    self._stream.close()
                 if self._file_complete:
                     os.replace(self._partial, self._path)
         self._raise_error()
@@ -254,6 +257,9 @@ class EpisodeRecorder:
             return
         if isinstance(error, EpisodeLogError):  # a misuse the writer detected: its message says what to do
             raise EpisodeLogError(str(error)) from error
+        if isinstance(error, OSError):  # a full disk: the episodes finished before it are on disk, checksummed
+            where = self._partial if self._path is not None else getattr(self._stream, "name", "the episode log")
+            raise StorageError(where, error, "the episodes finished before it stay readable there") from error
         raise EpisodeLogError(f"the episode writer failed: {error!r}") from error
 
     def _put(self, item, checked: bool = True) -> None:

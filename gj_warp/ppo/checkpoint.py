@@ -13,6 +13,7 @@ stored its key as a numpy array, which is why numpy's array reconstruction (and 
 from __future__ import annotations
 
 import copy
+import io
 import os
 import pickle
 import random
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gj_warp.atomic import atomic_path
+from gj_warp.atomic import atomic_path, write_bytes
 from gj_warp.errors import CheckpointError
 from gj_warp.ppo.config import TrainConfig, config_from_dict, config_to_dict
 
@@ -140,8 +141,10 @@ def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     missing = [k for k in REQUIRED if k != "format" and k not in payload]
     if missing:
         raise CheckpointError(f"checkpoint payload lacks {', '.join(missing)}")
+    buffer = io.BytesIO()  # serialised in memory, then written: a full disk is then an OSError that says so
+    torch.save({"format": FORMAT, **payload}, buffer)
     with atomic_path(path) as tmp:
-        torch.save({"format": FORMAT, **payload}, tmp)
+        write_bytes(tmp, buffer.getbuffer())
     return path
 
 

@@ -19,7 +19,7 @@ import socket
 import sys
 from pathlib import Path
 
-from gj_warp.errors import ConfigError, RunInUseError
+from gj_warp.errors import ConfigError, RunInUseError, StorageError
 from gj_warp.ppo.best import BEST_NAME
 from gj_warp.ppo.checkpoint import CHECKPOINT_NAME
 from gj_warp.ppo.config import TrainConfig, config_to_dict
@@ -136,6 +136,14 @@ class RunDirLock:
             self._fd = None
 
 
+def resumable(run_dir: Path) -> str:
+    """What a failed write left of a run: its last checkpoint, intact, or none yet."""
+    if (run_dir / CHECKPOINT_NAME).is_file():
+        return (f"the run's last checkpoint {run_dir / CHECKPOINT_NAME} is intact: continue with --resume {run_dir} "
+                "once it can be written")
+    return f"no checkpoint of this run was written yet; start it over with --overwrite once {run_dir} can be written"
+
+
 def owns_run_dir(train_fn):
     """Decorates train(cfg, ..., sync=...): the main process holds the run folder's RunDirLock for the whole call
     (ranks other than the main one write nothing there). The folder is checked, and made, first: the lock lives
@@ -153,6 +161,9 @@ def owns_run_dir(train_fn):
         if not run_dir.is_dir():  # a resume of no directory: load_checkpoint's error, nothing to hold
             return train_fn(*args, **kwargs)
         with RunDirLock(run_dir):
-            return train_fn(*args, **kwargs)
+            try:
+                return train_fn(*args, **kwargs)
+            except StorageError as err:  # say what a full disk left: checkpoints are atomic, so the last one stands
+                raise StorageError(err.filename, err.cause, resumable(run_dir)) from err
 
     return train

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import torch
 
-from gj_warp.atomic import save_figure
-from gj_warp.errors import ConfigError
+from gj_warp.atomic import save_figure, storing
+from gj_warp.errors import CheckpointError, ConfigError
 from gj_warp.ppo.config import config_to_dict
 from gj_warp.ppo.loss import LOSS_METRICS
 from gj_warp.results import atomic_write_text
@@ -61,6 +61,24 @@ def read_metrics(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
+def check_rows_reach(rows: list[dict], iteration: int, path: Path) -> None:
+    """CheckpointError unless ``rows`` are iterations 1..``iteration``, one each: a resume onto a metrics.jsonl that
+    was cut short or deleted is refused, not continued with a silent gap (the lost rows cannot be rebuilt: their
+    episodes and losses are in no checkpoint), and the file is left as it is."""
+    have = [r.get("iteration") for r in rows]
+    if have == list(range(1, iteration + 1)):
+        return
+    missing = sorted(set(range(1, iteration + 1)) - set(have))
+    if not path.exists():
+        state = "is missing"
+    elif missing:
+        state = f"holds {len(have)} of its {iteration} rows (missing: iterations {missing[0]}-{missing[-1]})"
+    else:
+        state = "holds its rows out of order"
+    raise CheckpointError(f"the checkpoint continues from iteration {iteration} but {path} {state}; resuming would "
+                          "leave a gap in the run's metrics: put the file back, or start the run over with --overwrite")
+
+
 class MetricsLog:
     """Appends iteration rows to <run_dir>/metrics.jsonl (and TensorBoard when asked)."""
 
@@ -69,9 +87,12 @@ class MetricsLog:
         self.path = self.run_dir / METRICS_NAME
         # A resumed run continues from its checkpoint: rows written after it (before a crash) are redone.
         kept = [r for r in read_metrics(self.path) if r["iteration"] <= keep_until_iteration]
+        check_rows_reach(kept, keep_until_iteration, self.path)
         atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in kept))
         self.rows = kept
-        self._file = open(self.path, "a")
+        # unbuffered: a row that a full disk refused is not flushed again (and refused again) at close()
+        with storing(self.path):
+            self._file = open(self.path, "ab", buffering=0)
         self._writer = None
         if tensorboard:
             try:
@@ -83,8 +104,10 @@ class MetricsLog:
     def append(self, row: dict) -> None:
         """Write one iteration's row (NaN becomes null)."""
         clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
-        self._file.write(json.dumps(clean) + "\n")
-        self._file.flush()
+        line = memoryview((json.dumps(clean) + "\n").encode())
+        with storing(self.path):  # a torn last line is what read_metrics skips; resume cuts back to the checkpoint
+            while line:
+                line = line[self._file.write(line):]
         self.rows.append(clean)
         if self._writer is not None:
             for key, value in clean.items():

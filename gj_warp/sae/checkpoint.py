@@ -8,12 +8,13 @@ pickled code runs) and turns every way a file can be wrong into a CheckpointErro
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
 import torch
 
-from gj_warp.atomic import atomic_path
+from gj_warp.atomic import atomic_path, write_bytes
 from gj_warp.errors import CheckpointError, ConfigError
 from gj_warp.sae.models import MODELS
 
@@ -35,8 +36,10 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, metadata: d
         "metadata": dict(metadata or {}),
     }
     path = Path(path)
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        torch.save(payload, f)
+    buffer = io.BytesIO()  # serialised in memory, then written: a full disk is then an OSError that says so
+    torch.save(payload, buffer)
+    with atomic_path(path) as tmp:
+        write_bytes(tmp, buffer.getbuffer())
     return path
 
 
