@@ -32,7 +32,9 @@ import tyro
 
 from gj_warp import seed_table
 from gj_warp.atomic import atomic_path
+from gj_warp.errors import GjWarpError
 from gj_warp.ppo.run_dir import RUN_FILES
+from gj_warp.sweep_jobs import check_sweep_flags, name_errors, read_jobs  # noqa: F401  (read_jobs: this script's API)
 
 EVALUATE = r"""
 import json, sys
@@ -91,6 +93,10 @@ def _train(cmd: list[str], deadline: float) -> tuple[int | None, str]:
         return None, ""
 
 
+class Failed(str):
+    """run_one's message for a job that failed: the sweep then exits non-zero."""
+
+
 def run_one(job: list[str], args: SweepArgs, deadline: float, done: set[str]) -> str:
     name, preset, *flags = job
     run_dir = Path(args.runs) / name
@@ -109,13 +115,13 @@ def run_one(job: list[str], args: SweepArgs, deadline: float, done: set[str]) ->
     if status is None:
         return f"{name}: stopped at the budget after {wall:.0f} s (checkpointed; --resume-runs continues it)"
     if status:
-        return f"{name}: training failed ({status}): {stderr}"
+        return Failed(f"{name}: training failed ({status}): {stderr}")
     device = "cuda" if any(f.startswith("cuda") for f in flags) else "cpu"
     evaluated = subprocess.run([sys.executable, "-c", EVALUATE, str(run_dir), device, str(args.episodes)],
                                capture_output=True, text=True)
     lines = [line for line in evaluated.stdout.splitlines() if line.startswith("RESULT ")]
     if not lines:
-        return f"{name}: evaluation failed: {evaluated.stderr[-600:]}"
+        return Failed(f"{name}: evaluation failed: {evaluated.stderr[-600:]}")
     metrics = (run_dir / "metrics.jsonl").read_text().splitlines()
     row = {"name": name, **json.loads(lines[0][len("RESULT "):]), "train_wall_s": json.loads(metrics[-1])["wall_s"],
            "cmd": "python scripts/train.py " + " ".join(cmd[2:])}
@@ -146,16 +152,13 @@ def append_row(results: Path, row: dict) -> None:
         write_rows(results, [*read_rows(results), row])
 
 
-def read_jobs(path: Path) -> list[list[str]]:
-    """The jobs of a file of lines 'NAME PRESET [flags...]', each split into words; blank and '#' lines skipped."""
-    return [line.split() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
-
-
 def check_jobs(jobs: list[list[str]], args: SweepArgs) -> list[str]:
     """The error lines that stop a sweep before it trains anything (none when it may go on): malformed or
     repeated job names, and, without --resume-runs or --overwrite, jobs that an earlier sweep already ran."""
     if any(len(job) < 2 for job in jobs):
         return [f"every line of {args.jobs} needs at least 'NAME PRESET'"]
+    if name_errors(jobs, args.jobs):
+        return name_errors(jobs, args.jobs)
     names = [job[0] for job in jobs]
     repeated = sorted({name for name in names if names.count(name) > 1})
     if repeated:
@@ -179,6 +182,7 @@ def check_jobs(jobs: list[list[str]], args: SweepArgs) -> list[str]:
 
 def main() -> None:
     args = tyro.cli(SweepArgs)
+    check_sweep_flags(args.parallel, args.episodes, args.budget_s)
     jobs = read_jobs(Path(args.jobs))
     errors = check_jobs(jobs, args)
     if errors:
@@ -189,10 +193,18 @@ def main() -> None:
         names = {job[0] for job in jobs}
         write_rows(results, [row for row in read_rows(results) if row["name"] not in names])
     done = {row["name"] for row in read_rows(results)} if args.resume_runs else set()
-    with ThreadPoolExecutor(max(1, args.parallel)) as pool:
-        for message in pool.map(lambda job: run_one(job, args, deadline, done), jobs):
+    failed = []
+    with ThreadPoolExecutor(args.parallel) as pool:
+        for job, message in zip(jobs, pool.map(lambda job: run_one(job, args, deadline, done), jobs)):
             print(message, flush=True)
+            if isinstance(message, Failed):
+                failed.append(job[0])
+    if failed:
+        sys.exit(f"error: {len(failed)} of {len(jobs)} jobs failed: {', '.join(failed)}")
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except GjWarpError as err:  # bad input: say what was expected, without a traceback
+        sys.exit(f"error: {type(err).__name__}: {err}")

@@ -1,12 +1,16 @@
-"""scripts/sweep.py's stop at the budget."""
+"""scripts/sweep.py: its stop at the budget, its jobs file and flags checked before training, its exit status."""
 
 import json
+import re
 import signal
 import sys
 import time
 from pathlib import Path
 
+import pytest
 from conftest import load_script
+
+from gj_warp.errors import ConfigError
 
 CHILD = """
 import sys, time
@@ -32,12 +36,14 @@ def test_the_budget_ctrl_c_reaches_a_run_started_with_sigint_ignored(tmp_path):
     assert status is None and flag.read_text() == "interrupted"
 
 
-def _sweep_into(tmp_path, monkeypatch, *flags):
-    """scripts/sweep.py's main() on two jobs into tmp_path, with run_one replaced by a recorder: (calls, exit)."""
+def _sweep_into(tmp_path, monkeypatch, *flags, calls=None):
+    """scripts/sweep.py's main() on two jobs into tmp_path (unless jobs.txt exists), with run_one replaced by a
+    recorder: (calls, exit)."""
     sweep = load_script("sweep")
     jobs = tmp_path / "jobs.txt"
-    jobs.write_text("# a comment\nquick-s0 quick --seed 0\nquick-s1 quick --seed 1\n")
-    calls = []
+    if not jobs.exists():
+        jobs.write_text("# a comment\nquick-s0 quick --seed 0\nquick-s1 quick --seed 1\n")
+    calls = [] if calls is None else calls
     monkeypatch.setattr(sweep, "run_one", lambda job, args, deadline, done: calls.append((job[0], args, done)) or "")
     monkeypatch.setattr(sys, "argv", ["sweep.py", str(jobs), "--out", str(tmp_path / "out"),
                                       "--runs", str(tmp_path / "runs"), *flags])
@@ -133,3 +139,58 @@ def test_every_committed_jobs_file_parses_as_train_py_would_and_a_name_means_one
             assert cfg.preset == preset, (path.name, name)
             # two files may share one sweep folder (--out, --runs): a name there is one run
             assert commands.setdefault(name, (preset, flags)) == (preset, flags), (path.name, name)
+
+
+def test_job_names_that_would_leave_their_folders_are_refused(tmp_path, monkeypatch):
+    """'../../escape', '/abs/name' and a job setting --out stop the sweep before anything trains."""
+    sweep = load_script("sweep")
+    jobs = [["../../escape", "quick"], ["/abs/name", "quick"], ["ok-s0", "quick", "--out", "/elsewhere"]]
+    lines = sweep.check_jobs(jobs, sweep.SweepArgs(jobs="jobs.txt"))
+    assert lines == ["jobs.txt: job names '../../escape', '/abs/name' are not plain folder names (letters, digits, "
+                     "'_', '.', '-', not starting with '.' or '-'): each names its run's folder under --runs",
+                     "jobs.txt: jobs ok-s0 set --out/--resume/--overwrite, which the sweep sets (--runs, "
+                     "--resume-runs, --overwrite)"]
+    (tmp_path / "jobs.txt").write_text("../x quick\n")
+    calls, error = _sweep_into(tmp_path, monkeypatch)
+    assert calls == [] and error.startswith(f"error: {tmp_path / 'jobs.txt'}: job names '../x' are not plain folder")
+
+
+def test_jobs_files_missing_binary_or_with_indented_comments(tmp_path):
+    """A missing or binary jobs file is one ConfigError; an indented '#' line is a comment, not a job."""
+    sweep = load_script("sweep")
+    (tmp_path / "jobs.txt").write_text("  # an indented comment\n\ta-s0 quick --seed 0\n\t# another\n")
+    assert sweep.read_jobs(tmp_path / "jobs.txt") == [["a-s0", "quick", "--seed", "0"]]
+    with pytest.raises(ConfigError, match=re.escape(f"jobs file {str(tmp_path / 'none.txt')!r} cannot be read: No such "
+                                                    "file or directory; expected a text file of lines")):
+        sweep.read_jobs(tmp_path / "none.txt")
+    (tmp_path / "jobs.bin").write_bytes(b"a quick\n\x00\x9f\x92")
+    with pytest.raises(ConfigError, match=re.escape(f"jobs file {str(tmp_path / 'jobs.bin')!r} is not text (byte 8: "
+                                                    "a NUL byte)")):
+        sweep.read_jobs(tmp_path / "jobs.bin")
+
+
+@pytest.mark.parametrize("flags,expected", [
+    (("--parallel", "0"), "--parallel = 0 is out of range; allowed: integers in [1, 256]"),
+    (("--episodes", "0"), "--episodes = 0 is out of range; allowed: integers in [1, 1,000,000]"),
+    (("--budget-s", "nan"), "--budget-s = nan is out of range; allowed: (0, 604800] seconds"),
+    (("--budget-s", "inf"), "--budget-s = inf is out of range; allowed: (0, 604800] seconds"),
+])
+def test_sweep_flags_out_of_range_are_refused_before_training(tmp_path, monkeypatch, flags, expected):
+    """--parallel 0, --episodes 0, --budget-s nan or inf: ConfigError before any job runs."""
+    calls = []
+    with pytest.raises(ConfigError, match=re.escape(expected)):
+        _sweep_into(tmp_path, monkeypatch, *flags, calls=calls)
+    assert calls == []
+
+
+def test_a_sweep_with_a_failed_job_exits_non_zero(tmp_path, monkeypatch):
+    """One job of two failing: both messages printed, then exit with a line naming the failed job."""
+    sweep = load_script("sweep")
+    (tmp_path / "jobs.txt").write_text("a-s0 quick\nb-s0 nosuch\n")
+    monkeypatch.setattr(sweep, "run_one", lambda job, args, deadline, done: (
+        sweep.Failed(f"{job[0]}: training failed (1)") if job[1] == "nosuch" else f"{job[0]}: 1 s"))
+    monkeypatch.setattr(sys, "argv", ["sweep.py", str(tmp_path / "jobs.txt"), "--out", str(tmp_path / "out"),
+                                      "--runs", str(tmp_path / "runs")])
+    with pytest.raises(SystemExit) as stop:
+        sweep.main()
+    assert stop.value.code == "error: 1 of 2 jobs failed: b-s0"
