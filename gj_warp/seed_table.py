@@ -14,18 +14,52 @@ import math
 import re
 from pathlib import Path
 
+from gj_warp.errors import ConfigError
 from gj_warp.results import markdown_table
 
 METRICS = (("success", "success"), ("ret", "return"), ("t", "time to join s"), ("intr", "intrusion steps"),
            ("disp", "displacement m"))
 
 
-def read_rows(paths) -> list[dict]:
-    """Every row of the given results.jsonl files, in order."""
+def read_rows(paths, complete: bool = True) -> list[dict]:
+    """Every row of the given results.jsonl files, in order; ConfigError naming the file (and line) for a file that
+    is missing or not JSON lines, and for a row without a name or (``complete``) the fields the tables read."""
     rows = []
     for path in paths:
-        rows += [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+        try:
+            text = Path(path).read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"cannot read results file {str(path)!r}: {getattr(err, 'strerror', None) or err}; "
+                              "expected scripts/sweep.py's results.jsonl") from None
+        for number, line in enumerate(text.splitlines(), 1):
+            if not line.strip():
+                continue
+            where = f"{path} line {number}"
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError as err:
+                raise ConfigError(f"{where} is not JSON ({err.msg}); expected one row of scripts/sweep.py's "
+                                  "results.jsonl per line") from None
+            if complete:
+                check_row(row, where)
+            elif not isinstance(row, dict) or not isinstance(row.get("name"), str):
+                raise ConfigError(f"{where} has no 'name'; expected a row of scripts/sweep.py's results.jsonl")
+            rows.append(row)
     return rows
+
+
+def check_row(row, where: str) -> None:
+    """ConfigError unless ``row`` has a name, a cmd and numeric METRICS for learned, straight and sfm (NaN is a
+    number: time to join when no episode joined; None is not)."""
+    if not isinstance(row, dict) or not isinstance(row.get("name"), str) or not isinstance(row.get("cmd"), str):
+        raise ConfigError(f"{where} lacks 'name' or 'cmd' (strings); expected a row of scripts/sweep.py's results.jsonl")
+    for policy in ("learned", "straight", "sfm"):
+        values = row.get(policy)
+        bad = [key for key, _ in METRICS if not isinstance(values, dict) or isinstance(values.get(key), bool)
+               or not isinstance(values.get(key), (int, float))]
+        if bad:
+            raise ConfigError(f"{where} ({row['name']}): {policy} has no number for {', '.join(bad)}; expected "
+                              f"{', '.join(key for key, _ in METRICS)} as numbers")
 
 
 def group_of(name: str) -> tuple[str, int]:

@@ -23,7 +23,7 @@ from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import git_commit, markdown_table, update_section
 from gj_warp.sae import load_encoder
 from gj_warp.sae.models import SAEV
-from gj_warp.sae.probe import probe_encoder, render_probe_frames
+from gj_warp.sae.probe import check_probe_flags, probe_encoder, render_probe_frames
 from gj_warp.sae.transform import FrozenEncoder
 
 
@@ -49,6 +49,7 @@ class ProbeArgs:
 
 def main() -> None:
     args = tyro.cli(ProbeArgs)
+    check_probe_flags(args.num_envs, args.steps, args.image_size, args.threads, args.temperature_scales, args.record)
     torch.set_num_threads(args.threads)
     frames = render_probe_frames(args.num_envs, args.steps, args.image_size, args.seed, args.fov_deg)
     rows = []

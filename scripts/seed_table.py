@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import tyro
 
-from gj_warp.errors import GjWarpError
+from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.results import git_commit, update_section
 from gj_warp.seed_table import ablation_table, command_without_seed, read_rows, seed_table
 
@@ -34,7 +34,7 @@ def main() -> None:
     files = [a for a in args.results if a.endswith(".jsonl")]
     configs = [a for a in args.results if not a.endswith(".jsonl")]
     if not files or not (configs or args.ablation):
-        sys.exit("error: give results.jsonl files and then at least one configuration name (or --ablation)")
+        raise ConfigError("give results.jsonl files and then at least one configuration name (or --ablation)")
     rows = read_rows(files)
     parts = [args.note] if args.note else []
     if args.ablation:

@@ -137,7 +137,7 @@ _RESULTS_LOCK = threading.Lock()
 
 def read_rows(results: Path) -> list[dict]:
     """The rows of a results.jsonl (none when it does not exist), read as scripts/seed_table.py reads them."""
-    return seed_table.read_rows([results]) if results.exists() else []
+    return seed_table.read_rows([results], complete=False) if results.exists() else []
 
 
 def write_rows(results: Path, rows: list[dict]) -> None:

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from gj_warp.ppo.run_log import TIMING_METRICS, first_difference
+from gj_warp.ppo.run_log import TIMING_METRICS, first_difference, read_metrics
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "compare_runs.py"
 
@@ -51,3 +51,15 @@ def test_the_script_reports_agreement_the_parting_iteration_and_missing_runs(tmp
     assert done.returncode == 1 and done.stderr.strip() == (
         f"error: ConfigError: no metrics at {tmp_path / 'missing'}: expected a run folder holding metrics.jsonl, "
         "or such a file")
+
+
+def test_a_file_that_holds_no_metrics_has_no_rows(tmp_path):
+    """A checkpoint-like binary file and a JSON file of non-objects read as no rows (compare_runs.py then prints its
+    one 'no metrics at' line), and rows before a binary tail are kept."""
+    (tmp_path / "checkpoint.pt").write_bytes(b"PK\x03\x04\x00\x9f\x92\xff" * 64)
+    (tmp_path / "numbers.jsonl").write_text("1\n2\n")
+    write(tmp_path / "torn.jsonl", rows([0.5]))
+    with open(tmp_path / "torn.jsonl", "ab") as f:
+        f.write(b"\x00\x9f\xff\n")
+    assert read_metrics(tmp_path / "checkpoint.pt") == [] and read_metrics(tmp_path / "numbers.jsonl") == []
+    assert len(read_metrics(tmp_path / "torn.jsonl")) == 1

@@ -1,5 +1,6 @@
 """The frozen-encoder probe (gj_warp/sae/probe.py): the jump ratio by hand, the probe on planted features, a tiny run."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -70,3 +71,29 @@ def test_the_probe_script_prints_one_row_per_scale(tmp_path):
     assert bad.returncode == 1
     assert bad.stderr.strip().splitlines()[-1] == ("error: ConfigError: encoder 'saev-24' takes 24x24 frames; "
                                                    "pass --image-size 24")
+
+
+@pytest.mark.parametrize("flags,expected", [
+    (dict(threads=0), "--threads = 0 is out of range; allowed: integers in [1, 1,024]"),
+    (dict(num_envs=2), "--num-envs = 2 is out of range; allowed: integers in [4, 65,536]"),
+    (dict(num_envs=4096, steps=100000), "--num-envs 4096 x --steps 100000 frames of 24x24 need 659.2 GiB at once; "
+                                        "allowed: 4 GiB (fewer envs or steps)"),
+    (dict(temperature_scales=(1.0, float("nan"))), "--temperature-scales [1.0, nan]: each must be a finite number"),
+    (dict(record="../x"), "--record '../x': a RESULTS.md section name is letters, digits, '_', '.', '-'"),
+])
+def test_probe_flags_out_of_range_are_refused_before_rendering(flags, expected):
+    """check_probe_flags refuses zero threads, too few envs, frames past 4 GiB, NaN scales and bad sections."""
+    from gj_warp.sae.probe import check_probe_flags
+
+    args = {**dict(num_envs=64, steps=400, image_size=24, threads=1, temperature_scales=(1.0,), record=""), **flags}
+    with pytest.raises(ConfigError, match=re.escape(expected)):
+        check_probe_flags(**args)
+
+
+def test_probe_encoder_script_names_a_bad_flag_in_one_line():
+    """scripts/probe_encoder.py --threads 0: one ConfigError line, exit 1 (was torch's RuntimeError traceback)."""
+    done = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "scripts" / "probe_encoder.py"),
+                           "--threads", "0"], capture_output=True, text=True, timeout=300, check=False)
+    lines = [line for line in done.stderr.splitlines() if line.strip() and not line.startswith("Warp CUDA")]
+    assert done.returncode == 1 and lines == [
+        "error: ConfigError: --threads = 0 is out of range; allowed: integers in [1, 1,024]"], done.stderr

@@ -1,8 +1,13 @@
 """Seed tables (gj_warp/seed_table.py) on hand-written results rows."""
 
+import json
+import math
+import re
+
 import pytest
 
-from gj_warp.seed_table import ablation_table, command_without_seed, group_of, polite_check, seed_table
+from gj_warp.errors import ConfigError
+from gj_warp.seed_table import ablation_table, command_without_seed, group_of, polite_check, read_rows, seed_table
 
 STRAIGHT = dict(success=1.0, ret=0.8, t=2.4, intr=10.9, disp=0.26, path=7.5)
 SFM = dict(success=1.0, ret=-0.26, t=5.6, intr=15.7, disp=0.54, path=7.4)
@@ -55,3 +60,25 @@ def test_command_without_seed_is_one_command_for_fresh_resumed_and_restarted_run
     restarted = "python scripts/train.py quick --out runs/q-s2 --overwrite --no-progress --seed 2 --num-envs 8"
     assert {command_without_seed(c) for c in (fresh, resumed, restarted)} == {
         "python scripts/train.py quick --no-progress --num-envs 8"}
+
+
+def test_results_files_missing_damaged_or_incomplete_are_one_config_error(tmp_path):
+    """A missing file, a line that is not JSON, a row without 'cmd' and a None metric: ConfigError naming the
+    file and line (scripts/seed_table.py prints it as one line)."""
+    with pytest.raises(ConfigError, match=re.escape(f"cannot read results file {str(tmp_path / 'none.jsonl')!r}: "
+                                                    "No such file or directory")):
+        read_rows([tmp_path / "none.jsonl"])
+    good = row("q-s0", 1.0, 2.0, 1.0, 0.04)
+    cases = {
+        "{not json\n": "line 2 is not JSON (Expecting property name enclosed in double quotes)",
+        json.dumps({k: v for k, v in good.items() if k != "cmd"}) + "\n": "line 2 lacks 'name' or 'cmd' (strings)",
+        json.dumps({**good, "learned": {**good["learned"], "t": None}}) + "\n":
+            "line 2 (q-s0): learned has no number for t; expected success, ret, t, intr, disp as numbers",
+    }
+    for line, expected in cases.items():
+        path = tmp_path / "results.jsonl"
+        path.write_text(json.dumps(good) + "\n" + line)
+        with pytest.raises(ConfigError, match=re.escape(f"{path} {expected}")):
+            read_rows([path])
+    path.write_text(json.dumps({**good, "learned": {**good["learned"], "t": float("nan")}}) + "\n")
+    assert math.isnan(read_rows([path])[0]["learned"]["t"])  # NaN: no episode joined, still a number

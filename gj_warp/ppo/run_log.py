@@ -48,16 +48,24 @@ def first_difference(a: list[dict], b: list[dict]) -> tuple[int, dict[str, tuple
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict]:
-    """Every row of a metrics.jsonl (a file or a run directory); a torn last line is skipped."""
+    """Every row of a metrics.jsonl (a file or a run directory) up to the first that is not a JSON object: a torn
+    last line is skipped, and a file that is no metrics at all (a checkpoint.pt, say) has no rows."""
     path = Path(path)
     path = path / METRICS_NAME if path.is_dir() else path
     rows = []
     if path.exists():
-        for line in path.read_text().splitlines():
+        try:
+            text = path.read_text(errors="replace")  # binary bytes become a line that is not JSON
+        except OSError as err:
+            raise ConfigError(f"cannot read metrics {str(path)!r}: {err.strerror or err}") from None
+        for line in text.splitlines():
             try:
-                rows.append(json.loads(line))
+                row = json.loads(line)
             except json.JSONDecodeError:
                 break
+            if not isinstance(row, dict):
+                break
+            rows.append(row)
     return rows
 
 

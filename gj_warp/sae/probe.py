@@ -34,6 +34,33 @@ class ProbeFrames:
     done: torch.Tensor  # (T, N) bool: the step after t begins a new episode
 
 
+MAX_PROBE_FRAME_BYTES = 4 * 2**30
+"""The rendered frames (uint8 RGB, num_envs x steps of them) are held at once: 4 GiB at most."""
+
+
+def check_probe_flags(num_envs, steps, image_size, threads, temperature_scales, record: str = "") -> None:
+    """ConfigError for scripts/probe_encoder.py's flags out of range, before any frame is rendered: integers within
+    bounds, the frames within MAX_PROBE_FRAME_BYTES, finite positive temperature scales, a valid RESULTS.md section."""
+    import math
+    import re
+
+    for flag, value, low, high in (("--num-envs", num_envs, 4, 65536), ("--steps", steps, 2, 1_000_000),
+                                   ("--image-size", image_size, 16, 1024), ("--threads", threads, 1, 1024)):
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            raise ConfigError(f"{flag} = {value!r} is out of range; allowed: integers in [{low}, {high:,}]")
+    frame_bytes = num_envs * steps * image_size * image_size * 3
+    if frame_bytes > MAX_PROBE_FRAME_BYTES:
+        raise ConfigError(f"--num-envs {num_envs} x --steps {steps} frames of {image_size}x{image_size} need "
+                          f"{frame_bytes / 2**30:.1f} GiB at once; allowed: {MAX_PROBE_FRAME_BYTES / 2**30:g} GiB "
+                          "(fewer envs or steps)")
+    bad = [v for v in temperature_scales if not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 < v <= 1e4]
+    if bad or not temperature_scales:
+        raise ConfigError(f"--temperature-scales {list(temperature_scales)!r}: each must be a finite number in "
+                          "(0, 10000]")
+    if record and not re.fullmatch(r"[A-Za-z0-9_.-]+", record):
+        raise ConfigError(f"--record {record!r}: a RESULTS.md section name is letters, digits, '_', '.', '-'")
+
+
 def render_probe_frames(num_envs: int = 64, steps: int = 400, image_size: int = 24, seed: int = 7,
                         fov_deg: float | None = None) -> ProbeFrames:
     """Render ``steps`` frames of ``num_envs`` camera_speed envs on the CPU, with the robot-frame facts of each, through
