@@ -101,3 +101,57 @@ def test_snapshot_copies_what_later_updates_change_and_keeps_state_dict_metadata
     assert torch.equal(copied["agent"]["1.running_var"], torch.ones(2))
     net.load_state_dict(copied["agent"])  # loads strictly, as a resume does
     assert torch.equal(net[1].num_batches_tracked, torch.tensor(0))
+
+
+@pytest.fixture
+def saved_run(tmp_path):
+    """A 1-iteration run (16 envs, 32x32 networks) and its checkpoint's raw payload."""
+    cfg = small_config(tmp_path, iterations=2).replace(stop_after_iterations=1)
+    train(cfg, env=PointGoalEnv(16))
+    run = tmp_path / "run"
+    return cfg, run, torch.load(run / "checkpoint.pt", weights_only=False)
+
+
+def test_weights_that_do_not_fit_their_config_are_one_checkpoint_error(saved_run):
+    """A first layer saved 64 wide under a config of 32: resume and load_policy raise one CheckpointError line naming
+    the tensor and both shapes (was torch's multi-line 'size mismatch' RuntimeError)."""
+    from gj_warp.ppo.policy import load_policy
+
+    cfg, run, payload = saved_run
+    name = next(k for k, v in payload["agent"].items() if v.ndim == 2)
+    shape = tuple(payload["agent"][name].shape)
+    payload["agent"][name] = torch.zeros(64, shape[1])
+    torch.save(payload, run / "checkpoint.pt")
+    expected = (f"{run / 'checkpoint.pt'}: the saved weights do not fit the networks its config describes ({name} is "
+                f"64x{shape[1]} in the file, {shape[0]}x{shape[1]} for the config); was the file edited, or copied from "
+                "another run?")
+    with pytest.raises(CheckpointError, match=re.escape(expected)):
+        train(cfg.replace(resume=str(run)), env=PointGoalEnv(16))
+    with pytest.raises(CheckpointError, match=re.escape(expected)):
+        load_policy(run, PointGoalEnv(16))
+
+
+def test_nan_weights_are_refused_at_load(saved_run):
+    """A NaN in the saved policy: CheckpointError naming the tensor at load, not 'actions must be finite' later."""
+    from gj_warp.ppo.policy import load_policy
+
+    cfg, run, payload = saved_run
+    name = next(iter(payload["agent"]))
+    payload["agent"][name].view(-1)[0] = float("nan")
+    torch.save(payload, run / "checkpoint.pt")
+    expected = f"{run / 'checkpoint.pt'}: the saved weights hold NaN or infinite values ({name}); no policy can act"
+    with pytest.raises(CheckpointError, match=re.escape(expected)):
+        load_policy(run, PointGoalEnv(16))
+    with pytest.raises(CheckpointError, match=re.escape(expected)):
+        train(cfg.replace(resume=str(run)), env=PointGoalEnv(16))
+
+
+def test_a_checkpoint_missing_a_config_field_is_refused(saved_run):
+    """A saved config without ppo.gamma (or net.lstm_size) is refused naming it, not filled in with today's default."""
+    _, run, payload = saved_run
+    del payload["config"]["ppo"]["gamma"], payload["config"]["net"]["lstm_size"]
+    torch.save(payload, run / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match=re.escape(
+            f"checkpoint {run / 'checkpoint.pt'}'s config lacks ppo.gamma, net.lstm_size (written by an older "
+            "gj_warp, or edited); today's defaults could change the run silently, so it is not loaded")):
+        load_checkpoint(run)

@@ -172,8 +172,49 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise CheckpointError(f"checkpoint {file} lacks {', '.join(missing)}")
+    missing = missing_config_fields(data["config"]) if isinstance(data["config"], dict) else []
+    if missing:  # not filled in with today's defaults: the run would silently continue as another one
+        raise CheckpointError(f"checkpoint {file}'s config lacks {', '.join(missing)} (written by an older gj_warp, "
+                              "or edited); today's defaults could change the run silently, so it is not loaded")
     data["config"] = config_from_dict(data["config"])
     return data
+
+
+def load_weights(module: torch.nn.Module, state: dict, file, what: str = "weights") -> None:
+    """``module.load_state_dict(state)``, with one CheckpointError line instead of torch's multi-line RuntimeError
+    when the saved tensors do not fit the networks the config describes (names, shapes), and when any of them is
+    NaN or infinite (such a policy acts NaN: before, the env's 'actions must be finite' was the first word of it)."""
+    mine = module.state_dict()
+    missing = [k for k in mine if k not in state]
+    unexpected = [k for k in state if k not in mine]
+    wrong = [f"{k} is {'x'.join(map(str, state[k].shape)) or 'a scalar'} in the file, "
+             f"{'x'.join(map(str, v.shape)) or 'a scalar'} for the config"
+             for k, v in mine.items() if k in state and tuple(state[k].shape) != tuple(v.shape)]
+    if missing or unexpected or wrong:
+        parts = [*wrong[:2], *([f"and {len(wrong) - 2} more of other shapes"] if len(wrong) > 2 else []),
+                 *([f"missing {', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}"] if missing else []),
+                 *([f"not in the config {', '.join(unexpected[:3])}{' ...' if len(unexpected) > 3 else ''}"]
+                   if unexpected else [])]
+        raise CheckpointError(f"{file}: the saved {what} do not fit the networks its config describes ("
+                              f"{'; '.join(parts)}); was the file edited, or copied from another run?")
+    bad = [k for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise CheckpointError(f"{file}: the saved {what} hold NaN or infinite values ({', '.join(bad[:3])}"
+                              f"{' ...' if len(bad) > 3 else ''}); no policy can act on them: resume or evaluate an "
+                              "earlier checkpoint")
+    module.load_state_dict(state)
+
+
+def missing_config_fields(saved: dict) -> list[str]:
+    """The fields of today's TrainConfig that a saved config (config_to_dict's form) lacks, as 'section.field'."""
+    today = config_to_dict(TrainConfig())
+    missing = []
+    for key, value in today.items():
+        if key not in saved:
+            missing.append(key)
+        elif isinstance(value, dict) and isinstance(saved[key], dict):
+            missing += [f"{key}.{k}" for k in value if k not in saved[key]]
+    return missing
 
 
 def config_payload(cfg: TrainConfig) -> dict:

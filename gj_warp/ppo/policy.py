@@ -12,10 +12,10 @@ import os
 
 import torch
 
-from gj_warp.errors import CheckpointError, ConfigError
+from gj_warp.errors import ConfigError
 from gj_warp.evaluation import Baseline
 from gj_warp.policies import BASELINE_NAMES, is_baseline
-from gj_warp.ppo.checkpoint import load_checkpoint
+from gj_warp.ppo.checkpoint import checkpoint_path, load_checkpoint, load_weights
 from gj_warp.ppo.networks import Agent
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
@@ -55,10 +55,7 @@ def load_policy(path: str | os.PathLike, env) -> LearnedPolicy:
                                   f"this env has {name} = {getattr(env_config, name)!r}")
     transform = make_observation_transform(env, cfg.net)
     agent = Agent(transform.input_dim, int(env.single_action_space.shape[0]), cfg.net, speed_dim=transform.speed_dim)
-    try:
-        agent.load_state_dict(saved["agent"])
-    except RuntimeError as err:
-        raise CheckpointError(f"checkpoint {path} does not fit the networks its config describes: {err}") from err
+    load_weights(agent, saved["agent"], checkpoint_path(path))
     agent = agent.to(env.device)
     normalizer = (RunningNormalizer if cfg.ppo.normalize_obs else IdentityNormalizer)(
         transform.input_dim, env.device, clip=cfg.ppo.obs_clip)

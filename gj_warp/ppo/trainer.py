@@ -24,8 +24,8 @@ from gj_warp.atomic import remove_stale_temporaries
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_scorer
 from gj_warp.ppo.checkpoint import (
-    CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
-    save_checkpoint, snapshot,
+    CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, load_weights, restore_rng,
+    rng_state, save_checkpoint, snapshot,
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.cuda_graph import CapturedCall
@@ -190,7 +190,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
         check_resume_config(cfg, saved["config"])
-        agent.load_state_dict(saved["agent"])
+        load_weights(agent, saved["agent"], run_dir / CHECKPOINT_NAME)  # one line when they do not fit, or are NaN
         optimizer.load_state_dict(saved["optimizer"])
         normalizer.load_state_dict(saved["normalizer"])
         own = sync.own_state(saved)  # this rank's generators, envs and carry
