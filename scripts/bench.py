@@ -49,6 +49,7 @@ def main() -> None:
         argv = argv[:at] + argv[at + 2:]
     argv = [a for a in argv if a != "--record"]
     cfg = parse_checked(tyro.cli, module.Config, args=argv, prog=f"bench.py {area}")  # one-line ConfigErrors
+    benchmarks.check_numbers(cfg, f"bench.py {area}")  # NaN, inf and counts without bound refused
     rows = module.run(cfg)
     table = markdown_table(rows)
     print(table)
