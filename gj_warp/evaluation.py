@@ -214,10 +214,14 @@ def as_source(policy: str | PolicySource) -> PolicySource:
     return Baseline(policy) if isinstance(policy, str) else policy
 
 
-def check_episodes(episodes) -> None:
-    """The number of evaluation episodes must be a positive int."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ConfigError(f"episodes = {episodes!r} is out of range; allowed: an int >= 1")
+MAX_EPISODES = 1_000_000
+"""Evaluation episodes per policy at most: a bound on time (before, --episodes 1000000000000 was accepted)."""
+
+
+def check_episodes(episodes, name: str = "episodes") -> None:
+    """The number of evaluation episodes must be an int in [1, MAX_EPISODES]."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= MAX_EPISODES:
+        raise ConfigError(f"{name} = {episodes!r} is out of range; allowed: an int in [1, {MAX_EPISODES}]")
 
 
 def baseline_config(policies: Sequence[str | PolicySource], config: EnvConfig | None = None) -> EnvConfig:

@@ -20,6 +20,7 @@ import numpy as np
 
 from gj_warp.atomic import atomic_path
 from gj_warp.camera import HUMAN_COLOURS
+from gj_warp.errors import ConfigError
 
 HUMAN_RADIUS = 0.28
 ROBOT_RADIUS = 0.25
@@ -199,6 +200,26 @@ class SnapshotConfig:
     """Camera traversal: 'analytic' or 'sphere'."""
     device: str = "cpu"
     """'cpu' or 'cuda[:N]'."""
+
+    def __post_init__(self) -> None:
+        from gj_warp.config import checks_are_deferred
+
+        if checks_are_deferred():
+            return
+        for name, low, high in (("size", 16, 4096), ("columns", 1, 64), ("steps", 0, 100_000)):  # num_envs: EnvConfig
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ConfigError(f"--{name.replace('_', '-')} = {value!r} is out of range; allowed: an int in "
+                                  f"[{low}, {high:,}]")
+        # each env's tile is a first-person view (up to 2:1) beside a square top-down one, size pixels high
+        image_bytes = self.num_envs * self.size * (3 * self.size + 4) * 3
+        if image_bytes > MAX_SNAPSHOT_BYTES:
+            raise ConfigError(f"--num-envs {self.num_envs} views of --size {self.size} make a picture of about "
+                              f"{image_bytes / 2**30:.1f} GiB; allowed: {MAX_SNAPSHOT_BYTES / 2**30:g} GiB")
+
+
+MAX_SNAPSHOT_BYTES = 2**30
+"""The composed snapshot's RGB bytes at most (--size 100000 tried to allocate 27.9 GiB)."""
 
 
 def take_snapshot(cfg: SnapshotConfig) -> np.ndarray:

@@ -27,7 +27,7 @@ import tyro
 
 from gj_warp.config import RewardPreset, checks_are_deferred, parse_checked
 from gj_warp.errors import ConfigError, GjWarpError
-from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
+from gj_warp.evaluation import check_episodes, describe_configs, evaluate_suite, results_table
 from gj_warp.policies import BASELINE_NAMES
 from gj_warp.ppo.policy import policy_source
 from gj_warp.results import git_commit, update_section
@@ -64,8 +64,7 @@ class EvaluateArgs:
         if not self.policies:
             raise ConfigError(f"EvaluateArgs.policies is empty; give at least one checkpoint (a run directory or a "
                               f"checkpoint file such as RUN/best.pt) or baseline ({', '.join(BASELINE_NAMES)})")
-        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ConfigError(f"EvaluateArgs.episodes = {self.episodes!r} is out of range; allowed: an int >= 1")
+        check_episodes(self.episodes, "EvaluateArgs.episodes")
         if self.num_envs < 0:
             raise ConfigError(f"EvaluateArgs.num_envs = {self.num_envs!r} is out of range; allowed: 0 (one episode "
                               "per env) or an int >= 1")

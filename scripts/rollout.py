@@ -21,6 +21,7 @@ import tyro
 from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.atomic import writable_out
 from gj_warp.errors import GjWarpError
+from gj_warp.evaluation import check_episodes
 from gj_warp.policies import make_policy
 from gj_warp.rollout import run_episodes
 
@@ -65,8 +66,7 @@ def check_args(args: RolloutArgs) -> None:
         raise ConfigError(f"policy {args.policy!r} is a file or directory; rollout.py runs the baselines "
                           "('random', 'sfm', 'straight', 'straight@V', 'linger@D'): score a checkpoint with "
                           "scripts/evaluate.py")
-    if isinstance(args.episodes, bool) or args.episodes < 1:
-        raise ConfigError(f"--episodes = {args.episodes!r} is out of range; allowed: an int >= 1")
+    check_episodes(args.episodes, "--episodes")
     if args.log_envs < 0:
         raise ConfigError(f"--log-envs = {args.log_envs!r} is out of range; allowed: 0 (no log) or an "
                           "int >= 1")

@@ -10,6 +10,7 @@ import sys
 import tyro
 
 from gj_warp.atomic import refuse_to_replace, writable_out
+from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.topdown import SnapshotConfig, take_snapshot, write_png
 
@@ -24,6 +25,6 @@ def main(cfg: SnapshotConfig) -> None:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(SnapshotConfig))
+        main(parse_checked(tyro.cli, SnapshotConfig))  # a bad value: its one-line ConfigError, no tyro box
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")

@@ -95,8 +95,8 @@ def test_replay_reports_a_damaged_log_in_one_warning_line(small_log, tmp_path):
      "ConfigError: --log-envs needs --out DIR (the log is written to DIR/episodes.mcap)"),
     (["sfm", "--log-envs", "-1"],
      "ConfigError: --log-envs = -1 is out of range; allowed: 0 (no log) or an int >= 1"),
-    (["sfm", "--episodes", "0"], "ConfigError: --episodes = 0 is out of range; allowed: an int >= 1"),
-    (["sfm", "--episodes", "-1"], "ConfigError: --episodes = -1 is out of range; allowed: an int >= 1"),
+    (["sfm", "--episodes", "0"], "ConfigError: --episodes = 0 is out of range; allowed: an int in [1, 1000000]"),
+    (["sfm", "--episodes", "-1"], "ConfigError: --episodes = -1 is out of range; allowed: an int in [1, 1000000]"),
 ])
 def test_rollout_refuses_bad_flags_in_one_line(args, expected):
     """Unknown policy, no envs, a log without --out, no episodes: one pinned error line, exit 1."""
@@ -255,7 +255,7 @@ def test_bench_train_refuses_zero_iterations():
 
 @pytest.mark.parametrize("script,args,expected", [
     ("evaluate.py", ("straight", "--episodes", "0"),
-     "error: ConfigError: EvaluateArgs.episodes = 0 is out of range; allowed: an int >= 1"),
+     "error: ConfigError: EvaluateArgs.episodes = 0 is out of range; allowed: an int in [1, 1000000]"),
     ("study.py", ("--seeds", "1"),
      "error: ConfigError: StudyConfig.seeds = 1 is out of range; allowed: [3, 1000] (2 only at the tiny size)"),
 ])
@@ -263,3 +263,18 @@ def test_config_checks_end_in_one_line_in_every_script(script, args, expected):
     """evaluate.py and study.py run their config checks after parsing: one ConfigError line, exit 1 (not a tyro box)."""
     status, _, stderr = run_script(script, *args)
     assert status == 1 and error_line(stderr) == expected
+
+
+@pytest.mark.parametrize("args,expected", [
+    (("--size", "0"), "error: ConfigError: --size = 0 is out of range; allowed: an int in [16, 4,096]"),
+    (("--size", "-1"), "error: ConfigError: --size = -1 is out of range; allowed: an int in [16, 4,096]"),
+    (("--size", "100000"), "error: ConfigError: --size = 100000 is out of range; allowed: an int in [16, 4,096]"),
+    (("--columns", "0"), "error: ConfigError: --columns = 0 is out of range; allowed: an int in [1, 64]"),
+    (("--num-envs", "1024", "--size", "4096"),
+     "error: ConfigError: --num-envs 1024 views of --size 4096 make a picture of about 144.0 GiB; allowed: 1 GiB"),
+])
+def test_snapshot_refuses_sizes_out_of_range_in_one_line(tmp_path, args, expected):
+    """snapshot.py --size 0/-1/100000 and --columns 0 (tracebacks, or 27.9 GiB tried) and a picture past 1 GiB: one
+    ConfigError line, exit 1, no PNG."""
+    status, _, stderr = run_script("snapshot.py", *args, "--out", tmp_path / "s.png")
+    assert status == 1 and error_line(stderr) == expected and not (tmp_path / "s.png").exists()

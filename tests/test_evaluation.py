@@ -159,9 +159,9 @@ def test_evaluate_demo_starts_and_table():
 
 
 def test_evaluate_rejects_bad_episode_count():
-    """episodes must be a positive int."""
+    """episodes must be an int in [1, 1e6]."""
     env = GroupJoinEnv(EnvConfig(num_envs=2))
-    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int >= 1")):
+    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int in [1, 1000000]")):
         evaluate(env, make_policy("random", env), 0)
 
 
@@ -275,9 +275,12 @@ def test_evaluate_script_refuses_bad_input_naming_the_argument():
             "policy 'nosuchpolicy' is neither a baseline (random, sfm, straight, straight@V, linger@D) nor a checkpoint "
             "(a run directory or a checkpoint file such as RUN/best.pt): no such file or directory")):
         script.main(script.EvaluateArgs(policies=("sfm", "nosuchpolicy")))
-    with pytest.raises(ConfigError, match=re.escape("EvaluateArgs.episodes = 0 is out of range; allowed: an int >= 1")):
+    with pytest.raises(ConfigError, match=re.escape("EvaluateArgs.episodes = 0 is out of range; allowed: an int in [1, 1000000]")):
         script.EvaluateArgs(policies=("sfm",), episodes=0)
-    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int >= 1")):
+    with pytest.raises(ConfigError, match=re.escape(
+            "EvaluateArgs.episodes = 1000000000000 is out of range; allowed: an int in [1, 1000000]")):
+        script.EvaluateArgs(policies=("sfm",), episodes=10**12)
+    with pytest.raises(ConfigError, match=re.escape("episodes = 0 is out of range; allowed: an int in [1, 1000000]")):
         evaluate_suite(["sfm"], episodes=0)
 
 
