@@ -20,7 +20,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from gj_warp.config import DEMO_STARTS, REWARD_TERMS, EnvConfig
-from gj_warp.env_checks import check_actions, to_env_ids, to_mask, to_state_values
+from gj_warp.env_checks import check_actions, check_memory, to_env_ids, to_mask, to_state_values
 from gj_warp.errors import ActionError, ConfigError
 from gj_warp.kernels.params import SimParams
 from gj_warp.kernels.state import SimState, StepOutputs
@@ -95,6 +95,7 @@ class GroupJoinEnv:
         self.autoreset = autoreset
         self.metadata = {**self.metadata, "autoreset_mode": AutoresetMode.SAME_STEP if autoreset else AutoresetMode.DISABLED}
         self.device = resolve_device(device)
+        check_memory(config, self.device)  # a config too large for the device: one ConfigError, nothing allocated
         self.num_envs = n = config.num_envs
         self.num_humans = k = config.num_humans
         self.obs_dim = config.obs_dim

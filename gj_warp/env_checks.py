@@ -5,10 +5,12 @@ Every check raises the error of gj_warp.errors naming what was expected, before 
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 
-from gj_warp.errors import ActionError, StateError
+from gj_warp.errors import ActionError, ConfigError, StateError
 
 
 def check_actions(actions, num_envs: int, device: torch.device) -> None:
@@ -115,3 +117,31 @@ def to_state_values(given: dict, shapes: dict, device: torch.device, position_li
                 raise StateError(f"{name} must be a speed of at most {MAX_SPEED:g} m/s; got {speed:g} m/s")
         values[name] = t.to(device)
     return values
+
+
+def buffer_bytes(config) -> int:
+    """About how many bytes an env of ``config`` allocates: its float32 state, observation and step buffers (about
+    64 + 16·K + 2·obs_dim words an env) and, for the camera modes, two uint8 frame buffers of H·W·3 (the rendered
+    frames and the final ones)."""
+    words = 64 + 16 * config.num_humans + 2 * config.obs_dim
+    frames = 2 * config.camera_height * config.camera_width * 3 if config.obs_mode.startswith("camera") else 0
+    return config.num_envs * (4 * words + frames)
+
+
+def device_memory(device: torch.device) -> int:
+    """The memory of ``device`` in bytes: the GPU's, or the host's physical memory."""
+    if device.type == "cuda":
+        return torch.cuda.get_device_properties(device).total_memory
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_memory(config, device: torch.device) -> None:
+    """ConfigError before any allocation when an env of ``config`` would need more than ``device`` has (before, a
+    camera config needing 300 GB ended in the allocator's traceback)."""
+    need, have = buffer_bytes(config), device_memory(device)
+    if need > have:
+        camera = (f", camera {config.camera_width}x{config.camera_height}" if config.obs_mode.startswith("camera")
+                  else "")
+        raise ConfigError(f"EnvConfig(num_envs={config.num_envs}{camera}) needs about {need / 2**30:.1f} GiB for its "
+                          f"buffers; {device} has {have / 2**30:.1f} GiB: fewer envs"
+                          f"{' or a smaller camera' if camera else ''}")

@@ -129,3 +129,17 @@ def test_recorder_refuses_string_env_ids(env):
     """env_ids="01" is refused, not read as [0, 1]."""
     with pytest.raises(ConfigError, match=re.escape("EpisodeRecorder env_ids must be a sequence of ints in [0, 3); got '01'")):
         EpisodeRecorder(io.BytesIO(), env, env_ids="01")
+
+
+def test_a_config_too_large_for_the_device_is_refused_before_allocating():
+    """A camera config of 2^20 envs at 1024x1024 (about 6 TiB of frames) is one ConfigError naming the size and the
+    device's memory, not the allocator's traceback; buffer_bytes counts the two frame buffers by hand."""
+    from gj_warp.env_checks import buffer_bytes
+
+    config = EnvConfig(num_envs=2**20, obs_mode="camera", camera_width=1024, camera_height=1024)
+    assert buffer_bytes(config) == 2**20 * (4 * (64 + 16 * 2 + 2 * config.obs_dim) + 2 * 1024 * 1024 * 3)
+    with pytest.raises(ConfigError, match=re.escape(
+            f"EnvConfig(num_envs=1048576, camera 1024x1024) needs about {buffer_bytes(config) / 2**30:.1f} GiB for its "
+            "buffers; cpu has ")) as err:
+        GroupJoinEnv(config, device="cpu")
+    assert str(err.value).endswith(" GiB: fewer envs or a smaller camera")
