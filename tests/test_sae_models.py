@@ -139,7 +139,7 @@ def test_bad_model_config_is_rejected():
     """Unknown model names and out-of-range sizes name the field and the allowed values."""
     with pytest.raises(ConfigError, match=re.escape("model = 'vae' is not allowed; choose one of 'saev', 'convae', 'finn'")):
         build_model("vae")
-    with pytest.raises(ConfigError, match=re.escape("SAEV.image_size = 8 is out of range; allowed: integers in [16, 1024]")):
+    with pytest.raises(ConfigError, match=re.escape("SAEV.image_size = 8 is out of range; allowed: integers in [17, 1024]")):
         SAEV(image_size=8)
 
 

@@ -1,6 +1,7 @@
 """The autoencoder training loop: checkpoints, early stopping, the time budget, NaN guard, the full run."""
 
 import dataclasses
+import math
 import re
 
 import pytest
@@ -154,3 +155,16 @@ def test_a_run_onto_an_existing_checkpoint_is_refused_unless_overwrite(tmp_path)
     assert existing.read_bytes() == b"an earlier run's weights" and not (tmp_path / "run").exists()
     summary = run_training(dataclasses.replace(cfg, overwrite=True), results_path=None, progress=False)
     assert isinstance(load_checkpoint(summary["checkpoint"])[0], SAEV)
+
+
+def test_the_smallest_image_size_allowed_trains_to_a_finite_loss(tmp_path):
+    """16-pixel frames are refused for saev (its presence is 0/0 on 2x2 maps: every such run ended in 'non-finite
+    training loss'); 17, the minimum now, trains 20 steps to a finite held-out loss; convae keeps 16."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig.image_size = 16 is out of range; allowed: integers in [17, 1024] for model 'saev'")):
+        SAETrainConfig(image_size=16)
+    SAETrainConfig(model="convae", image_size=16)
+    cfg = SAETrainConfig(image_size=17, steps=20, batch_size=4, eval_every=10, heldout_triplets=4, num_envs=4, stride=2,
+                         device="cpu", output_dir=str(tmp_path / "run"))
+    summary = run_training(cfg, results_path=None, progress=False)
+    assert math.isfinite(summary["heldout"]["loss"])

@@ -23,9 +23,22 @@ ENCODER_SHRINK = 6 + 4 + 4
 """Pixels lost per axis by the three valid convolutions (7×7, 5×5, 5×5)."""
 
 
+MIN_KEYPOINT_IMAGE_SIZE = ENCODER_SHRINK + 3
+"""The smallest frames a soft-argmax model (SAEV, Finn) takes: 3x3 feature maps. On 2x2 maps (16-pixel frames) a
+point can sit a whole grid unit from every pixel centre, and the presence's window exp(-(8 d)²) is then
+exp(-64) ≈ 1.6e-28 an axis, whose product underflows float32: presence 0/0 = NaN, and every 16-pixel run ended in
+'non-finite training loss' (measured: saev and finn NaN by step 10 at 16, finite at 17; convae fine at 16)."""
+
+
+def min_image_size(model: str) -> int:
+    """The smallest image_size a model of name ``model`` ('saev', 'finn', 'convae') trains on."""
+    return MIN_KEYPOINT_IMAGE_SIZE if model.lower() in ("saev", "finn") else 16
+
+
 def _check_config(model: str, image_size: int, dropout: float) -> None:
-    if isinstance(image_size, bool) or not isinstance(image_size, int) or not 16 <= image_size <= 1024:
-        raise ConfigError(f"{model}.image_size = {image_size!r} is out of range; allowed: integers in [16, 1024]")
+    low = min_image_size(model)
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or not low <= image_size <= 1024:
+        raise ConfigError(f"{model}.image_size = {image_size!r} is out of range; allowed: integers in [{low}, 1024]")
     if not 0.0 <= dropout < 1.0:
         raise ConfigError(f"{model}.dropout = {dropout!r} is out of range; allowed: [0, 1)")
 

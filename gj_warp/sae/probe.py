@@ -44,8 +44,9 @@ def check_probe_flags(num_envs, steps, image_size, threads, temperature_scales, 
     import math
     import re
 
+    # 17 pixels: the least a soft-argmax encoder takes (gj_warp.sae.models.MIN_KEYPOINT_IMAGE_SIZE)
     for flag, value, low, high in (("--num-envs", num_envs, 4, 65536), ("--steps", steps, 2, 1_000_000),
-                                   ("--image-size", image_size, 16, 1024), ("--threads", threads, 1, 1024)):
+                                   ("--image-size", image_size, 17, 1024), ("--threads", threads, 1, 1024)):
         if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
             raise ConfigError(f"{flag} = {value!r} is out of range; allowed: integers in [{low}, {high:,}]")
     frame_bytes = num_envs * steps * image_size * image_size * 3

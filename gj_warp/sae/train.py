@@ -31,7 +31,7 @@ from gj_warp.config import checks_are_deferred
 from gj_warp.errors import ConfigError, TrainingError
 from gj_warp.sae.checkpoint import save_checkpoint
 from gj_warp.sae.data import TripletBatch
-from gj_warp.sae.models import SAEV, build_model
+from gj_warp.sae.models import SAEV, build_model, min_image_size
 
 
 @dataclass(frozen=True)
@@ -104,8 +104,10 @@ class SAETrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ConfigError(f"SAETrainConfig.{name} = {value!r} is out of range; allowed: integers >= 0")
-        if isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or not 16 <= self.image_size <= 1024:
-            raise ConfigError(f"SAETrainConfig.image_size = {self.image_size!r} is out of range; allowed: integers in [16, 1024]")
+        low = min_image_size(self.model)  # 17 for the soft-argmax models: their presence is NaN on 2x2 maps
+        if isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or not low <= self.image_size <= 1024:
+            raise ConfigError(f"SAETrainConfig.image_size = {self.image_size!r} is out of range; allowed: integers in "
+                              f"[{low}, 1024] for model {self.model!r}")
         for name in ("steps", "batch_size", "patience", "eval_every", "heldout_triplets", "num_envs", "stride", "episode_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
