@@ -27,19 +27,32 @@ written at the interrupt: a distributed run resumes from its last periodic check
 
 from __future__ import annotations
 
-import argparse
-import shlex
+import signal
 import sys
 
-import tyro
-from torch.distributed.elastic.multiprocessing.errors import record
 
-from gj_warp.config import parse_checked
-from gj_warp.errors import ConfigError, GjWarpError
-from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
-from gj_warp.ppo.presets import PRESETS
-from gj_warp.ppo.outcome import TrainingInterrupted
-from gj_warp.ppo.trainer import train
+def _interrupted_while_importing(signum, frame):  # Ctrl-C in the second of imports below: nothing started yet
+    print("interrupted (Ctrl-C) before training began", file=sys.stderr)
+    raise SystemExit(130)
+
+
+# as a command only (tests import this file), and only over Python's own handler: a job started in the background
+# keeps SIGINT ignored
+if __name__ == "__main__" and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+    signal.signal(signal.SIGINT, _interrupted_while_importing)
+
+import argparse  # noqa: E402  (after the handler: importing torch and warp takes about a second)
+import shlex  # noqa: E402
+
+import tyro  # noqa: E402
+from torch.distributed.elastic.multiprocessing.errors import record  # noqa: E402
+
+from gj_warp.config import parse_checked  # noqa: E402
+from gj_warp.errors import ConfigError, GjWarpError  # noqa: E402
+from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed  # noqa: E402
+from gj_warp.ppo.presets import PRESETS  # noqa: E402
+from gj_warp.ppo.outcome import TrainingInterrupted  # noqa: E402
+from gj_warp.ppo.trainer import train  # noqa: E402
 
 
 FINAL_EVAL_EPISODES = 200
@@ -85,13 +98,17 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # the trainer's own Ctrl-C handling from here
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
     except TrainingInterrupted as err:  # Ctrl-C: the last completed iteration is checkpointed; 130 = 128 + SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a further Ctrl-C while this prints changes nothing
         print(err, file=sys.stderr)
         sys.exit(130)
     except KeyboardInterrupt:  # Ctrl-C before training began: nothing was trained
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         print("interrupted (Ctrl-C) before training began", file=sys.stderr)
         sys.exit(130)

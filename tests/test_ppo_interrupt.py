@@ -150,3 +150,37 @@ def test_a_ctrl_c_inside_the_record_section_waits_for_its_end():
     assert done == ["row", "checkpoint copy"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     signal.signal(signal.SIGINT, previous)
+
+
+def test_a_second_ctrl_c_while_the_interrupt_checkpoints_is_ignored(tmp_path, monkeypatch):
+    """A Ctrl-C inside iteration 3, then a second one while its checkpoint is being written: still TrainingInterrupted
+    (not a bare KeyboardInterrupt), the checkpoint of iteration 2 whole, and SIGINT's handler put back."""
+    import gj_warp.ppo.trainer as trainer_module
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    real_save = trainer_module.save_checkpoint
+
+    def save_during_a_second_ctrl_c(path, payload):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real_save(path, payload)
+
+    monkeypatch.setattr(trainer_module, "save_checkpoint", save_during_a_second_ctrl_c)
+    cfg = small_config(tmp_path, iterations=4)
+    try:
+        with pytest.raises(TrainingInterrupted, match=re.escape("after iteration 2, checkpoint written")):
+            train(cfg, env=InterruptedEnv(16, episode_steps=50, interrupt_at_step=2 * 16 + 7))
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert load_checkpoint(cfg.run_dir)["iteration"] == 2
+
+
+def test_a_ctrl_c_while_train_py_imports_is_one_line_and_exit_130(tmp_path):
+    """SIGINT a moment after scripts/train.py starts (while torch and warp import): one line, exit 130, no traceback."""
+    process = run_train("--out", str(tmp_path / "run"))
+    time.sleep(0.3)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130 and "Traceback" not in stderr, stderr
+    assert [line for line in stderr.splitlines() if line.startswith("interrupted")] == [
+        "interrupted (Ctrl-C) before training began"], stderr

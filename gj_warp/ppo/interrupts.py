@@ -3,6 +3,10 @@ resume from always belong to the same iteration.
 
 Without it a SIGINT between appending iteration k's metrics row and keeping iteration k's checkpoint copy
 left a checkpoint of k − 1 beside a log of k rows: the resumed run then logged iteration k twice.
+
+Once a Ctrl-C is being handled (the trainer writes the last completed iteration's checkpoint), further ones are
+ignored until train() has finished stopping (``ignore_further`` / ``restore``): a second Ctrl-C there used to end
+in a KeyboardInterrupt traceback and exit -2 (the checkpoint stayed valid: its write is atomic).
 """
 
 from __future__ import annotations
@@ -18,6 +22,18 @@ class DeferredInterrupt:
     def __init__(self):
         self._inside = False
         self._pending = False
+        self._before_ignoring = None
+
+    def ignore_further(self) -> None:
+        """Ignore SIGINT from now until restore(): the Ctrl-C in hand is being acted on (main thread only)."""
+        if threading.current_thread() is threading.main_thread() and self._before_ignoring is None:
+            self._before_ignoring = signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def restore(self) -> None:
+        """Put back the SIGINT handler ignore_further() replaced (if it did)."""
+        if self._before_ignoring is not None:
+            signal.signal(signal.SIGINT, self._before_ignoring)
+            self._before_ignoring = None
 
     def _handler(self, signum, frame):
         if self._inside:

@@ -373,6 +373,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             if stop:
                 break
     except KeyboardInterrupt:
+        held_interrupt.ignore_further()  # a second Ctrl-C must not cut the stop short (restored below)
         if unsaved is not None:
             save_checkpoint(run_dir / CHECKPOINT_NAME, unsaved)
             saved_iteration = unsaved["iteration"]
@@ -386,6 +387,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             recorder.close()  # episodes in progress are written as unfinished
         for own in own_envs:
             own.close()
+        held_interrupt.restore()
     if recorder is not None:
         row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start
