@@ -5,6 +5,7 @@ import io
 import re
 import threading
 import warnings
+import zlib
 
 import numpy as np
 import pytest
@@ -301,3 +302,54 @@ def test_read_metadata_goes_past_a_damaged_record(log):
     with pytest.raises(EpisodeLogError, match=re.escape("is damaged: a metadata record ('gj_warp.log') fails its CRC check")):
         read_metadata(damaged_log)
     assert "gj_warp.config" in read_metadata(damaged_log, require_log=False)
+
+
+def crashed(data):
+    """What a writer that died after its last chunk leaves: the records up to there, no metadata end, no summary."""
+    bounds, _ = chunk_bounds(data)
+    return data[:bounds[-1][1]], bounds
+
+
+def test_without_a_summary_the_walk_resyncs_after_a_zeroed_block(log):
+    """A crashed writer's log with its second chunk zeroed: the other 5 episodes come back (the walk goes on at the
+    next intact chunk; before, it stopped: 1 of 6), and the message names the skipped bytes."""
+    data, episodes = log
+    cut, bounds = crashed(data)
+    (start, end), next_start = bounds[1], bounds[2][0]
+    damaged = cut[:start] + bytes(end - start) + cut[end:]
+    with pytest.warns(UserWarning), pytest.raises(EpisodeLogError) as raised:
+        read_episodes(damaged)
+    recovered = raised.value.episodes
+    assert len(recovered) == 5 and all(same_episode(a, b) for a, b in zip(recovered, episodes[:1] + episodes[2:]))
+    steps = sum(e.length for e in recovered)
+    assert str(raised.value) == (
+        f"episode log <bytes> is damaged: an unexpected record (opcode 0x00) sits at byte {start} (and 2 more "
+        f"problems); recovered 5 complete episodes ({steps} steps) from the first {len(cut)} of {len(cut)} bytes, "
+        f"skipping bytes {start}-{next_start}")
+
+
+def test_a_crc_valid_chunk_with_a_bad_inner_length_is_named_and_read_past(log):
+    """A chunk rewritten with its CRC made to match but its first inner record's length too long: called damage
+    inside that chunk (not 'a truncated file'), and the walk reads on to the later chunks (5 of 6 episodes)."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk
+
+    from gj_warp.episodes.reader import _chunk_records, _parse
+
+    data, episodes = log
+    cut, bounds = crashed(data)
+    start, end = bounds[1]
+    chunk = _parse(Chunk, cut[start + 9:end])
+    inner = bytearray(_chunk_records(chunk))
+    inner[1:9] = (len(inner) * 2).to_bytes(8, "little")
+    builder = RecordBuilder()
+    Chunk(compression="", data=bytes(inner), message_start_time=chunk.message_start_time,
+          message_end_time=chunk.message_end_time, uncompressed_crc=zlib.crc32(inner),
+          uncompressed_size=len(inner)).write(builder)
+    damaged = cut[:start] + builder.end() + cut[end:]
+    with pytest.warns(UserWarning), pytest.raises(EpisodeLogError) as raised:
+        read_episodes(damaged)
+    assert len(raised.value.episodes) == 5
+    assert str(raised.value).startswith(
+        f"episode log <bytes> is damaged: a chunk at byte {start} passes its CRC check but the records inside it do "
+        "not add up (a record at byte 0 runs past the chunk) (and 2 more problems); recovered 5 complete episodes")

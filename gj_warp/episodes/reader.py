@@ -6,7 +6,11 @@ trusted, and every metadata record against the CRC-32 the recorder added. At the
 damaged, the walk goes on through the summary (recovery.py) when the file has an intact one: its chunk and
 metadata indexes give every later record's offset and length, so a damaged record costs only itself (and a
 damaged gj_warp.log record is rebuilt from the summary's schemas and channels). Without a summary (a cut
-file), a damaged chunk or metadata record is skipped and a record that cannot be framed ends the walk.
+file, a crashed writer's), a damaged chunk or metadata record is skipped, and where a record cannot be framed
+(a zeroed block, say) the walk resyncs: it goes on at the next offset that holds a whole chunk or metadata
+record passing its own CRC (before, it stopped there: after a zeroed 64 KB block 8 of 14 intact episodes came
+back). A chunk that passes its CRC but holds a record running past the chunk's end is damage inside the chunk,
+named as such (not "a truncated file"), and the walk reads on.
 Each step consumes at least one record header, so the walk ends (no hang), and nothing is read or
 decompressed beyond what the file holds. A damaged file yields every episode whose chunks are
 intact, warns, then raises EpisodeLogError saying what was wrong and how much was recovered (the
@@ -15,7 +19,6 @@ recovered episodes ride on the exception as ``.episodes``).
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 import warnings
@@ -23,11 +26,14 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Chunk, Message, Metadata
 
 from gj_warp.episodes.episode_builder import EpisodeAssembler
+from gj_warp.episodes.records import (  # noqa: F401  (_records: tests frame logs with it)
+    KNOWN_UNUSED, MAGIC, RECORD_HEADER, ContainedDamage, LogDamage, _check_chunk_framing, _chunk_records, _parse,
+    _parse_metadata, _records, resync,
+)
 from gj_warp.episodes.recovery import read_summary, rebuilt_log_metadata
 from gj_warp.episodes.schema import (
     END_METADATA,
@@ -36,22 +42,6 @@ from gj_warp.episodes.schema import (
     metadata_crc,
 )
 from gj_warp.errors import EpisodeLogError
-
-MAGIC = b"\x89MCAP0\r\n"
-RECORD_HEADER = struct.Struct("<BQ")
-KNOWN_UNUSED = {Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE_INDEX, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
-                Opcode.STATISTICS, Opcode.METADATA_INDEX, Opcode.SUMMARY_OFFSET}
-"""Records a gj_warp log holds that the episodes do not need (indexes, summary repeats)."""
-MAX_CHUNK_BYTES = 1 << 32
-DECOMPRESS_PIECE = 1 << 20
-
-
-class LogDamage(Exception):
-    """Internal: one problem found in the file (collected, then reported by EpisodeLogError)."""
-
-
-class ContainedDamage(LogDamage):
-    """Internal: a record is damaged inside intact framing (a bad CRC, say): the walk can read on."""
 
 
 def _load_bytes(source) -> tuple[bytes, str]:
@@ -64,79 +54,6 @@ def _load_bytes(source) -> tuple[bytes, str]:
         return path.read_bytes(), str(path)
     except OSError as exc:
         raise EpisodeLogError(f"cannot read episode log {path}: {exc.strerror or exc}") from exc
-
-
-def _parse(record_type, body: bytes, *args):
-    """Parse a record body with mcap's parser, turning every parser failure into LogDamage."""
-    try:
-        return record_type.read(ReadDataStream(io.BytesIO(body)), *args)
-    except Exception as exc:  # noqa: BLE001  (struct.error, UnicodeDecodeError, EndOfFile, ...)
-        raise LogDamage(f"a {record_type.__name__} record cannot be parsed ({type(exc).__name__})") from exc
-
-
-def _parse_metadata(body: bytes) -> Metadata:
-    """A metadata record, which must serialize back to exactly its bytes (the parser reads strings 'up to')."""
-    record = _parse(Metadata, body)
-    builder = RecordBuilder()
-    record.write(builder)
-    if builder.end()[RECORD_HEADER.size:] != body:
-        raise LogDamage("a metadata record's lengths do not match its bytes")
-    return record
-
-
-def _chunk_records(chunk: Chunk) -> bytes:
-    """The chunk's records, decompressed and checked against its CRC-32 (bounded by uncompressed_size)."""
-    if chunk.uncompressed_crc == 0:
-        raise LogDamage("a chunk has no CRC")
-    size = chunk.uncompressed_size
-    if size > MAX_CHUNK_BYTES:
-        raise LogDamage(f"a chunk claims {size} bytes uncompressed")
-    if chunk.compression == "zstd":
-        import zstandard
-
-        # In pieces: a damaged size field must not make us allocate it; memory follows the real output.
-        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
-        pieces, total = [], 0
-        try:
-            while total <= size:
-                piece = reader.read(min(DECOMPRESS_PIECE, size + 1 - total))
-                if not piece:
-                    break
-                pieces.append(piece)
-                total += len(piece)
-        except zstandard.ZstdError as exc:
-            raise LogDamage(f"a chunk does not decompress ({exc})") from exc
-        data = b"".join(pieces)
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise LogDamage(f"a chunk has unknown compression {chunk.compression!r}")
-    if len(data) != size or zlib.crc32(data) != chunk.uncompressed_crc:
-        raise LogDamage("a chunk fails its CRC check")
-    return data
-
-
-def _check_chunk_framing(chunk: Chunk, body: bytes) -> None:
-    """The chunk's declared data length must be exactly what its record holds (the parser reads 'up to')."""
-    offset = 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode())
-    (declared,) = struct.unpack_from("<Q", body, offset)
-    if declared != len(body) - offset - 8 or declared != len(chunk.data):
-        raise LogDamage("a chunk's data length does not match its record")
-
-
-def _records(data: bytes, start: int, stop: int | None = None):
-    """(opcode, body, end offset) of each record from ``start`` to ``stop`` (default: the end of the data);
-    LogDamage where a header overruns it."""
-    pos, stop = start, len(data) if stop is None else stop
-    while pos < stop:
-        if pos + RECORD_HEADER.size > stop:
-            raise LogDamage(f"the file ends inside a record header at byte {pos} (truncated)")
-        opcode, length = RECORD_HEADER.unpack_from(data, pos)
-        end = pos + RECORD_HEADER.size + length
-        if end > stop:
-            raise LogDamage(f"a record at byte {pos} runs past the end of the file (truncated)")
-        yield opcode, data[pos + RECORD_HEADER.size:end], end
-        pos = end
 
 
 class _LogWalk:
@@ -154,6 +71,8 @@ class _LogWalk:
         self.summary = read_summary(data)
         self.indexed = False
         """True once the walk went on through the summary's indexes."""
+        self.skipped: list[tuple[int, int]] = []
+        """(from, to) byte ranges a walk without a summary resynced across."""
 
     def episodes(self) -> Iterator:
         try:
@@ -188,6 +107,12 @@ class _LogWalk:
                 yield from self._record(opcode, body, start)
             except LogDamage as exc:
                 if self.summary is None or start >= self.summary.start:
+                    resume = None if isinstance(exc, ContainedDamage) or self.summary else resync(data, start)
+                    if resume is not None:  # no summary: go on at the next intact record
+                        self.problems.append(str(exc))
+                        self.skipped.append((start, resume))
+                        records, self.good_bytes = _records(data, resume), resume
+                        continue
                     if not isinstance(exc, ContainedDamage):
                         raise
                     self.problems.append(str(exc))
@@ -283,7 +208,12 @@ class _LogWalk:
             records = _chunk_records(chunk)
         except LogDamage as exc:  # the framing around it is intact: the walk can read on
             raise ContainedDamage(f"{exc} at byte {start}") from exc
-        for opcode, body, _ in _records(records, 0):
+        try:
+            inner = list(_records(records, 0))
+        except LogDamage as exc:  # its CRC held, so the chunk was written so: damage inside it, not a cut file
+            raise ContainedDamage(f"a chunk at byte {start} passes its CRC check but the records inside it do not "
+                                  f"add up ({str(exc).replace('the end of the file (truncated)', 'the chunk')})") from exc
+        for opcode, body, _ in inner:
             if opcode == Opcode.MESSAGE:
                 message = _parse(Message, body, len(body))
                 try:
@@ -319,9 +249,11 @@ class _LogWalk:
         steps = sum(e.length for e in self.recovered)
         more = f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
         indexed = ", then from the records the summary indexes after it" if self.indexed else ""
+        skipped = "".join(f", skipping bytes {a}-{b}" for a, b in self.skipped[:3])
+        skipped += f" and {len(self.skipped) - 3} more damaged ranges" if len(self.skipped) > 3 else ""
         return (f"episode log {self.name} is damaged: {self.problems[0]}{more}; recovered {len(self.recovered)} "
                 f"complete episodes ({steps} steps) from the first {self.good_bytes} of {len(self.data)} bytes"
-                f"{indexed}")
+                f"{skipped}{indexed}")
 
 
 def iter_episodes(source) -> Iterator:
