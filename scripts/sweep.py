@@ -31,7 +31,7 @@ from pathlib import Path
 import tyro
 
 from gj_warp import seed_table
-from gj_warp.atomic import atomic_path
+from gj_warp.atomic import atomic_path, storing
 from gj_warp.errors import GjWarpError
 from gj_warp.ppo.run_dir import RUN_FILES
 from gj_warp.sweep_jobs import check_sweep_flags, name_errors, read_jobs  # noqa: F401  (read_jobs: this script's API)
@@ -126,8 +126,9 @@ def run_one(job: list[str], args: SweepArgs, deadline: float, done: set[str]) ->
     row = {"name": name, **json.loads(lines[0][len("RESULT "):]), "train_wall_s": json.loads(metrics[-1])["wall_s"],
            "cmd": "python scripts/train.py " + " ".join(cmd[2:])}
     out = Path(args.out)
-    (out / "metrics").mkdir(parents=True, exist_ok=True)
-    shutil.copy(run_dir / "metrics.jsonl", out / "metrics" / f"{name}.jsonl")
+    with storing(out / "metrics" / f"{name}.jsonl"):  # a full disk: one StorageError line
+        (out / "metrics").mkdir(parents=True, exist_ok=True)
+        shutil.copy(run_dir / "metrics.jsonl", out / "metrics" / f"{name}.jsonl")
     append_row(out / "results.jsonl", row)
     return f"{name}: {wall:.0f} s{' (resumed)' if resume else ''}, {row['learned']}"
 

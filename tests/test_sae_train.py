@@ -99,7 +99,7 @@ def test_non_finite_loss_is_a_training_error(monkeypatch):
 
 def test_bad_config_values_name_the_field():
     """Out-of-range options are rejected with the field, the value and what is allowed."""
-    with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.batch_size = 0 is out of range; allowed: integers >= 1")):
+    with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.batch_size = 0 is out of range; allowed: integers in [1, 65,536]")):
         SAETrainConfig(batch_size=0)
     with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.learning_rate = 0.0 is out of range; allowed: (0, 1]")):
         SAETrainConfig(learning_rate=0.0)
@@ -168,3 +168,14 @@ def test_the_smallest_image_size_allowed_trains_to_a_finite_loss(tmp_path):
                          device="cpu", output_dir=str(tmp_path / "run"))
     summary = run_training(cfg, results_path=None, progress=False)
     assert math.isfinite(summary["heldout"]["loss"])
+
+
+def test_sae_counts_have_upper_bounds_and_the_held_frames_a_memory_bound():
+    """steps past 1e8 and a held-out set of 1e6 96x96 triplets (78 GiB) are refused naming the field or the size."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig.steps = 1000000000 is out of range; allowed: integers in [1, 100,000,000]")):
+        SAETrainConfig(steps=10**9)
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig: 1000000 held-out and 64 batch triplets of 96x96 frames need 77.3 GiB at once; allowed: "
+            "16 GiB (fewer triplets or smaller frames)")):
+        SAETrainConfig(heldout_triplets=10**6)

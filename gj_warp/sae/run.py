@@ -18,6 +18,7 @@ import torch
 from tqdm import tqdm
 
 from gj_warp.errors import ConfigError
+from gj_warp.atomic import storing
 from gj_warp.results import REPO_ROOT, device_name, git_commit, markdown_table, update_section
 from gj_warp.sae.data import SimulatorTriplets, SyntheticBlobs, TripletBatch, collect_frames, save_frames
 from gj_warp.sae.figures import plot_loss_curves, plot_reconstructions
@@ -116,7 +117,8 @@ def run_training(cfg: SAETrainConfig, command: str = "", results_path: str | Pat
     if checkpoint.exists() and not cfg.overwrite:  # the first improvement would replace it
         raise ConfigError(f"{checkpoint} already holds a checkpoint; pass --overwrite to replace it "
                           "(SAETrainConfig.overwrite), or another --checkpoint-path or --output-dir")
-    output.mkdir(parents=True, exist_ok=True)
+    with storing(output):  # a folder that cannot be made: one StorageError line naming it
+        output.mkdir(parents=True, exist_ok=True)
     train_source, heldout = make_sources(cfg)
     if cfg.export_heldout:
         save_frames(output / "heldout.npz", heldout)

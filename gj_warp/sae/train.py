@@ -108,10 +108,17 @@ class SAETrainConfig:
         if isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or not low <= self.image_size <= 1024:
             raise ConfigError(f"SAETrainConfig.image_size = {self.image_size!r} is out of range; allowed: integers in "
                               f"[{low}, 1024] for model {self.model!r}")
-        for name in ("steps", "batch_size", "patience", "eval_every", "heldout_triplets", "num_envs", "stride", "episode_steps"):
+        for name, high in (("steps", 10**8), ("batch_size", 65536), ("patience", 10**6), ("eval_every", 10**8),
+                           ("heldout_triplets", 10**6), ("num_envs", 65536), ("stride", 10**4), ("episode_steps", 10**6)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"SAETrainConfig.{name} = {value!r} is out of range; allowed: integers >= 1")
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+                raise ConfigError(f"SAETrainConfig.{name} = {value!r} is out of range; allowed: integers in [1, {high:,}]")
+        # the held-out set and one batch are held at once: uint8 triplets of three RGB frames
+        held = (self.heldout_triplets + self.batch_size) * 3 * self.image_size**2 * 3
+        if held > MAX_HELD_BYTES:
+            raise ConfigError(f"SAETrainConfig: {self.heldout_triplets} held-out and {self.batch_size} batch triplets of "
+                              f"{self.image_size}x{self.image_size} frames need {held / 2**30:.1f} GiB at once; allowed: "
+                              f"{MAX_HELD_BYTES / 2**30:g} GiB (fewer triplets or smaller frames)")
         for name, low, high in (("learning_rate", 0.0, 1.0), ("max_minutes", 0.0, 1e6), ("max_grad_norm", 0.0, 1e6)):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or not low <= value <= high:
@@ -124,6 +131,10 @@ class SAETrainConfig:
         if self.device == "auto":
             return torch.device("cuda" if torch.cuda.is_available() else "cpu")
         return torch.device(self.device)
+
+
+MAX_HELD_BYTES = 16 * 2**30
+"""The held-out set and a batch of frames (uint8) at most: 16 GiB."""
 
 
 @dataclass
