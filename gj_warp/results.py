@@ -17,7 +17,7 @@ import re
 import subprocess
 from pathlib import Path
 
-from gj_warp.atomic import atomic_path
+from gj_warp.atomic import atomic_path, storing
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -80,7 +80,7 @@ def update_section(path: str | os.PathLike, name: str, markdown: str, title: str
     begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
     block = f"{begin}\n{markdown.strip()}\n{end}"
     pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.DOTALL)
-    with _locked(path):
+    with storing(path), _locked(path):  # a folder that refuses the lock file: one StorageError line
         text = path.read_text() if path.exists() else (f"# {title}\n\n" if title else "")
         if pattern.search(text):
             text = pattern.sub(lambda _: block, text)

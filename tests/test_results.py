@@ -1,10 +1,12 @@
 """Generated markdown sections: replaced in place, appended when new, and never lost to a concurrent writer."""
 
 import multiprocessing
+import re
 from pathlib import Path
 
 import pytest
 
+from gj_warp.errors import StorageError
 from gj_warp.results import markdown_table, update_section
 
 
@@ -64,3 +66,10 @@ def test_device_name_of_the_cpu_names_model_instruction_set_and_threads():
     assert name.endswith(f" ({torch.backends.cpu.get_cpu_capability()}), 1 torch threads")
     if models:
         assert name.startswith(models[0] + " (")
+
+
+def test_a_section_into_a_folder_that_refuses_files_is_one_storage_error(tmp_path):
+    """update_section below a file (no lock file can be made beside RESULTS.md): StorageError naming it."""
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(StorageError, match=re.escape(f"cannot write {tmp_path / 'file' / 'RESULTS.md'}: Not a directory")):
+        update_section(tmp_path / "file" / "RESULTS.md", "s", "text")
