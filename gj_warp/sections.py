@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from gj_warp.atomic import atomic_path
+from gj_warp.atomic import atomic_path, storing
 
 NAME = re.compile(r"[A-Za-z0-9_.-]+")
 SECTION = re.compile(r"<!-- BEGIN ([A-Za-z0-9_.-]+) -->\n?(.*?)\n?<!-- END \1 -->", re.DOTALL)
@@ -49,7 +49,7 @@ def replace_section(path: str | os.PathLike, name: str, markdown: str, title: st
     begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
     block = f"{begin}\n{markdown.strip()}\n{end}"
     pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.DOTALL)
-    with locked(path):
+    with storing(path), locked(path):  # a folder that refuses the lock file: one StorageError line
         text = path.read_text() if path.exists() else (f"# {title}\n\n" if title else "")
         if pattern.search(text):
             text = pattern.sub(lambda _: block, text)

@@ -1,6 +1,7 @@
 """The autoencoder training loop: checkpoints, early stopping, the time budget, NaN guard, the full run."""
 
 import dataclasses
+import math
 import re
 
 import pytest
@@ -98,7 +99,7 @@ def test_non_finite_loss_is_a_training_error(monkeypatch):
 
 def test_bad_config_values_name_the_field():
     """Out-of-range options are rejected with the field, the value and what is allowed."""
-    with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.batch_size = 0 is out of range; allowed: integers >= 1")):
+    with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.batch_size = 0 is out of range; allowed: integers in [1, 65,536]")):
         SAETrainConfig(batch_size=0)
     with pytest.raises(ConfigError, match=re.escape("SAETrainConfig.learning_rate = 0.0 is out of range; allowed: (0, 1]")):
         SAETrainConfig(learning_rate=0.0)
@@ -115,9 +116,10 @@ def test_mean_image_mse_by_hand():
 
 
 def test_full_run_writes_checkpoint_figures_heldout_and_results(tmp_path):
-    """run_training on the simulator (tiny images) leaves a loadable checkpoint, two PNGs, the .npz and a RESULTS section."""
+    """run_training on the simulator (tiny images) leaves a loadable checkpoint, two PNGs, the .npz and (--record) a
+    RESULTS section."""
     cfg = SAETrainConfig(image_size=24, steps=2, batch_size=4, eval_every=1, heldout_triplets=4, num_envs=4, stride=2,
-                         device="cpu", output_dir=str(tmp_path / "run"), export_heldout=True)
+                         device="cpu", output_dir=str(tmp_path / "run"), export_heldout=True, record=True)
     summary = run_training(cfg, command="pytest", results_path=tmp_path / "RESULTS.md", progress=False)
     model, metadata = load_checkpoint(summary["checkpoint"])
     assert isinstance(model, SAEV) and metadata["command"] == "pytest"
@@ -127,6 +129,17 @@ def test_full_run_writes_checkpoint_figures_heldout_and_results(tmp_path):
     text = (tmp_path / "RESULTS.md").read_text()
     assert "<!-- BEGIN sae-saev -->" in text and "held-out reconstruction MSE" in text and "nearest point" in text
     assert [row["human"] for row in summary["tracking"]] == [0, 1]
+
+
+def test_a_run_without_record_leaves_results_md_alone(tmp_path):
+    """Without --record (SAETrainConfig.record) a run writes no RESULTS.md section: the recorded file keeps its bytes."""
+    results = tmp_path / "RESULTS.md"
+    results.write_text("<!-- BEGIN sae-saev -->\nrecorded\n<!-- END sae-saev -->\n")
+    before = results.read_bytes()
+    cfg = SAETrainConfig(image_size=24, steps=1, batch_size=4, eval_every=1, heldout_triplets=4, num_envs=4, stride=2,
+                         device="cpu", output_dir=str(tmp_path / "run"))
+    run_training(cfg, command="pytest", results_path=results, progress=False)
+    assert results.read_bytes() == before
 
 
 def test_a_run_onto_an_existing_checkpoint_is_refused_unless_overwrite(tmp_path):
@@ -142,3 +155,27 @@ def test_a_run_onto_an_existing_checkpoint_is_refused_unless_overwrite(tmp_path)
     assert existing.read_bytes() == b"an earlier run's weights" and not (tmp_path / "run").exists()
     summary = run_training(dataclasses.replace(cfg, overwrite=True), results_path=None, progress=False)
     assert isinstance(load_checkpoint(summary["checkpoint"])[0], SAEV)
+
+
+def test_the_smallest_image_size_allowed_trains_to_a_finite_loss(tmp_path):
+    """16-pixel frames are refused for saev (its presence is 0/0 on 2x2 maps: every such run ended in 'non-finite
+    training loss'); 17, the minimum now, trains 20 steps to a finite held-out loss; convae keeps 16."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig.image_size = 16 is out of range; allowed: integers in [17, 1024] for model 'saev'")):
+        SAETrainConfig(image_size=16)
+    SAETrainConfig(model="convae", image_size=16)
+    cfg = SAETrainConfig(image_size=17, steps=20, batch_size=4, eval_every=10, heldout_triplets=4, num_envs=4, stride=2,
+                         device="cpu", output_dir=str(tmp_path / "run"))
+    summary = run_training(cfg, results_path=None, progress=False)
+    assert math.isfinite(summary["heldout"]["loss"])
+
+
+def test_sae_counts_have_upper_bounds_and_the_held_frames_a_memory_bound():
+    """steps past 1e8 and a held-out set of 1e6 96x96 triplets (78 GiB) are refused naming the field or the size."""
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig.steps = 1000000000 is out of range; allowed: integers in [1, 100,000,000]")):
+        SAETrainConfig(steps=10**9)
+    with pytest.raises(ConfigError, match=re.escape(
+            "SAETrainConfig: 1000000 held-out and 64 batch triplets of 96x96 frames need 77.3 GiB at once; allowed: "
+            "16 GiB (fewer triplets or smaller frames)")):
+        SAETrainConfig(heldout_triplets=10**6)

@@ -24,8 +24,8 @@ from gj_warp.atomic import remove_stale_temporaries
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.best import BEST_NAME, BestTracker, greedy_scorer
 from gj_warp.ppo.checkpoint import (
-    CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, restore_rng, rng_state,
-    save_checkpoint, snapshot,
+    CHECKPOINT_NAME, config_payload, env_state_dict, load_checkpoint, load_env_state, load_weights, restore_rng,
+    rng_state, save_checkpoint, snapshot,
 )
 from gj_warp.ppo.config import TrainConfig, config_to_dict
 from gj_warp.ppo.cuda_graph import CapturedCall
@@ -38,7 +38,7 @@ from gj_warp.ppo.networks import Agent, reset_into
 from gj_warp.ppo.normalizer import IdentityNormalizer, RunningNormalizer
 from gj_warp.ppo.observations import make_observation_transform
 from gj_warp.ppo.outcome import TrainResult, interrupted
-from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir
+from gj_warp.ppo.run_dir import RUN_FILES, check_resume_config, claim_run_dir, owns_run_dir
 from gj_warp.ppo.run_log import (
     CURVE_NAME, CurveWriter, MetricsLog, iteration_row, open_episode_recorder, progress_bar, read_host, window_summary,
 )
@@ -47,6 +47,7 @@ from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.truncation import TruncationPlan
 from gj_warp.results import atomic_write_text
 
+@owns_run_dir  # one writer per run folder
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
     """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device. ``best_env`` is
     where best.pt is chosen (gj_warp/ppo/best.py): by default a GroupJoinEnv of cfg.env with best_episodes
@@ -189,7 +190,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     if cfg.resume:
         saved = load_checkpoint(run_dir, map_location=device)
         check_resume_config(cfg, saved["config"])
-        agent.load_state_dict(saved["agent"])
+        load_weights(agent, saved["agent"], run_dir / CHECKPOINT_NAME)  # one line when they do not fit, or are NaN
         optimizer.load_state_dict(saved["optimizer"])
         normalizer.load_state_dict(saved["normalizer"])
         own = sync.own_state(saved)  # this rank's generators, envs and carry
@@ -379,6 +380,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             if stop:
                 break
     except KeyboardInterrupt:
+        held_interrupt.ignore_further()  # a second Ctrl-C must not cut the stop short (restored below)
         if unsaved is not None:
             save_checkpoint(run_dir / CHECKPOINT_NAME, unsaved)
             saved_iteration = unsaved["iteration"]
@@ -392,6 +394,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
             recorder.close()  # episodes in progress are written as unfinished
         for own in own_envs:
             own.close()
+        held_interrupt.restore()
     if recorder is not None:
         row["episode_log"] = recorder.counts
     wall_s = wall_before + time.monotonic() - process_start

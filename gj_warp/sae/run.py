@@ -4,7 +4,7 @@
 held-out set from a different seed (more envs, a longer stride, so its frames are spread over many
 episodes), trains with early stopping, measures the held-out reconstruction error and, for SAEV and
 Finn, whether feature points follow the humans (gj_warp.sae.tracking), draws the figures, and
-rewrites the run's section of RESULTS.md with the numbers it measured.
+with SAETrainConfig.record rewrites the run's section of RESULTS.md with the numbers it measured.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import torch
 from tqdm import tqdm
 
 from gj_warp.errors import ConfigError
+from gj_warp.atomic import storing
 from gj_warp.results import REPO_ROOT, device_name, git_commit, markdown_table, update_section
 from gj_warp.sae.data import SimulatorTriplets, SyntheticBlobs, TripletBatch, collect_frames, save_frames
 from gj_warp.sae.figures import plot_loss_curves, plot_reconstructions
@@ -116,7 +117,8 @@ def run_training(cfg: SAETrainConfig, command: str = "", results_path: str | Pat
     if checkpoint.exists() and not cfg.overwrite:  # the first improvement would replace it
         raise ConfigError(f"{checkpoint} already holds a checkpoint; pass --overwrite to replace it "
                           "(SAETrainConfig.overwrite), or another --checkpoint-path or --output-dir")
-    output.mkdir(parents=True, exist_ok=True)
+    with storing(output):  # a folder that cannot be made: one StorageError line naming it
+        output.mkdir(parents=True, exist_ok=True)
     train_source, heldout = make_sources(cfg)
     if cfg.export_heldout:
         save_frames(output / "heldout.npz", heldout)
@@ -139,7 +141,7 @@ def run_training(cfg: SAETrainConfig, command: str = "", results_path: str | Pat
         "reconstructions": plot_reconstructions(result.model, heldout, output / f"{cfg.model}_reconstructions.png"),
     }
     baseline = mean_image_mse(heldout)
-    if results_path is not None:
+    if results_path is not None and cfg.record:  # only when asked: RESULTS.md holds recorded results
         markdown = results_markdown(cfg, result, heldout, tracking, figures, command, baseline)
         update_section(results_path, cfg.results_section or f"sae-{cfg.model}", markdown, title="Results")
     return {
