@@ -18,7 +18,7 @@ from pathlib import Path
 from gj_warp.results_index import front_page, route, write_section
 # atomic_write_text: callers have always imported it from here
 from gj_warp.sections import atomic_write_text, check_name, replace_section  # noqa: F401
-from gj_warp.atomic import atomic_path, storing  # noqa: F401
+
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 

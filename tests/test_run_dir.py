@@ -15,7 +15,7 @@ import pytest
 from gj_warp.atomic import atomic_path
 from gj_warp.errors import CheckpointError, RunInUseError, StorageError
 from gj_warp.ppo.checkpoint import load_checkpoint
-from gj_warp.ppo.point_env import PointGoalEnv
+from point_env import PointGoalEnv
 from gj_warp.ppo.run_dir import LOCK_NAME, RunDirLock
 from gj_warp.ppo.run_log import MetricsLog, read_metrics
 from gj_warp.ppo.trainer import train
