@@ -155,3 +155,18 @@ def test_a_checkpoint_missing_a_config_field_is_refused(saved_run):
             f"checkpoint {run / 'checkpoint.pt'}'s config lacks ppo.gamma, net.lstm_size (written by an older "
             "gj_warp, or edited); today's defaults could change the run silently, so it is not loaded")):
         load_checkpoint(run)
+
+
+def test_a_checkpoint_from_before_a_behaviour_keeping_field_loads(saved_run):
+    """A config saved before feature stacking and the stepwise LSTM replay existed loads with their defaults, which
+    are what every run did then; each listed default is today's."""
+    from gj_warp.ppo.checkpoint import ADDED_AS_BEFORE
+    from gj_warp.ppo.config import NetConfig
+
+    _, run, payload = saved_run
+    for name in ("feature_stack", "feature_stack_stride", "lstm_replay"):
+        del payload["config"]["net"][name]
+    torch.save(payload, run / "checkpoint.pt")
+    net = load_checkpoint(run)["config"].net
+    assert (net.feature_stack, net.feature_stack_stride, net.lstm_replay) == (1, 1, "fused")
+    assert all(getattr(NetConfig(), key.split(".")[1]) == value for key, value in ADDED_AS_BEFORE.items())

@@ -205,15 +205,21 @@ def load_weights(module: torch.nn.Module, state: dict, file, what: str = "weight
     module.load_state_dict(state)
 
 
+ADDED_AS_BEFORE = {"net.feature_stack": 1, "net.feature_stack_stride": 1, "net.lstm_replay": "fused"}
+"""Fields added since checkpoints were first written whose default is what every run did before them: a saved config
+without one ran as that default, so it loads (any other missing field is refused)."""
+
+
 def missing_config_fields(saved: dict) -> list[str]:
-    """The fields of today's TrainConfig that a saved config (config_to_dict's form) lacks, as 'section.field'."""
+    """The fields of today's TrainConfig that a saved config (config_to_dict's form) lacks, as 'section.field',
+    but those of ADDED_AS_BEFORE."""
     today = config_to_dict(TrainConfig())
     missing = []
     for key, value in today.items():
         if key not in saved:
             missing.append(key)
         elif isinstance(value, dict) and isinstance(saved[key], dict):
-            missing += [f"{key}.{k}" for k in value if k not in saved[key]]
+            missing += [f"{key}.{k}" for k in value if k not in saved[key] and f"{key}.{k}" not in ADDED_AS_BEFORE]
     return missing
 
 
