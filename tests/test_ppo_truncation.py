@@ -85,7 +85,10 @@ def test_planned_bootstrap_trains_as_bootstrapping_every_env(tmp_path, lstm, goa
     for row_a, row_b in zip(a, b):
         assert row_a.keys() == row_b.keys()
         for key in row_a:
-            assert row_a[key] == pytest.approx(row_b[key], rel=1e-4, abs=1e-6), key
+            if row_b[key] is None:  # a metric with nothing to average this iteration is None in both runs
+                assert row_a[key] is None, key
+            else:
+                assert row_a[key] == pytest.approx(row_b[key], rel=1e-4, abs=1e-6), key
     wa, wb = load_checkpoint(planned.run_dir)["agent"], load_checkpoint(every.run_dir)["agent"]
     for name in wa:
         torch.testing.assert_close(wa[name], wb[name], rtol=1e-4, atol=1e-6)
