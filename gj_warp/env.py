@@ -25,6 +25,7 @@ from gj_warp.errors import ActionError, ConfigError
 from gj_warp.kernels.params import SimParams
 from gj_warp.kernels.state import SimState, StepOutputs
 from gj_warp.kernels.step import autoreset_kernel, check_actions_kernel, derive_kernel, reset_kernel, step_kernel
+from gj_warp.seeding import check_seed, kernel_seed
 from gj_warp.warp_runtime import resolve_device, view
 
 ROBOT_RADIUS = 0.25
@@ -204,17 +205,17 @@ class GroupJoinEnv:
     def reset(self, seed: int | None = None, mask=None, options: dict | None = None):
         """Start new episodes in the envs of ``mask`` (all by default) and return ``(obs, info)``.
 
-        With an int ``seed`` those envs restart their episode counters under that seed, so env i's
+        With an int ``seed`` (any non-negative int; above 2**31 folded into the kernels' 31 bits by a hash,
+        gj_warp/seeding.py) those envs restart their episode counters under that seed, so env i's
         episodes are a function of (seed, i, episode index) alone. Without one they continue their stream
         (the first reset without a seed draws one from the OS).
         """
         env_mask = to_mask(mask, self.num_envs, self.device)
         if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= int(seed) < 2**31):
-                raise ConfigError(f"seed must be an int in [0, 2**31); got {seed!r}")
+            seed = check_seed(seed)
             if bool(env_mask.any()):  # a reset of no env leaves the env's seed as it was
-                self.seed = int(seed)
-            self.state.seed[env_mask] = int(seed)
+                self.seed = seed
+            self.state.seed[env_mask] = kernel_seed(seed)  # seed itself below 2**31 (gj_warp/seeding.py)
             self.state.episode[env_mask] = 0
         elif self.seed is None:
             self.seed = int.from_bytes(os.urandom(4), "little") & 0x7FFFFFFF

@@ -20,6 +20,7 @@ from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import ActionError, ConfigError
 from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
+from gj_warp.seeding import check_seed
 from gj_warp.topdown import draw_topdown
 
 
@@ -108,6 +109,8 @@ class GroupJoinSingleEnv(gym.Env):
         self._spec = value
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            seed = check_seed(seed, "reset: seed")  # a NumPy int too (gymnasium takes only Python ints)
         super().reset(seed=seed)
         if seed is not None:
             obs, _ = self.env.reset(seed=seed)

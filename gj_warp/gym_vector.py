@@ -34,6 +34,7 @@ from gj_warp.env_checks import to_mask
 from gj_warp.errors import ActionError, ConfigError
 from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
 from gj_warp.gym_single import check_render_mode, topdown_frame
+from gj_warp.seeding import check_seed
 
 ARRAYS = ("numpy", "torch")
 
@@ -108,21 +109,34 @@ class GroupJoinVectorEnv(VectorEnv):
 
     # ---- the VectorEnv API -------------------------------------------------------------------------
     def reset(self, *, seed=None, options: dict | None = None):
-        """Reset the envs of ``options["reset_mask"]`` (all by default); ``seed`` is None, an int (every env
-        restarts that seed's episode stream) or a list of N ints or Nones (one per env)."""
+        """Reset the envs of ``options["reset_mask"]`` (all by default); ``seed`` is None, a non-negative int
+        (every env restarts that seed's episode stream) or a list of N such ints or Nones (one per env).
+        Everything is checked before any env is reset: a refused call changes nothing."""
         mask = self._reset_mask(options)
-        if isinstance(seed, (list, tuple)):
-            self._reset_each(seed, mask)
+        seeds = self._checked_seeds(seed)
+        if isinstance(seeds, list):
+            self._reset_each(seeds, mask)
         else:
-            self._reset_some(seed, mask)
-            if seed is not None:
-                super().reset(seed=int(seed))  # seeds self.np_random, as gymnasium's vector envs do
+            self._reset_some(seeds, mask)
+            if seeds is not None:
+                super().reset(seed=seeds)  # seeds self.np_random, as gymnasium's vector envs do
         self._pending &= ~mask
         self._episode_start[mask.cpu().numpy()] = time.perf_counter()
         return self._out(self.env._observation()), {}
 
     def _reset_mask(self, options: dict | None) -> torch.Tensor:
         return to_mask((options or {}).get("reset_mask"), self.num_envs, self.device)
+
+    def _checked_seeds(self, seed):
+        """``seed`` as None, a Python int or a list of N Python ints / Nones; a ConfigError for anything else."""
+        if not isinstance(seed, (list, tuple)):
+            return None if seed is None else check_seed(seed, "reset: seed")
+        if len(seed) != self.num_envs:
+            raise ConfigError(f"reset: a list of seeds must have one entry per env ({self.num_envs}); got {len(seed)}")
+        try:
+            return [None if s is None else check_seed(s) for s in seed]
+        except ConfigError:
+            raise ConfigError(f"reset: a list of seeds must hold non-negative ints or None; got {list(seed)!r}") from None
 
     def _reset_some(self, seed, mask: torch.Tensor) -> None:
         if seed is not None:
@@ -132,17 +146,14 @@ class GroupJoinVectorEnv(VectorEnv):
         # after auto-resets starts no episode that nobody played: env i's episode e stays (seed, i, e).
         self.env.reset(mask=mask & (self.env.state.step != 0))
 
-    def _reset_each(self, seeds, mask: torch.Tensor) -> None:
-        if len(seeds) != self.num_envs:
-            raise ConfigError(f"reset: a list of seeds must have one entry per env ({self.num_envs}); got {len(seeds)}")
-        ok = all(s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, bool)) for s in seeds)
-        if not ok:
-            raise ConfigError(f"reset: a list of seeds must hold ints in [0, 2**31) or None; got {list(seeds)!r}")
-        values = np.array([-1 if s is None else int(s) for s in seeds])
+    def _reset_each(self, seeds: list, mask: torch.Tensor) -> None:
         host_mask = mask.cpu().numpy()
-        for value in np.unique(values[host_mask]):
-            group = torch.as_tensor(host_mask & (values == value), device=self.device)
-            self._reset_some(None if value == -1 else int(value), group)
+        given = {s for s, m in zip(seeds, host_mask) if m}
+        # The unseeded envs first: the env's first unseeded reset draws one seed for every env, which the seeded
+        # groups then overwrite; the seeded groups in ascending order, so env.seed ends as the largest.
+        for value in sorted(given, key=lambda s: -1 if s is None else s):
+            group = torch.as_tensor(host_mask & np.array([s == value for s in seeds]), device=self.device)
+            self._reset_some(value, group)
 
     def step(self, actions):
         actions = to_action_tensor(actions, self.num_envs, self.device)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 
 from gj_warp.errors import ConfigError
+from gj_warp.seeding import check_seed, fold_seed
 
 ACCEL_PER_STEP = 0.05  # velocity change per step at |a| = 1 (SPEC §2)
 
@@ -45,7 +46,7 @@ class RandomPolicy:
 
     def __init__(self, env, seed: int = 0):
         self.env = env
-        self.generator = torch.Generator(device=env.device).manual_seed(seed)
+        self.generator = torch.Generator(device=env.device).manual_seed(fold_seed(check_seed(seed), 64))
         self.actions = torch.empty(env.num_envs, 2, device=env.device)
 
     def __call__(self, obs=None) -> torch.Tensor:

@@ -244,5 +244,5 @@ def test_bad_device_and_seed_raise():
         with pytest.raises(ConfigError, match=re.escape("asked for CUDA, but no CUDA device is available")):
             GroupJoinEnv(EnvConfig(num_envs=1), device="cuda")
     env = GroupJoinEnv(EnvConfig(num_envs=1), device="cpu")
-    with pytest.raises(ConfigError, match=re.escape("seed must be an int in [0, 2**31); got -1")):
+    with pytest.raises(ConfigError, match=re.escape("seed must be a non-negative int; got -1")):
         env.reset(seed=-1)

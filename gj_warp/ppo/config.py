@@ -15,6 +15,7 @@ import tyro
 
 from gj_warp.config import EnvConfig, checks_are_deferred
 from gj_warp.errors import ConfigError
+from gj_warp.seeding import check_seed
 
 Activation = Literal["tanh", "relu", "elu"]
 EncoderLayout = Literal["direct", "space_to_depth"]
@@ -221,7 +222,8 @@ class TrainConfig:
     follow the decay over the new total from the resumed iteration on, so they jump up to where the longer
     schedule stands there and decay to their final values at the new end (unchanged, resume stays exact)."""
     seed: int = 0
-    """Seed of the env resets, the network initialisation, action noise and minibatch order."""
+    """Seed of the env resets, the network initialisation, action noise and minibatch order: any non-negative int
+    (above 2**31 folded by a hash where a consumer takes fewer bits, gj_warp/seeding.py)."""
     device: str = "cpu"
     """Device of the env, networks and rollout storage ('cpu', 'cuda', 'cuda:0', ...)."""
     tf32: bool = True
@@ -294,8 +296,8 @@ class TrainConfig:
             return
         owner = "TrainConfig"
         _number(owner, "total_steps", self.total_steps, 1, 1 << 50, integer=True)
-        _number(owner, "seed", self.seed, 0, (1 << 31) - 1, integer=True)
-        _number(owner, "best_seed", self.best_seed, 0, (1 << 31) - 1, integer=True)
+        for name in ("seed", "best_seed"):  # any non-negative int, as gymnasium takes (gj_warp/seeding.py)
+            object.__setattr__(self, name, check_seed(getattr(self, name), f"{owner}.{name}"))
         _number(owner, "best_episodes", self.best_episodes, 1, 1 << 20, integer=True)
         for name in ("checkpoint_every", "log_every"):
             _number(owner, name, getattr(self, name), 1, 1 << 30, integer=True)

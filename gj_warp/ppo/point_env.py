@@ -12,6 +12,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gj_warp.seeding import check_seed, fold_seed
+
 
 class PointGoalEnv:
     """N point robots that each must reach the origin; torch tensors in and out on ``device``."""
@@ -57,7 +59,7 @@ class PointGoalEnv:
     def reset(self, seed: int | None = None):
         """Respawn every env; returns (obs (N, 4), info)."""
         if seed is not None:
-            self.generator.manual_seed(seed)
+            self.generator.manual_seed(fold_seed(check_seed(seed), 64))  # any non-negative int
         self._respawn(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
         return self._observe(self._obs), {}
 

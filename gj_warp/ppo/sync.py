@@ -16,7 +16,7 @@ import torch
 
 from gj_warp.errors import CheckpointError
 
-# Rank r seeds its envs, action noise and minibatch order with seed + r·stride (mod 2**31): far enough apart
+# Rank r seeds its envs, action noise and minibatch order with seed + r·stride (mod 2**31 for seeds below it): far enough apart
 # that rank r of seed s stays clear of rank 0 of the nearby seeds a study uses (the initial weights come
 # from the seed itself, the same on every rank).
 RANK_SEED_STRIDE = 100_003
@@ -50,7 +50,10 @@ class LocalSync:
 
     def rank_seed(self, seed: int) -> int:
         """The seed of this rank's envs, action noise and minibatch order."""
-        return (seed + RANK_SEED_STRIDE * self.rank) % 2**31
+        offset = seed + RANK_SEED_STRIDE * self.rank
+        # Seeds below 2**31 wrap as they always have (their ranks keep their streams); larger seeds need no
+        # wrap, the env folds them (gj_warp/seeding.py), and a wrap would give rank 0 of 2**31 + s seed s's streams.
+        return offset % 2**31 if seed < 2**31 else offset
 
     def broadcast_parameters(self, params: list[torch.Tensor]) -> None:
         """Make every rank start from rank 0's parameters (in place)."""

@@ -46,6 +46,7 @@ from gj_warp.ppo.storage import RolloutCarry, RolloutStorage
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.ppo.truncation import TruncationPlan
 from gj_warp.results import atomic_write_text
+from gj_warp.seeding import fold_seed
 
 def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=None) -> TrainResult:
     """Train a policy as configured; ``env`` defaults to GroupJoinEnv(cfg.env) on cfg.device. ``best_env`` is
@@ -80,8 +81,8 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     if device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = cfg.tf32  # process-wide: one training run per process
     random.seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    torch.manual_seed(cfg.seed)
+    np.random.seed(fold_seed(cfg.seed, 32))  # the seed itself below 2**32 (gj_warp/seeding.py)
+    torch.manual_seed(fold_seed(cfg.seed, 64))
     # data-parallel ranks share the initial weights (torch.manual_seed above) but not their episodes or noise;
     # the offset keeps rank r of seed s clear of rank 0 of the nearby seeds a study uses
     rank_seed = sync.rank_seed(cfg.seed)
@@ -95,7 +96,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
     storage = RolloutStorage(num_steps, num_envs, transform.input_dim, action_dim, device,
                              cfg.net.lstm_size, ppo.seq_len, keep_raw=ppo.normalize_obs)
     generator = torch.Generator(device=device)
-    generator.manual_seed(rank_seed)
+    generator.manual_seed(fold_seed(rank_seed, 64))
     named_params = list(agent.named_parameters())
     params = [p for _, p in named_params]
     guard = NanGuard(named_params, ppo.num_minibatches, device)
