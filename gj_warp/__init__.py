@@ -28,10 +28,16 @@ def _register_gymnasium() -> None:
     except ImportError:  # pragma: no cover - gymnasium is a dependency
         return
     if "gj_warp/GroupJoin-v0" not in gymnasium.registry:
+        # No max_episode_steps here: the env truncates at its own episode_steps and its spec reports that limit
+        # (gj_warp/gym_single.py). reward_threshold: the mean return of the best hand-written baseline, `straight`
+        # (full speed at the group's centre), on the default task: 0.8003 over 1000 random episodes (RESULTS.md
+        # reward-polite); a policy above it beats every baseline measured (docs/ecosystem.md). It holds for
+        # EnvConfig()'s task only: another reward or limit has other returns.
         gymnasium.register(
             id="gj_warp/GroupJoin-v0",
             entry_point="gj_warp.gym_single:make_single_env",
             vector_entry_point="gj_warp.gym_vector:GroupJoinVectorEnv",
+            reward_threshold=0.8003,
             disable_env_checker=True,
         )
 

@@ -2,15 +2,21 @@
 
 The core env runs without auto-reset here, so after the last step the env stands at its terminal state
 (render() shows it, as a video's last frame should) and reset() starts exactly the next episode of the
-(seed, i, e) stream. The episode limit is the env's own ``episode_steps``: ``spec.max_episode_steps``
-reports it and ``gym.make(ID, max_episode_steps=K)`` sets it, so one limit ends every episode and the
-last step's info says whether it succeeded (``is_success``, read by SB3's success rate).
+(seed, i, e) stream.
+
+The episode limit: the env truncates at its own ``episode_steps`` (default 1200), and the unwrapped env's
+``spec.max_episode_steps`` reports it, so ``gym.make(env.spec)`` and ``EnvSpec.from_json(spec.to_json())``
+rebuild the same env (the registration has no limit of its own: gymnasium wraps a TimeLimit only when asked).
+``gym.make(ID, max_episode_steps=K)`` is gymnasium's own TimeLimit(K) over that env, recorded in the outer
+spec, so the same round trips keep it too: episodes end at min(K, episode_steps); ``episode_steps=K`` sets
+the env's own limit (give it for episodes longer than 1200 steps). gymnasium never passes K to the env, which
+therefore cannot know it: every step's info says whether the episode succeeded (``is_success``, which SB3's
+success rate reads on the last step, whichever limit ended it).
 """
 
 from __future__ import annotations
 
 import copy
-import sys
 
 import gymnasium as gym
 import numpy as np
@@ -56,23 +62,13 @@ def check_render_mode(render_mode, where: str) -> None:
                           f"{', '.join(map(repr, RENDER_MODES))}")
 
 
-def _max_episode_steps_from_make():
-    """The ``max_episode_steps`` given to ``gymnasium.make``, read from its frame.
-
-    gymnasium.make keeps that argument for its TimeLimit wrapper and never passes it to the env, yet the
-    env must truncate at the same step to report ``is_success`` on the last step. This entry point is
-    called by make itself, so make's frame is our caller's; anything else (a direct call) gives None.
-    """
-    frame = sys._getframe(2)
-    if frame.f_code.co_name == "make" and frame.f_globals.get("__name__") == "gymnasium.envs.registration":
-        value = frame.f_locals.get("max_episode_steps")
-        return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
-    return None
-
-
 def make_single_env(**kwargs) -> "GroupJoinSingleEnv":
-    """The registered entry point of ``gymnasium.make``: GroupJoinSingleEnv with make's max_episode_steps."""
-    return GroupJoinSingleEnv(max_episode_steps=_max_episode_steps_from_make(), **kwargs)
+    """The registered entry point of ``gymnasium.make``: GroupJoinSingleEnv(**kwargs).
+
+    A function rather than the class, so gymnasium sees no render_modes of its own to wrap ``render_mode="human"``
+    in HumanRendering (pygame, not a dependency): the env refuses it by name instead.
+    """
+    return GroupJoinSingleEnv(**kwargs)
 
 
 class GroupJoinSingleEnv(gym.Env):
@@ -125,8 +121,9 @@ class GroupJoinSingleEnv(gym.Env):
         obs, reward, terminated, truncated, info = self.env.step(self._actions)
         terminated, truncated = bool(terminated[0]), bool(truncated[0])
         step_info = {name: float(v[0]) for name, v in info["reward_terms"].items()}
-        if terminated or truncated:
-            step_info["is_success"] = bool(info["episode_success"][0])
+        # On every step, not only at the env's own ends: a TimeLimit above may end the episode here. A join ends
+        # the episode (terminated), so an episode that is still running has not succeeded.
+        step_info["is_success"] = terminated
         return self._single(obs), float(reward[0]), terminated, truncated, step_info
 
     @staticmethod

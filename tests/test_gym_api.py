@@ -15,6 +15,7 @@ from gymnasium.vector import AutoresetMode
 import gj_warp  # noqa: F401  (registers the env id)
 from gj_warp import ActionError, ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.gym_api import GroupJoinVectorEnv
+from gj_warp.gym_single import GroupJoinSingleEnv
 
 ID = "gj_warp/GroupJoin-v0"
 ZERO = np.zeros(2, np.float32)
@@ -31,7 +32,7 @@ def test_single_env_passes_check_env_without_warnings(obs_mode):
     obs, info = env.reset(seed=0)
     assert info == {}
     obs, reward, terminated, truncated, info = env.step(ZERO)
-    assert isinstance(reward, float) and set(info) >= {"step_cost", "success"} and "is_success" not in info
+    assert isinstance(reward, float) and set(info) >= {"step_cost", "success"} and info["is_success"] is False
 
 
 def test_single_env_ends_at_the_terminal_state_and_says_whether_it_succeeded():
@@ -71,16 +72,19 @@ def test_single_env_reset_plays_every_episode_of_the_stream():
 
 
 def test_the_episode_limit_is_one_number():
-    """spec.max_episode_steps is the env's episode_steps; max_episode_steps=K sets it; disagreeing values are refused."""
+    """spec.max_episode_steps is the env's episode_steps; max_episode_steps=K truncates at K with is_success on
+    every step; disagreeing values are refused."""
     assert gym.make(ID).spec.max_episode_steps == EnvConfig().episode_steps
     assert gym.make(ID, episode_steps=5).spec.max_episode_steps == 5
     env = gym.make(ID, max_episode_steps=7)
-    assert env.spec.max_episode_steps == 7 and env.unwrapped.env.config.episode_steps == 7
+    assert env.spec.max_episode_steps == 7
     env.reset(seed=0)
-    ends = [env.step(ZERO)[3] for _ in range(7)]
-    assert ends == [False] * 6 + [True]
+    steps = [env.step(ZERO) for _ in range(7)]
+    assert [s[3] for s in steps] == [False] * 6 + [True]
+    assert [s[4]["is_success"] for s in steps] == [False] * 7  # standing still never joins
+    # gymnasium.make keeps its max_episode_steps for its TimeLimit; the class itself takes both and refuses a clash.
     with pytest.raises(ConfigError, match=re.escape("gymnasium.make: max_episode_steps=7 and episode_steps=5 disagree")):
-        gym.make(ID, max_episode_steps=7, episode_steps=5)
+        GroupJoinSingleEnv(max_episode_steps=7, episode_steps=5)
     assert gym.make_vec(ID, num_envs=2, max_episode_steps=7).env.config.episode_steps == 7
 
 
@@ -287,3 +291,40 @@ def test_make_vec_pickles():
     venv.step(np.full((2, 2), 0.3))
     other = pickle.loads(pickle.dumps(venv))
     np.testing.assert_array_equal(other.step(np.ones((2, 2)))[0], venv.step(np.ones((2, 2)))[0])
+
+
+def episode_ends(env, seed=3, steps=30):
+    """The step numbers (1-based) at which a still-standing robot's episodes end within ``steps`` steps."""
+    env.reset(seed=seed)
+    ends = []
+    for t in range(1, steps + 1):
+        if env.step(ZERO)[3]:
+            ends.append(t)
+            env.reset()
+    return ends
+
+
+@pytest.mark.parametrize("make_kwargs", [{"max_episode_steps": 7}, {"episode_steps": 9}, {}])
+def test_the_episode_limit_survives_the_spec_and_its_json(make_kwargs):
+    """gym.make(env.spec) and gym.make(EnvSpec.from_json(spec.to_json())) end episodes where the original does."""
+    from gymnasium.envs.registration import EnvSpec
+
+    env = gym.make(ID, **make_kwargs)
+    limit = make_kwargs.get("max_episode_steps", make_kwargs.get("episode_steps", EnvConfig().episode_steps))
+    for rebuilt in (gym.make(env.spec), gym.make(EnvSpec.from_json(env.spec.to_json()))):
+        assert rebuilt.spec.max_episode_steps == env.spec.max_episode_steps == limit
+        if limit < 30:
+            assert episode_ends(rebuilt) == episode_ends(env) == list(range(limit, 31, limit))
+
+
+def test_the_registration_has_a_reward_threshold_and_no_stack_reading():
+    """spec.reward_threshold is straight's mean return on the default task (RESULTS.md reward-polite); the single env
+    is built from make's keyword arguments alone, reading no caller's frame."""
+    import inspect
+
+    from gj_warp import gym_single
+
+    spec = gym.spec(ID)
+    assert spec.reward_threshold == 0.8003 and spec.max_episode_steps is None
+    assert spec.entry_point == "gj_warp.gym_single:make_single_env"
+    assert "_getframe" not in inspect.getsource(gym_single)
