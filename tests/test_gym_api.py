@@ -294,12 +294,13 @@ def test_make_vec_pickles():
 
 
 def episode_ends(env, seed=3, steps=30):
-    """The step numbers (1-based) at which a still-standing robot's episodes end within ``steps`` steps."""
+    """(step number, the info's is_success) where a still-standing robot's episodes end within ``steps`` steps."""
     env.reset(seed=seed)
     ends = []
     for t in range(1, steps + 1):
-        if env.step(ZERO)[3]:
-            ends.append(t)
+        *_, truncated, info = env.step(ZERO)
+        if truncated:
+            ends.append((t, info.get("is_success")))
             env.reset()
     return ends
 
@@ -314,7 +315,7 @@ def test_the_episode_limit_survives_the_spec_and_its_json(make_kwargs):
     for rebuilt in (gym.make(env.spec), gym.make(EnvSpec.from_json(env.spec.to_json()))):
         assert rebuilt.spec.max_episode_steps == env.spec.max_episode_steps == limit
         if limit < 30:
-            assert episode_ends(rebuilt) == episode_ends(env) == list(range(limit, 31, limit))
+            assert episode_ends(rebuilt) == episode_ends(env) == [(t, False) for t in range(limit, 31, limit)]
 
 
 def test_the_registration_has_a_reward_threshold_and_no_stack_reading():
