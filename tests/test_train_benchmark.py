@@ -104,6 +104,7 @@ def test_network_precisions_and_camera_layouts_reach_their_configs_and_rows(tmp_
     assert _configure(cfg, "quick-camera@2", str(tmp_path), render="column").env.camera_layout == "column"
     rows = run(Config(presets=["quick-camera@2"], iterations=1, warmup=0, network_precisions=["fp32", "bf16"],
                       camera_layouts=["preset", "column"]))
+    assert all("networks" in row for row in rows), [row["env-steps/s"] for row in rows]  # a row that could not run
     assert [(row["networks"], row["render"]) for row in rows] == [("fp32", "strip"), ("bf16", "strip"),
                                                                   ("fp32", "column"), ("bf16", "column")]
     with pytest.raises(ConfigError, match=re.escape("--network-precisions = ['fp16']; allowed: one or more of preset, fp32, bf16")):
