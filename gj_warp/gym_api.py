@@ -7,67 +7,13 @@
   like ``SyncVectorEnv``, so gymnasium's vector wrappers and CleanRL-style loops run on it unchanged;
   ``array="torch", copy=False`` keeps the batch on its device, zero copy.
 
-This module holds what both share: building the EnvConfig from make()'s keyword arguments, with a
-ConfigError naming what was expected where gymnasium would otherwise pass a TypeError through.
+This module is the public face: the env classes (imported lazily) and the shared names of gj_warp/gym_common.py.
+Imports go one way, gym_api -> gym_single / gym_vector -> gym_common: neither env module imports this one.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
-
-from gj_warp.config import EnvConfig
-from gj_warp.errors import ActionError, ConfigError
-
-ENV_ID = "gj_warp/GroupJoin-v0"
-RENDER_MODES = ["rgb_array", "rgb_array_topdown"]
-"""``rgb_array``: the robot's first-person camera frame; ``rgb_array_topdown``: the scene from above (gj_warp/topdown.py)."""
-
-_FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig))
-
-
-def env_config(num_envs: int, config: EnvConfig | None, overrides: dict, where: str) -> EnvConfig:
-    """``config`` (default EnvConfig()) with ``num_envs`` and the EnvConfig fields in ``overrides``."""
-    if config is not None and not isinstance(config, EnvConfig):
-        raise ConfigError(f"{where}: config must be an EnvConfig; got {type(config).__name__}")
-    unknown = sorted(set(overrides) - set(_FIELDS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
-                          f"allowed: the EnvConfig fields {', '.join(f for f in _FIELDS if f != 'num_envs')}")
-    base = config if config is not None else EnvConfig()
-    return base.replace(num_envs=num_envs, **overrides)
-
-
-def episode_steps_from(max_episode_steps, overrides: dict, where: str) -> dict:
-    """``overrides`` with gymnasium's ``max_episode_steps`` turned into the env's own ``episode_steps``.
-
-    The env truncates its episodes itself (and says whether it succeeded on that step), so the two names
-    must be one number: both given and different is a ConfigError rather than two silent limits.
-    """
-    if max_episode_steps is None:
-        return overrides
-    given = overrides.get("episode_steps")
-    if given is not None and given != max_episode_steps:
-        raise ConfigError(f"{where}: max_episode_steps={max_episode_steps!r} and episode_steps={given!r} disagree; "
-                          "give one (they are the same limit: the env truncates its episodes itself)")
-    return {**overrides, "episode_steps": max_episode_steps}
-
-
-def real_array(value, noun: str, expected: str) -> np.ndarray:
-    """``value`` as a numpy array of real numbers, or an ActionError '<noun> must be <expected>; got ...'."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError) as exc:
-        raise ActionError(f"{noun} must be {expected}; got {type(value).__name__}") from exc
-    if arr.dtype.kind not in "iuf":
-        raise ActionError(f"{noun} must be {expected}; got dtype {arr.dtype}")
-    return arr
-
-
-def render_fps(config: EnvConfig) -> int:
-    """Frames per second of a video with one frame per step: 1 / dt, rounded."""
-    return max(1, round(1.0 / config.dt))
+from gj_warp.gym_common import ENV_ID, RENDER_MODES, env_config, episode_steps_from, real_array, render_fps  # noqa: F401
 
 
 def __getattr__(name):

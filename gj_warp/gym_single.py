@@ -25,9 +25,9 @@ import torch
 from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
+from gj_warp.gym_common import (
+    ENV_ID, RENDER_MODES, check_render_mode, env_config, episode_steps_from, real_array, render_fps, topdown_frame)
 from gj_warp.seeding import check_seed
-from gj_warp.topdown import draw_topdown
 
 
 def _numpy(x):
@@ -44,22 +44,6 @@ def refuse_batch_arguments(num_envs, device, where: str) -> None:
     if device is not None and str(device) != "cpu":
         raise ConfigError(f"{where} gives one env on the CPU; got device={device!r}. For envs on {device!r} use "
                           f"gymnasium.make_vec({ENV_ID!r}, num_envs=N, device={device!r})")
-
-
-def topdown_frame(env: GroupJoinEnv, index: int, size: int = 256) -> np.ndarray:
-    """Env ``index`` seen from above, RGB uint8 (size, size, 3), on a fixed view of the spawn area (a video
-    whose frame followed the agents would hide their motion)."""
-    c, s = env.config, env.state
-    half = min(max(c.robot_range, c.center_range + c.ospace_radius) + 2.0, c.room_half_size + 0.5)
-    return draw_topdown(s.robot_pos[index], s.robot_forward[index], s.human_pos[index], s.human_heading[index],
-                        s.center[index], size=size, view_center=(0.0, 0.0), half_extent=half,
-                        ospace_radius=c.ospace_radius, fov_deg=c.camera_fov_deg, room_half_size=c.room_half_size)
-
-
-def check_render_mode(render_mode, where: str) -> None:
-    if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ConfigError(f"{where}: render_mode={render_mode!r} is not allowed; choose None or one of "
-                          f"{', '.join(map(repr, RENDER_MODES))}")
 
 
 def make_single_env(**kwargs) -> "GroupJoinSingleEnv":

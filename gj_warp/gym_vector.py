@@ -32,8 +32,8 @@ from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.env_checks import to_mask
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
-from gj_warp.gym_single import check_render_mode, topdown_frame
+from gj_warp.gym_common import (
+    RENDER_MODES, check_render_mode, env_config, episode_steps_from, real_array, render_fps, topdown_frame)
 from gj_warp.seeding import check_seed
 
 ARRAYS = ("numpy", "torch")
