@@ -329,3 +329,44 @@ def test_the_registration_has_a_reward_threshold_and_no_stack_reading():
     assert spec.reward_threshold == 0.8003 and spec.max_episode_steps is None
     assert spec.entry_point == "gj_warp.gym_single:make_single_env"
     assert "_getframe" not in inspect.getsource(gym_single)
+
+
+def stepped_vector_twins(steps=30):
+    """Two make_vec envs of 4, seeded and stepped alike (same actions) for ``steps`` steps."""
+    twins = [gym.make_vec(ID, num_envs=4) for _ in range(2)]
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 4, 2)).astype(np.float32)
+    for venv in twins:
+        venv.reset(seed=11)
+        for a in actions:
+            venv.step(a)
+    return twins
+
+
+def test_a_refused_vector_reset_changes_nothing():
+    """After 30 steps, reset(seed=[7, 7, 7, -1]) raises ConfigError and leaves every env as its twin's (which was not
+    reset); seed=[7, 7, 7, None] resets envs 0-2 under seed 7 and env 3 unseeded."""
+    venv, twin = stepped_vector_twins()
+    message = "reset: a list of seeds must hold non-negative ints or None; got [7, 7, 7, -1]"
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        venv.reset(seed=[7, 7, 7, -1])
+    for name, tensor in venv.env.state.items():
+        torch.testing.assert_close(tensor, twin.env.state[name], rtol=0, atol=0, msg=name)
+    same = np.zeros((4, 2), np.float32)
+    np.testing.assert_array_equal(venv.step(same)[0], twin.step(same)[0])
+    obs, _ = venv.reset(seed=[7, 7, 7, None])
+    assert venv.env.state.seed[:3].tolist() == [7, 7, 7] and venv.env.state.episode[:3].tolist() == [0, 0, 0]
+    assert int(venv.env.state.seed[3]) == 11 and int(venv.env.state.episode[3]) >= 1  # its own stream, next episode
+    np.testing.assert_array_equal(obs[:3], gym.make_vec(ID, num_envs=4).reset(seed=7)[0][:3])
+
+
+def test_a_refused_single_reset_changes_nothing():
+    """A refused seed leaves the single env and its np_random as its twin's."""
+    env, twin = gym.make(ID), gym.make(ID)
+    for e in (env, twin):
+        e.reset(seed=5)
+        for _ in range(3):
+            e.step(np.array([0.5, -0.2], np.float32))
+    with pytest.raises(ConfigError, match=re.escape("reset: seed must be a non-negative int; got -1")):
+        env.reset(seed=-1)
+    assert env.unwrapped.np_random_seed == twin.unwrapped.np_random_seed == 5
+    np.testing.assert_array_equal(env.step(ZERO)[0], twin.step(ZERO)[0])
