@@ -11,6 +11,7 @@ from gj_warp.errors import (
     GjWarpError,
     StateError,
     TrainingError,
+    UnknownKeywordError,
 )
 
 __version__ = "0.1.0"
@@ -64,4 +65,5 @@ __all__ = [
     "GroupJoinEnv",
     "StateError",
     "TrainingError",
+    "UnknownKeywordError",
 ]

@@ -9,6 +9,11 @@ class ConfigError(GjWarpError, ValueError):
     """A configuration field holds a value outside what is allowed."""
 
 
+class UnknownKeywordError(ConfigError, TypeError):
+    """A keyword argument that the callee does not take: a TypeError in Python's wording, as every client expects
+    (torchrl probes gymnasium.make with keywords and catches the TypeError), and a ConfigError like gj_warp's others."""
+
+
 class ActionError(GjWarpError, ValueError):
     """Actions passed to step() have the wrong shape, dtype or device, or are not finite."""
 

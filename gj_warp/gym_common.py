@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from gj_warp.config import EnvConfig
-from gj_warp.errors import ActionError, ConfigError
+from gj_warp.errors import ActionError, ConfigError, UnknownKeywordError
 
 ENV_ID = "gj_warp/GroupJoin-v0"
 RENDER_MODES = ["rgb_array", "rgb_array_topdown"]
@@ -26,10 +26,10 @@ def env_config(num_envs: int, config: EnvConfig | None, overrides: dict, where: 
     """``config`` (default EnvConfig()) with ``num_envs`` and the EnvConfig fields in ``overrides``."""
     if config is not None and not isinstance(config, EnvConfig):
         raise ConfigError(f"{where}: config must be an EnvConfig; got {type(config).__name__}")
-    unknown = sorted(set(overrides) - set(_FIELDS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
-                          f"allowed: the EnvConfig fields {', '.join(f for f in _FIELDS if f != 'num_envs')}")
+    unknown = [name for name in overrides if name not in _FIELDS]
+    if unknown:  # Python's own wording names the first one
+        raise UnknownKeywordError(f"{where}() got an unexpected keyword argument {unknown[0]!r}; allowed: the EnvConfig "
+                                  f"fields {', '.join(f for f in _FIELDS if f != 'num_envs')}")
     base = config if config is not None else EnvConfig()
     return base.replace(num_envs=num_envs, **overrides)
 

@@ -93,7 +93,8 @@ def test_the_episode_limit_is_one_number():
                       "gymnasium.make_vec('gj_warp/GroupJoin-v0', num_envs=4, device=...)"),
     ({"device": "cuda"}, "gymnasium.make gives one env on the CPU; got device='cuda'. For envs on 'cuda' use "
                          "gymnasium.make_vec('gj_warp/GroupJoin-v0', num_envs=N, device='cuda')"),
-    ({"episode_step": 3}, "gymnasium.make: unknown keyword argument(s) 'episode_step'; allowed: the EnvConfig fields"),
+    ({"episode_step": 3}, "gymnasium.make() got an unexpected keyword argument 'episode_step'; allowed: the EnvConfig "
+                          "fields"),
     ({"render_mode": "human"}, "gymnasium.make: render_mode='human' is not allowed; choose None or one of "
                                "'rgb_array', 'rgb_array_topdown'"),
 ])
@@ -276,7 +277,7 @@ def test_make_vec_episode_statistics_match_the_env():
                                       "AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED"),
     ({"array": "jax"}, "make_vec: array='jax' is not allowed; choose one of 'numpy', 'torch'"),
     ({"copy": 1}, "make_vec: copy must be a bool; got 1"),
-    ({"num_humnas": 3}, "make_vec: unknown keyword argument(s) 'num_humnas'"),
+    ({"num_humnas": 3}, "make_vec() got an unexpected keyword argument 'num_humnas'; allowed: the EnvConfig fields"),
 ])
 def test_make_vec_refuses_bad_options_by_name(kwargs, message):
     """Bad make_vec options raise ConfigError naming the option and what is allowed."""
@@ -370,3 +371,12 @@ def test_a_refused_single_reset_changes_nothing():
         env.reset(seed=-1)
     assert env.unwrapped.np_random_seed == twin.unwrapped.np_random_seed == 5
     np.testing.assert_array_equal(env.step(ZERO)[0], twin.step(ZERO)[0])
+
+
+@pytest.mark.parametrize("make", [lambda: gym.make(ID, frameskip=4), lambda: gym.make_vec(ID, num_envs=2, frameskip=4)])
+def test_an_unknown_keyword_is_a_type_error_in_pythons_wording(make):
+    """An unknown keyword (torchrl's GymEnv probes with frameskip=) is a TypeError worded as Python words it, and
+    still a ConfigError."""
+    with pytest.raises(TypeError, match=re.escape("got an unexpected keyword argument 'frameskip'")) as caught:
+        make()
+    assert isinstance(caught.value, ConfigError) and isinstance(caught.value, gj_warp.UnknownKeywordError)
