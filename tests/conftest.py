@@ -13,6 +13,25 @@ import gj_warp.warp_runtime  # noqa: F401  (quiets Warp before anything imports 
 DEVICES = ["cpu"] + (["cuda:0"] if torch.cuda.is_available() else [])
 
 
+def _warp_cpu_available() -> bool:
+    import warp as wp
+
+    return wp.is_cpu_available()
+
+
+def _cuda_triton_available() -> bool:
+    from gj_warp.sae.epilogue import has_triton
+
+    return torch.cuda.is_available() and has_triton()
+
+
+# A CUDA test that also runs Warp's kernels on the CPU, or compiles for CUDA, skips with the reason where a GPU host
+# lacks Warp's CPU compiler or Triton, instead of failing deep in a compiler.
+needs_warp_cpu = pytest.mark.skipif(not _warp_cpu_available(), reason="needs Warp's CPU compiler (none in this Warp)")
+needs_cuda_triton = pytest.mark.skipif(not _cuda_triton_available(),
+                                       reason="needs CUDA and Triton (torch.compile's CUDA backend)")
+
+
 @pytest.fixture(params=DEVICES)
 def device(request):
     return request.param

@@ -8,6 +8,7 @@ import torch
 
 from gj_warp.camera import CameraRenderer
 from gj_warp.errors import ConfigError
+from conftest import needs_warp_cpu
 from test_camera import crowded_scenes, labels, tensors
 
 
@@ -125,6 +126,7 @@ def test_sphere_traversal_takes_the_closed_form_background_outside_the_humans():
     assert torch.equal(sphere[far], analytic[far])
 
 
+@needs_warp_cpu  # selected by "-k cuda", yet it renders on the CPU
 def test_cuda_fast_math_is_a_switch_the_cpu_build_ignores():
     """set_cuda_fast_math sets both camera modules' option and back; CPU frames are the same bytes with it on."""
     import warp as wp

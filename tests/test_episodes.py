@@ -24,6 +24,7 @@ from gj_warp.episodes.writer import EpisodeWriter
 from gj_warp.errors import ConfigError, EpisodeLogError
 from gj_warp.policies import make_policy
 from gj_warp.results import REPO_ROOT
+from conftest import needs_warp_cpu
 
 LOGGED = [0, 2]
 
@@ -383,6 +384,7 @@ def test_misuse_gives_clear_errors():
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@needs_warp_cpu  # it re-simulates on the CPU too
 def test_cuda_logging_round_trip_and_resimulation():
     """On CUDA (pinned buffers, async copy): every field exact; re-simulation on CUDA and on the CPU reported."""
     buf = io.BytesIO()

@@ -183,7 +183,15 @@ def test_lstm_replay_matches_stepping_in_value_and_gradient(device):
         (h * torch.linspace(-1, 2, 4, device=device)).sum().backward()
         return h.detach(), [x.grad, h0.grad, c0.grad] + [p.grad.clone() for p in cell.parameters()]
 
-    (h_replay, grads_replay), (h_step, grads_step) = run(True), run(False)
+    # float32 on CUDA too: cuDNN's fused LSTM and the cell's matmuls may round through TF32 (cuDNN's default, and the
+    # trainer's TrainConfig.tf32 for matmuls, process-wide), whose 10-bit mantissa puts ~1e-4 between the two paths
+    # (1.9e-4 measured on an H100, issue 57). This test is about the recurrence, not about TF32's rounding.
+    saved = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = False
+    try:
+        (h_replay, grads_replay), (h_step, grads_step) = run(True), run(False)
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved
     torch.testing.assert_close(h_replay, h_step, rtol=1e-5, atol=1e-6)
     for a, b in zip(grads_replay, grads_step):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

@@ -19,6 +19,7 @@ from gj_warp.ppo.presets import preset
 from gj_warp.ppo.run_dir import check_resume_config
 from gj_warp.ppo.run_log import read_metrics, without_timing
 from gj_warp.ppo.trainer import train
+from conftest import needs_cuda_triton
 
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
@@ -157,7 +158,8 @@ def test_captured_rollout_trains_the_vector_env_exactly(tmp_path, monkeypatch, l
 
 
 @needs_cuda
-@pytest.mark.parametrize("variant", ["preset", "compiled", "fast"])
+@pytest.mark.parametrize("variant", ["preset", pytest.param("compiled", marks=needs_cuda_triton),
+                                     pytest.param("fast", marks=needs_cuda_triton)])
 def test_captured_rollout_trains_the_camera_preset_exactly(tmp_path, monkeypatch, variant):
     """camera_speed-saev-ff with its own networks and frozen encoder (compiled, in space-to-depth layout; fast: that
     too with bf16 networks and the column renderer), 16 envs of 80-step episodes for 3 iterations: rendering, encoding

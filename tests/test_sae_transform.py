@@ -9,6 +9,7 @@ from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.errors import ConfigError
 from gj_warp.sae import SAEV, ConvAE, FrozenEncoder
 from gj_warp.sae.transform import images_to_network
+from conftest import needs_cuda_triton
 
 
 @pytest.fixture(scope="module")
@@ -170,8 +171,7 @@ def test_a_compiled_encoder_gives_the_eager_features():
             assert torch.equal(compiled(obs)[:, :-2], features)
 
 
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
-    not torch.cuda.is_available(), reason="needs CUDA"))])
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=needs_cuda_triton)])
 def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     """quick-camera's recurrent policy acting through the compiled encoder, or the space-to-depth one, takes the eager
     direct path's actions at every step of a rollout from env frames (float32; on CUDA within TF32 rounding)."""
@@ -245,7 +245,7 @@ def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypat
     assert epilogue.has_triton()
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@needs_cuda_triton
 @pytest.mark.parametrize("layout", ["direct", "space_to_depth"])
 def test_the_compiled_bf16_encoder_takes_frames_with_its_features_on_cuda(layout):
     """On CUDA too, saev-small compiled in bf16 with the frames' conversion gives, bit for bit, the features of the
