@@ -49,9 +49,10 @@ def test_gymnasium_vector_wrappers_run_on_make_vec(mode, tmp_path):
     envs = vw.NormalizeReward(envs)
     if mode == AutoresetMode.NEXT_STEP:
         envs = vw.NormalizeObservation(envs)
-    else:  # gymnasium 1.4's NormalizeObservation refuses the other modes itself
-        with pytest.raises(ValueError, match="autoreset_mode"):
+    else:  # NormalizeObservation refuses the other modes itself: gymnasium 1.4 with a ValueError, 1.2-1.3 by assert
+        with pytest.raises((ValueError, AssertionError)) as refused:
             vw.NormalizeObservation(envs)
+        assert isinstance(refused.value, AssertionError) or "autoreset_mode" in str(refused.value)
     envs = vw.RecordVideo(envs, str(tmp_path / "videos"), episode_trigger=lambda episode: episode == 0,
                           disable_logger=True)
     obs, info = envs.reset(seed=0)
