@@ -92,6 +92,7 @@ class GroupJoinVectorEnv(VectorEnv):
         self.action_space = self.env.action_space
         # NEXT_STEP: envs that ended on the last step, reset by this one (a device mask: no host sync).
         self._pending = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        self._every_env = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self._episode_start = np.full(self.num_envs, time.perf_counter())
 
     # ---- conversion to what the caller gets ----------------------------------------------------------
@@ -177,12 +178,18 @@ class GroupJoinVectorEnv(VectorEnv):
         ended = {"episode_return": self._out(info["episode_return"]), "_episode_return": mask,
                  "episode_length": self._out(info["episode_length"]), "_episode_length": mask,
                  "episode_success": self._out(info["episode_success"]), "_episode_success": mask}
-        out = {"reward_terms": self._out(info["reward_terms"]), **ended}
+        # The reward terms are written for every env on every step, so their masks are all True; nested as
+        # SyncVectorEnv nests a dict (a mask beside the dict and beside each entry), which gymnasium's
+        # DictInfoToList before 1.4 requires.
+        terms = self._out(info["reward_terms"])
+        every = self._mask_out(self._every_env)
+        out = {"reward_terms": {**terms, **{f"_{name}": every for name in terms}}, "_reward_terms": every, **ended}
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             out["final_obs"], out["_final_obs"] = self._out(info["final_obs"]), mask
-            out["final_state"], out["_final_state"] = self._out(info["final_state"]), mask
-            final_info = {"reward_terms": out["reward_terms"], **ended,
-                          "is_success": ended["episode_success"], "_is_success": mask}
+            state = self._out(info["final_state"])
+            out["final_state"], out["_final_state"] = {**state, **{f"_{name}": mask for name in state}}, mask
+            final_info = {"reward_terms": {**terms, **{f"_{name}": mask for name in terms}}, "_reward_terms": mask,
+                          **ended, "is_success": ended["episode_success"], "_is_success": mask}
             out["final_info"], out["_final_info"] = final_info, mask
         if self.episode_statistics:  # reads the done mask on the host: a sync on a GPU, so only when asked
             host_done = done.cpu().numpy()

@@ -59,7 +59,10 @@ def test_gymnasium_vector_wrappers_run_on_make_vec(mode, tmp_path):
     assert obs.shape == (3, 16) and info == {}
     _step_all(envs, 14, mode)
     envs.close()
-    assert len(stats.return_queue) == 6 and set(stats.length_queue) == {6}
+    assert len(stats.return_queue) == 6
+    # gymnasium's RecordEpisodeStatistics counts SAME_STEP lengths only from 1.4 on (before, as if NEXT_STEP)
+    if mode != AutoresetMode.SAME_STEP or tuple(map(int, gym.__version__.split(".")[:2])) >= (1, 4):
+        assert set(stats.length_queue) == {6}
     assert list((tmp_path / "videos").glob("*.mp4"))
     listed = vw.DictInfoToList(gym.make_vec(ID, num_envs=2, episode_steps=2, autoreset_mode=mode))
     listed.reset(seed=0)
