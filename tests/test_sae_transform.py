@@ -206,12 +206,13 @@ def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     assert spread > 0.05  # the actions depend on what each env sees, so wrong features would move them
 
 
-def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(monkeypatch, saev):
+def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(saev):
     """encoder_compile on a CPU with no C++ compiler is refused when the transform is built, naming what is missing."""
     import torch._inductor.config as inductor_config
 
-    monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/g++",))
-    with pytest.raises(ConfigError) as err:
+    # torch's own patch, not monkeypatch.setattr: undoing that on inductor's config proxy deleted cpp.cxx, and every
+    # later torch.compile on the CPU in the process found no C++ compiler (test_train_benchmark's camera rows failed)
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/g++",)}), pytest.raises(ConfigError) as err:
         FrozenEncoder(saev, "cpu", compile=True)
     assert str(err.value) == ("NetConfig.encoder_compile needs a C++ compiler (g++ or clang++ on the PATH, or CXX) for "
                               "torch.compile on cpu, and none was found; install it or pass --net.no-encoder-compile")
@@ -263,3 +264,14 @@ def test_the_compiled_bf16_encoder_takes_frames_with_its_features_on_cuda(layout
     with torch.no_grad():
         features = alone(images_to_network(obs["image"]))
     assert torch.equal(transform(obs)[:, :-2], features)
+
+
+def test_the_missing_compiler_test_leaves_torchs_compiler_setting_as_it_found_it(saev):
+    """After the no-compiler test, inductor's cpp.cxx is what it was and a C++ compiler is found again where one was."""
+    import torch._inductor.config as inductor_config
+
+    from gj_warp.sae import transform
+
+    before, found = inductor_config.cpp.cxx, transform._has_cpp_compiler()
+    test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(saev)
+    assert inductor_config.cpp.cxx == before and transform._has_cpp_compiler() == found
