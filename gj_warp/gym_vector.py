@@ -219,5 +219,6 @@ class GroupJoinVectorEnv(VectorEnv):
         return None
 
     def close_extras(self, **kwargs):
-        self.env.close()
+        if hasattr(self, "env"):  # gymnasium's __del__ closes an env whose __init__ refused its arguments too
+            self.env.close()
 
