@@ -2,15 +2,21 @@
 
 The core env runs without auto-reset here, so after the last step the env stands at its terminal state
 (render() shows it, as a video's last frame should) and reset() starts exactly the next episode of the
-(seed, i, e) stream. The episode limit is the env's own ``episode_steps``: ``spec.max_episode_steps``
-reports it and ``gym.make(ID, max_episode_steps=K)`` sets it, so one limit ends every episode and the
-last step's info says whether it succeeded (``is_success``, read by SB3's success rate).
+(seed, i, e) stream.
+
+The episode limit: the env truncates at its own ``episode_steps`` (default 1200), and the unwrapped env's
+``spec.max_episode_steps`` reports it, so ``gym.make(env.spec)`` and ``EnvSpec.from_json(spec.to_json())``
+rebuild the same env (the registration has no limit of its own: gymnasium wraps a TimeLimit only when asked).
+``gym.make(ID, max_episode_steps=K)`` is gymnasium's own TimeLimit(K) over that env, recorded in the outer
+spec, so the same round trips keep it too: episodes end at min(K, episode_steps); ``episode_steps=K`` sets
+the env's own limit (give it for episodes longer than 1200 steps). gymnasium never passes K to the env, which
+therefore cannot know it: every step's info says whether the episode succeeded (``is_success``, which SB3's
+success rate reads on the last step, whichever limit ended it).
 """
 
 from __future__ import annotations
 
 import copy
-import sys
 
 import gymnasium as gym
 import numpy as np
@@ -19,8 +25,9 @@ import torch
 from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import ENV_ID, RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
-from gj_warp.topdown import draw_topdown
+from gj_warp.gym_common import (
+    ENV_ID, RENDER_MODES, check_render_mode, env_config, episode_steps_from, real_array, render_fps, topdown_frame)
+from gj_warp.seeding import check_seed
 
 
 def _numpy(x):
@@ -39,39 +46,13 @@ def refuse_batch_arguments(num_envs, device, where: str) -> None:
                           f"gymnasium.make_vec({ENV_ID!r}, num_envs=N, device={device!r})")
 
 
-def topdown_frame(env: GroupJoinEnv, index: int, size: int = 256) -> np.ndarray:
-    """Env ``index`` seen from above, RGB uint8 (size, size, 3), on a fixed view of the spawn area (a video
-    whose frame followed the agents would hide their motion)."""
-    c, s = env.config, env.state
-    half = min(max(c.robot_range, c.center_range + c.ospace_radius) + 2.0, c.room_half_size + 0.5)
-    return draw_topdown(s.robot_pos[index], s.robot_forward[index], s.human_pos[index], s.human_heading[index],
-                        s.center[index], size=size, view_center=(0.0, 0.0), half_extent=half,
-                        ospace_radius=c.ospace_radius, fov_deg=c.camera_fov_deg, room_half_size=c.room_half_size)
-
-
-def check_render_mode(render_mode, where: str) -> None:
-    if render_mode is not None and render_mode not in RENDER_MODES:
-        raise ConfigError(f"{where}: render_mode={render_mode!r} is not allowed; choose None or one of "
-                          f"{', '.join(map(repr, RENDER_MODES))}")
-
-
-def _max_episode_steps_from_make():
-    """The ``max_episode_steps`` given to ``gymnasium.make``, read from its frame.
-
-    gymnasium.make keeps that argument for its TimeLimit wrapper and never passes it to the env, yet the
-    env must truncate at the same step to report ``is_success`` on the last step. This entry point is
-    called by make itself, so make's frame is our caller's; anything else (a direct call) gives None.
-    """
-    frame = sys._getframe(2)
-    if frame.f_code.co_name == "make" and frame.f_globals.get("__name__") == "gymnasium.envs.registration":
-        value = frame.f_locals.get("max_episode_steps")
-        return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
-    return None
-
-
 def make_single_env(**kwargs) -> "GroupJoinSingleEnv":
-    """The registered entry point of ``gymnasium.make``: GroupJoinSingleEnv with make's max_episode_steps."""
-    return GroupJoinSingleEnv(max_episode_steps=_max_episode_steps_from_make(), **kwargs)
+    """The registered entry point of ``gymnasium.make``: GroupJoinSingleEnv(**kwargs).
+
+    A function rather than the class, so gymnasium sees no render_modes of its own to wrap ``render_mode="human"``
+    in HumanRendering (pygame, not a dependency): the env refuses it by name instead.
+    """
+    return GroupJoinSingleEnv(**kwargs)
 
 
 class GroupJoinSingleEnv(gym.Env):
@@ -108,6 +89,8 @@ class GroupJoinSingleEnv(gym.Env):
         self._spec = value
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            seed = check_seed(seed, "reset: seed")  # a NumPy int too (gymnasium takes only Python ints)
         super().reset(seed=seed)
         if seed is not None:
             obs, _ = self.env.reset(seed=seed)
@@ -122,8 +105,9 @@ class GroupJoinSingleEnv(gym.Env):
         obs, reward, terminated, truncated, info = self.env.step(self._actions)
         terminated, truncated = bool(terminated[0]), bool(truncated[0])
         step_info = {name: float(v[0]) for name, v in info["reward_terms"].items()}
-        if terminated or truncated:
-            step_info["is_success"] = bool(info["episode_success"][0])
+        # On every step, not only at the env's own ends: a TimeLimit above may end the episode here. A join ends
+        # the episode (terminated), so an episode that is still running has not succeeded.
+        step_info["is_success"] = terminated
         return self._single(obs), float(reward[0]), terminated, truncated, step_info
 
     @staticmethod

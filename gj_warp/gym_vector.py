@@ -32,8 +32,9 @@ from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.env_checks import to_mask
 from gj_warp.errors import ActionError, ConfigError
-from gj_warp.gym_api import RENDER_MODES, env_config, episode_steps_from, real_array, render_fps
-from gj_warp.gym_single import check_render_mode, topdown_frame
+from gj_warp.gym_common import (
+    RENDER_MODES, check_render_mode, env_config, episode_steps_from, real_array, render_fps, topdown_frame)
+from gj_warp.seeding import check_seed
 
 ARRAYS = ("numpy", "torch")
 
@@ -91,6 +92,7 @@ class GroupJoinVectorEnv(VectorEnv):
         self.action_space = self.env.action_space
         # NEXT_STEP: envs that ended on the last step, reset by this one (a device mask: no host sync).
         self._pending = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        self._every_env = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self._episode_start = np.full(self.num_envs, time.perf_counter())
 
     # ---- conversion to what the caller gets ----------------------------------------------------------
@@ -108,21 +110,34 @@ class GroupJoinVectorEnv(VectorEnv):
 
     # ---- the VectorEnv API -------------------------------------------------------------------------
     def reset(self, *, seed=None, options: dict | None = None):
-        """Reset the envs of ``options["reset_mask"]`` (all by default); ``seed`` is None, an int (every env
-        restarts that seed's episode stream) or a list of N ints or Nones (one per env)."""
+        """Reset the envs of ``options["reset_mask"]`` (all by default); ``seed`` is None, a non-negative int
+        (every env restarts that seed's episode stream) or a list of N such ints or Nones (one per env).
+        Everything is checked before any env is reset: a refused call changes nothing."""
         mask = self._reset_mask(options)
-        if isinstance(seed, (list, tuple)):
-            self._reset_each(seed, mask)
+        seeds = self._checked_seeds(seed)
+        if isinstance(seeds, list):
+            self._reset_each(seeds, mask)
         else:
-            self._reset_some(seed, mask)
-            if seed is not None:
-                super().reset(seed=int(seed))  # seeds self.np_random, as gymnasium's vector envs do
+            self._reset_some(seeds, mask)
+            if seeds is not None:
+                super().reset(seed=seeds)  # seeds self.np_random, as gymnasium's vector envs do
         self._pending &= ~mask
         self._episode_start[mask.cpu().numpy()] = time.perf_counter()
         return self._out(self.env._observation()), {}
 
     def _reset_mask(self, options: dict | None) -> torch.Tensor:
         return to_mask((options or {}).get("reset_mask"), self.num_envs, self.device)
+
+    def _checked_seeds(self, seed):
+        """``seed`` as None, a Python int or a list of N Python ints / Nones; a ConfigError for anything else."""
+        if not isinstance(seed, (list, tuple)):
+            return None if seed is None else check_seed(seed, "reset: seed")
+        if len(seed) != self.num_envs:
+            raise ConfigError(f"reset: a list of seeds must have one entry per env ({self.num_envs}); got {len(seed)}")
+        try:
+            return [None if s is None else check_seed(s) for s in seed]
+        except ConfigError:
+            raise ConfigError(f"reset: a list of seeds must hold non-negative ints or None; got {list(seed)!r}") from None
 
     def _reset_some(self, seed, mask: torch.Tensor) -> None:
         if seed is not None:
@@ -132,17 +147,14 @@ class GroupJoinVectorEnv(VectorEnv):
         # after auto-resets starts no episode that nobody played: env i's episode e stays (seed, i, e).
         self.env.reset(mask=mask & (self.env.state.step != 0))
 
-    def _reset_each(self, seeds, mask: torch.Tensor) -> None:
-        if len(seeds) != self.num_envs:
-            raise ConfigError(f"reset: a list of seeds must have one entry per env ({self.num_envs}); got {len(seeds)}")
-        ok = all(s is None or (isinstance(s, (int, np.integer)) and not isinstance(s, bool)) for s in seeds)
-        if not ok:
-            raise ConfigError(f"reset: a list of seeds must hold ints in [0, 2**31) or None; got {list(seeds)!r}")
-        values = np.array([-1 if s is None else int(s) for s in seeds])
+    def _reset_each(self, seeds: list, mask: torch.Tensor) -> None:
         host_mask = mask.cpu().numpy()
-        for value in np.unique(values[host_mask]):
-            group = torch.as_tensor(host_mask & (values == value), device=self.device)
-            self._reset_some(None if value == -1 else int(value), group)
+        given = {s for s, m in zip(seeds, host_mask) if m}
+        # The unseeded envs first: the env's first unseeded reset draws one seed for every env, which the seeded
+        # groups then overwrite; the seeded groups in ascending order, so env.seed ends as the largest.
+        for value in sorted(given, key=lambda s: -1 if s is None else s):
+            group = torch.as_tensor(host_mask & np.array([s == value for s in seeds]), device=self.device)
+            self._reset_some(value, group)
 
     def step(self, actions):
         actions = to_action_tensor(actions, self.num_envs, self.device)
@@ -166,12 +178,18 @@ class GroupJoinVectorEnv(VectorEnv):
         ended = {"episode_return": self._out(info["episode_return"]), "_episode_return": mask,
                  "episode_length": self._out(info["episode_length"]), "_episode_length": mask,
                  "episode_success": self._out(info["episode_success"]), "_episode_success": mask}
-        out = {"reward_terms": self._out(info["reward_terms"]), **ended}
+        # The reward terms are written for every env on every step, so their masks are all True; nested as
+        # SyncVectorEnv nests a dict (a mask beside the dict and beside each entry), which gymnasium's
+        # DictInfoToList before 1.4 requires.
+        terms = self._out(info["reward_terms"])
+        every = self._mask_out(self._every_env)
+        out = {"reward_terms": {**terms, **{f"_{name}": every for name in terms}}, "_reward_terms": every, **ended}
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             out["final_obs"], out["_final_obs"] = self._out(info["final_obs"]), mask
-            out["final_state"], out["_final_state"] = self._out(info["final_state"]), mask
-            final_info = {"reward_terms": out["reward_terms"], **ended,
-                          "is_success": ended["episode_success"], "_is_success": mask}
+            state = self._out(info["final_state"])
+            out["final_state"], out["_final_state"] = {**state, **{f"_{name}": mask for name in state}}, mask
+            final_info = {"reward_terms": {**terms, **{f"_{name}": mask for name in terms}}, "_reward_terms": mask,
+                          **ended, "is_success": ended["episode_success"], "_is_success": mask}
             out["final_info"], out["_final_info"] = final_info, mask
         if self.episode_statistics:  # reads the done mask on the host: a sync on a GPU, so only when asked
             host_done = done.cpu().numpy()
@@ -201,5 +219,6 @@ class GroupJoinVectorEnv(VectorEnv):
         return None
 
     def close_extras(self, **kwargs):
-        self.env.close()
+        if hasattr(self, "env"):  # gymnasium's __del__ closes an env whose __init__ refused its arguments too
+            self.env.close()
 

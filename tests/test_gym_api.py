@@ -15,6 +15,7 @@ from gymnasium.vector import AutoresetMode
 import gj_warp  # noqa: F401  (registers the env id)
 from gj_warp import ActionError, ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.gym_api import GroupJoinVectorEnv
+from gj_warp.gym_single import GroupJoinSingleEnv
 
 ID = "gj_warp/GroupJoin-v0"
 ZERO = np.zeros(2, np.float32)
@@ -31,7 +32,7 @@ def test_single_env_passes_check_env_without_warnings(obs_mode):
     obs, info = env.reset(seed=0)
     assert info == {}
     obs, reward, terminated, truncated, info = env.step(ZERO)
-    assert isinstance(reward, float) and set(info) >= {"step_cost", "success"} and "is_success" not in info
+    assert isinstance(reward, float) and set(info) >= {"step_cost", "success"} and info["is_success"] is False
 
 
 def test_single_env_ends_at_the_terminal_state_and_says_whether_it_succeeded():
@@ -71,16 +72,19 @@ def test_single_env_reset_plays_every_episode_of_the_stream():
 
 
 def test_the_episode_limit_is_one_number():
-    """spec.max_episode_steps is the env's episode_steps; max_episode_steps=K sets it; disagreeing values are refused."""
+    """spec.max_episode_steps is the env's episode_steps; max_episode_steps=K truncates at K with is_success on
+    every step; disagreeing values are refused."""
     assert gym.make(ID).spec.max_episode_steps == EnvConfig().episode_steps
     assert gym.make(ID, episode_steps=5).spec.max_episode_steps == 5
     env = gym.make(ID, max_episode_steps=7)
-    assert env.spec.max_episode_steps == 7 and env.unwrapped.env.config.episode_steps == 7
+    assert env.spec.max_episode_steps == 7
     env.reset(seed=0)
-    ends = [env.step(ZERO)[3] for _ in range(7)]
-    assert ends == [False] * 6 + [True]
+    steps = [env.step(ZERO) for _ in range(7)]
+    assert [s[3] for s in steps] == [False] * 6 + [True]
+    assert [s[4]["is_success"] for s in steps] == [False] * 7  # standing still never joins
+    # gymnasium.make keeps its max_episode_steps for its TimeLimit; the class itself takes both and refuses a clash.
     with pytest.raises(ConfigError, match=re.escape("gymnasium.make: max_episode_steps=7 and episode_steps=5 disagree")):
-        gym.make(ID, max_episode_steps=7, episode_steps=5)
+        GroupJoinSingleEnv(max_episode_steps=7, episode_steps=5)
     assert gym.make_vec(ID, num_envs=2, max_episode_steps=7).env.config.episode_steps == 7
 
 
@@ -89,7 +93,8 @@ def test_the_episode_limit_is_one_number():
                       "gymnasium.make_vec('gj_warp/GroupJoin-v0', num_envs=4, device=...)"),
     ({"device": "cuda"}, "gymnasium.make gives one env on the CPU; got device='cuda'. For envs on 'cuda' use "
                          "gymnasium.make_vec('gj_warp/GroupJoin-v0', num_envs=N, device='cuda')"),
-    ({"episode_step": 3}, "gymnasium.make: unknown keyword argument(s) 'episode_step'; allowed: the EnvConfig fields"),
+    ({"episode_step": 3}, "gymnasium.make() got an unexpected keyword argument 'episode_step'; allowed: the EnvConfig "
+                          "fields"),
     ({"render_mode": "human"}, "gymnasium.make: render_mode='human' is not allowed; choose None or one of "
                                "'rgb_array', 'rgb_array_topdown'"),
 ])
@@ -272,7 +277,7 @@ def test_make_vec_episode_statistics_match_the_env():
                                       "AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED"),
     ({"array": "jax"}, "make_vec: array='jax' is not allowed; choose one of 'numpy', 'torch'"),
     ({"copy": 1}, "make_vec: copy must be a bool; got 1"),
-    ({"num_humnas": 3}, "make_vec: unknown keyword argument(s) 'num_humnas'"),
+    ({"num_humnas": 3}, "make_vec() got an unexpected keyword argument 'num_humnas'; allowed: the EnvConfig fields"),
 ])
 def test_make_vec_refuses_bad_options_by_name(kwargs, message):
     """Bad make_vec options raise ConfigError naming the option and what is allowed."""
@@ -287,3 +292,91 @@ def test_make_vec_pickles():
     venv.step(np.full((2, 2), 0.3))
     other = pickle.loads(pickle.dumps(venv))
     np.testing.assert_array_equal(other.step(np.ones((2, 2)))[0], venv.step(np.ones((2, 2)))[0])
+
+
+def episode_ends(env, seed=3, steps=30):
+    """(step number, the info's is_success) where a still-standing robot's episodes end within ``steps`` steps."""
+    env.reset(seed=seed)
+    ends = []
+    for t in range(1, steps + 1):
+        *_, truncated, info = env.step(ZERO)
+        if truncated:
+            ends.append((t, info.get("is_success")))
+            env.reset()
+    return ends
+
+
+@pytest.mark.parametrize("make_kwargs", [{"max_episode_steps": 7}, {"episode_steps": 9}, {}])
+def test_the_episode_limit_survives_the_spec_and_its_json(make_kwargs):
+    """gym.make(env.spec) and gym.make(EnvSpec.from_json(spec.to_json())) end episodes where the original does."""
+    from gymnasium.envs.registration import EnvSpec
+
+    env = gym.make(ID, **make_kwargs)
+    limit = make_kwargs.get("max_episode_steps", make_kwargs.get("episode_steps", EnvConfig().episode_steps))
+    for rebuilt in (gym.make(env.spec), gym.make(EnvSpec.from_json(env.spec.to_json()))):
+        assert rebuilt.spec.max_episode_steps == env.spec.max_episode_steps == limit
+        if limit < 30:
+            assert episode_ends(rebuilt) == episode_ends(env) == [(t, False) for t in range(limit, 31, limit)]
+
+
+def test_the_registration_has_a_reward_threshold_and_no_stack_reading():
+    """spec.reward_threshold is straight's mean return on the default task (RESULTS.md reward-polite); the single env
+    is built from make's keyword arguments alone, reading no caller's frame."""
+    import inspect
+
+    from gj_warp import gym_single
+
+    spec = gym.spec(ID)
+    assert spec.reward_threshold == 0.8003 and spec.max_episode_steps is None
+    assert spec.entry_point == "gj_warp.gym_single:make_single_env"
+    assert "_getframe" not in inspect.getsource(gym_single)
+
+
+def stepped_vector_twins(steps=30):
+    """Two make_vec envs of 4, seeded and stepped alike (same actions) for ``steps`` steps."""
+    twins = [gym.make_vec(ID, num_envs=4) for _ in range(2)]
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 4, 2)).astype(np.float32)
+    for venv in twins:
+        venv.reset(seed=11)
+        for a in actions:
+            venv.step(a)
+    return twins
+
+
+def test_a_refused_vector_reset_changes_nothing():
+    """After 30 steps, reset(seed=[7, 7, 7, -1]) raises ConfigError and leaves every env as its twin's (which was not
+    reset); seed=[7, 7, 7, None] resets envs 0-2 under seed 7 and env 3 unseeded."""
+    venv, twin = stepped_vector_twins()
+    message = "reset: a list of seeds must hold non-negative ints or None; got [7, 7, 7, -1]"
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        venv.reset(seed=[7, 7, 7, -1])
+    for name, tensor in venv.env.state.items():
+        torch.testing.assert_close(tensor, twin.env.state[name], rtol=0, atol=0, msg=name)
+    same = np.zeros((4, 2), np.float32)
+    np.testing.assert_array_equal(venv.step(same)[0], twin.step(same)[0])
+    obs, _ = venv.reset(seed=[7, 7, 7, None])
+    assert venv.env.state.seed[:3].tolist() == [7, 7, 7] and venv.env.state.episode[:3].tolist() == [0, 0, 0]
+    assert int(venv.env.state.seed[3]) == 11 and int(venv.env.state.episode[3]) >= 1  # its own stream, next episode
+    np.testing.assert_array_equal(obs[:3], gym.make_vec(ID, num_envs=4).reset(seed=7)[0][:3])
+
+
+def test_a_refused_single_reset_changes_nothing():
+    """A refused seed leaves the single env and its np_random as its twin's."""
+    env, twin = gym.make(ID), gym.make(ID)
+    for e in (env, twin):
+        e.reset(seed=5)
+        for _ in range(3):
+            e.step(np.array([0.5, -0.2], np.float32))
+    with pytest.raises(ConfigError, match=re.escape("reset: seed must be a non-negative int; got -1")):
+        env.reset(seed=-1)
+    assert env.unwrapped.np_random_seed == twin.unwrapped.np_random_seed == 5
+    np.testing.assert_array_equal(env.step(ZERO)[0], twin.step(ZERO)[0])
+
+
+@pytest.mark.parametrize("make", [lambda: gym.make(ID, frameskip=4), lambda: gym.make_vec(ID, num_envs=2, frameskip=4)])
+def test_an_unknown_keyword_is_a_type_error_in_pythons_wording(make):
+    """An unknown keyword (torchrl's GymEnv probes with frameskip=) is a TypeError worded as Python words it, and
+    still a ConfigError."""
+    with pytest.raises(TypeError, match=re.escape("got an unexpected keyword argument 'frameskip'")) as caught:
+        make()
+    assert isinstance(caught.value, ConfigError) and isinstance(caught.value, gj_warp.UnknownKeywordError)

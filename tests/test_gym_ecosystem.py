@@ -49,16 +49,20 @@ def test_gymnasium_vector_wrappers_run_on_make_vec(mode, tmp_path):
     envs = vw.NormalizeReward(envs)
     if mode == AutoresetMode.NEXT_STEP:
         envs = vw.NormalizeObservation(envs)
-    else:  # gymnasium 1.4's NormalizeObservation refuses the other modes itself
-        with pytest.raises(ValueError, match="autoreset_mode"):
+    else:  # NormalizeObservation refuses the other modes itself: gymnasium 1.4 with a ValueError, 1.2-1.3 by assert
+        with pytest.raises((ValueError, AssertionError)) as refused:
             vw.NormalizeObservation(envs)
+        assert isinstance(refused.value, AssertionError) or "autoreset_mode" in str(refused.value)
     envs = vw.RecordVideo(envs, str(tmp_path / "videos"), episode_trigger=lambda episode: episode == 0,
                           disable_logger=True)
     obs, info = envs.reset(seed=0)
     assert obs.shape == (3, 16) and info == {}
     _step_all(envs, 14, mode)
     envs.close()
-    assert len(stats.return_queue) == 6 and set(stats.length_queue) == {6}
+    assert len(stats.return_queue) == 6
+    # gymnasium's RecordEpisodeStatistics counts SAME_STEP lengths only from 1.4 on (before, as if NEXT_STEP)
+    if mode != AutoresetMode.SAME_STEP or tuple(map(int, gym.__version__.split(".")[:2])) >= (1, 4):
+        assert set(stats.length_queue) == {6}
     assert list((tmp_path / "videos").glob("*.mp4"))
     listed = vw.DictInfoToList(gym.make_vec(ID, num_envs=2, episode_steps=2, autoreset_mode=mode))
     listed.reset(seed=0)

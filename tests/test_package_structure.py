@@ -9,9 +9,7 @@ MAX_LINES = 400
 
 # Known offenders, to shrink to nothing: an entry goes as soon as its module is fixed (a stale entry fails below).
 # gym_api <-> gym_single/gym_vector is being fixed on its own branch.
-ALLOWED_CIRCLES = [
-    {"gj_warp.gym_api", "gj_warp.gym_single", "gj_warp.gym_vector"},
-]
+ALLOWED_CIRCLES: list[set[str]] = []
 ALLOWED_LONG_MODULES: set[str] = set()  # paths relative to the repository, e.g. "gj_warp/env.py"
 
 

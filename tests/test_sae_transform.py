@@ -9,6 +9,7 @@ from gj_warp import EnvConfig, GroupJoinEnv
 from gj_warp.errors import ConfigError
 from gj_warp.sae import SAEV, ConvAE, FrozenEncoder
 from gj_warp.sae.transform import images_to_network
+from conftest import needs_cuda_triton
 
 
 @pytest.fixture(scope="module")
@@ -170,8 +171,7 @@ def test_a_compiled_encoder_gives_the_eager_features():
             assert torch.equal(compiled(obs)[:, :-2], features)
 
 
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
-    not torch.cuda.is_available(), reason="needs CUDA"))])
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=needs_cuda_triton)])
 def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     """quick-camera's recurrent policy acting through the compiled encoder, or the space-to-depth one, takes the eager
     direct path's actions at every step of a rollout from env frames (float32; on CUDA within TF32 rounding)."""
@@ -206,12 +206,13 @@ def test_the_compiled_encoder_path_takes_the_eager_paths_actions(device):
     assert spread > 0.05  # the actions depend on what each env sees, so wrong features would move them
 
 
-def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(monkeypatch, saev):
+def test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(saev):
     """encoder_compile on a CPU with no C++ compiler is refused when the transform is built, naming what is missing."""
     import torch._inductor.config as inductor_config
 
-    monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/g++",))
-    with pytest.raises(ConfigError) as err:
+    # torch's own patch, not monkeypatch.setattr: undoing that on inductor's config proxy deleted cpp.cxx, and every
+    # later torch.compile on the CPU in the process found no C++ compiler (test_train_benchmark's camera rows failed)
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/g++",)}), pytest.raises(ConfigError) as err:
         FrozenEncoder(saev, "cpu", compile=True)
     assert str(err.value) == ("NetConfig.encoder_compile needs a C++ compiler (g++ or clang++ on the PATH, or CXX) for "
                               "torch.compile on cpu, and none was found; install it or pass --net.no-encoder-compile")
@@ -245,7 +246,7 @@ def test_the_compile_check_still_answers_where_torch_moved_its_helpers(monkeypat
     assert epilogue.has_triton()
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@needs_cuda_triton
 @pytest.mark.parametrize("layout", ["direct", "space_to_depth"])
 def test_the_compiled_bf16_encoder_takes_frames_with_its_features_on_cuda(layout):
     """On CUDA too, saev-small compiled in bf16 with the frames' conversion gives, bit for bit, the features of the
@@ -275,3 +276,14 @@ def test_the_encoder_settings_travel_whole_from_the_net_config():
     assert net.encoder_settings == EncoderSettings(bf16=True, compile=True, temperature_scale=2.0,
                                                    layout="space_to_depth", fused_epilogue=False)
     assert NetConfig().encoder_settings == EncoderSettings()
+
+
+def test_the_missing_compiler_test_leaves_torchs_compiler_setting_as_it_found_it(saev):
+    """After the no-compiler test, inductor's cpp.cxx is what it was and a C++ compiler is found again where one was."""
+    import torch._inductor.config as inductor_config
+
+    from gj_warp.sae import transform
+
+    before, found = inductor_config.cpp.cxx, transform._has_cpp_compiler()
+    test_a_compiled_encoder_without_a_cpp_compiler_is_a_clear_error(saev)
+    assert inductor_config.cpp.cxx == before and transform._has_cpp_compiler() == found
