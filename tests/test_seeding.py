@@ -12,7 +12,7 @@ from gj_warp.config import EnvConfig
 from gj_warp.env import GroupJoinEnv
 from gj_warp.errors import ConfigError
 from gj_warp.ppo.config import TrainConfig
-from gj_warp.ppo.point_env import PointGoalEnv
+from point_env import PointGoalEnv
 from gj_warp.ppo.sync import LocalSync
 from gj_warp.seeding import check_seed, fold_seed, kernel_seed
 

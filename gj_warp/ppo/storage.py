@@ -62,6 +62,16 @@ class RolloutStorage:
         return {name: getattr(self, name).reshape(batch, *getattr(self, name).shape[2:])
                 for name in ("inputs", "actions", "logprobs", "values", "advantages", "returns")}
 
+    def fill(self, data: dict[str, torch.Tensor], recurrent: bool, in_place: bool) -> None:
+        """The rollout into ``data`` as minibatches index it: flat() (views of the storage) or sequences() (copies),
+        the sequences copied into data's own tensors when ``in_place``, where a captured update reads them."""
+        rollout = self.sequences() if recurrent else self.flat()
+        if data and in_place and recurrent:
+            for name, tensor in rollout.items():
+                data[name].copy_(tensor)
+        else:
+            data.update(rollout)
+
     def sequences(self) -> dict[str, torch.Tensor]:
         """Recurrent training: [T, N] split into S sequences per env → [L, S·N] (sequence index = s·N + env),
         with the initial states as [4, S·N, H]."""

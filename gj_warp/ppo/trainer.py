@@ -310,12 +310,7 @@ def train(cfg: TrainConfig, env=None, sync: LocalSync | None = None, best_env=No
 
             # ---- 4. PPO update: update_epochs passes over the rollout in num_minibatches minibatches
             guard.begin_iteration()
-            rollout_data = storage.sequences() if agent.recurrent else storage.flat()
-            if data and cfg.captures_update and agent.recurrent:  # the sequences are copies: into the graph's inputs
-                for name, tensor in rollout_data.items():
-                    data[name].copy_(tensor)
-            else:
-                data.update(rollout_data)
+            storage.fill(data, agent.recurrent, in_place=cfg.captures_update)
             coefs[0].fill_(clip_coef)
             coefs[1].fill_(ent_coef)
             metric_sums.zero_()
