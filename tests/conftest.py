@@ -1,5 +1,6 @@
 """Shared fixtures: the devices to test on (CPU always, CUDA when present) and random scenes."""
 
+import importlib
 import importlib.util
 import sys
 from pathlib import Path
@@ -45,7 +46,10 @@ def random_scenes(n: int, k: int, seed: int = 0, room: float = 24.5) -> dict:
 
 
 def load_script(name):
-    """A script of scripts/ as a module (under a name no installed package has)."""
+    """A user's command as its module gj_warp.cli.<name> (scripts/<name>.py is a shim over it), or another script
+    of scripts/ as a module (under a name no installed package has)."""
+    if importlib.util.find_spec(f"gj_warp.cli.{name}") is not None:
+        return importlib.import_module(f"gj_warp.cli.{name}")
     path = Path(__file__).resolve().parent.parent / "scripts" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", path)
     module = importlib.util.module_from_spec(spec)

@@ -1,18 +1,14 @@
 """run_episodes' counting and scripts/rollout.py, logging included."""
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import pytest
 
+import gj_warp.cli.rollout as rollout_script
 from gj_warp import ConfigError, EnvConfig, GroupJoinEnv
 from gj_warp.episodes import read_episodes
 from gj_warp.policies import make_policy
 from gj_warp.rollout import run_episodes
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-import rollout as rollout_script  # noqa: E402
 
 
 def test_summary_counts_exactly_the_requested_episodes():

@@ -1,11 +1,12 @@
 """Data-parallel training env-steps/s and scaling efficiency over 1, 2, 4, 8 processes (issue 8).
 
-Each (preset, processes) cell is one torchrun job on this host, ``scripts/train.py PRESET --distributed``
+Each (preset, processes) cell is one torchrun job on this host, ``gj-warp train PRESET --distributed``
 with ``num_envs`` envs per process (weak scaling: every process keeps the work of one), run for ``warmup``
 + ``iterations`` iterations. The rate is the global env steps of the timed iterations over their wall time
 on rank 0 (every iteration ends in collectives, so no rank runs ahead); the efficiency is that rate over
 ``processes`` times the rate of the 1-process job. On CUDA process r drives cuda:r, so a host of G GPUs
-measures up to G processes; on a CPU the processes share the cores.
+measures up to G processes; on a CPU the processes share the cores. The jobs run ``python -m gj_warp.cli train``
+with this package first on their path, so they train with the gj_warp that launched them, installed or a checkout.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from gj_warp.ppo.run_log import read_metrics
 
 SECTION = "distributed"
 TITLE = "Data-parallel PPO (torchrun): env-steps/s and scaling efficiency"
-REPO_ROOT = Path(__file__).resolve().parent.parent.parent
+# The folder holding this gj_warp package: the jobs import the same one, wherever the caller stands.
+PACKAGE_PARENT = Path(__file__).resolve().parents[2]
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ def _free_port() -> int:
 
 
 def _train_args(cfg: Config, name: str, processes: int, out: str) -> tuple[list[str], int, int]:
-    """scripts/train.py arguments of one job, its envs per process and its global samples per iteration."""
+    """``gj-warp train`` arguments of one job, its envs per process and its global samples per iteration."""
     run = preset(name)
     num_envs = (cfg.num_envs if run.env.obs_mode == "vector" else cfg.camera_num_envs) or run.env.num_envs
     batch = num_envs * run.ppo.num_steps * processes
@@ -75,12 +77,13 @@ def _job(cfg: Config, name: str, processes: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
         args, num_envs, batch = _train_args(cfg, name, processes, out)
         command = [sys.executable, "-m", "torch.distributed.run", f"--nproc-per-node={processes}",
-                   "--master-addr=127.0.0.1", f"--master-port={_free_port()}", str(REPO_ROOT / "scripts" / "train.py"),
-                   *args]
-        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+                   "--master-addr=127.0.0.1", f"--master-port={_free_port()}", "-m", "gj_warp.cli", "train", *args]
+        path = os.environ.get("PYTHONPATH")
+        env = {**os.environ, "OMP_NUM_THREADS": "1",
+               "PYTHONPATH": str(PACKAGE_PARENT) + (os.pathsep + path if path else "")}
         if cfg.device == "cpu":
             env.setdefault("GLOO_SOCKET_IFNAME", "lo")
-        job = subprocess.run(command, capture_output=True, text=True, timeout=cfg.timeout_s, env=env, cwd=REPO_ROOT)
+        job = subprocess.run(command, capture_output=True, text=True, timeout=cfg.timeout_s, env=env)
         row = {"preset": name, "device": cfg.device, "processes": processes, "N per process": num_envs}
         if job.returncode != 0:
             tail = (job.stderr or job.stdout).strip().splitlines()[-1:] or ["no output"]

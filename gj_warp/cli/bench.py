@@ -1,6 +1,7 @@
-"""Benchmarks: ``python scripts/bench.py AREA [--options]`` prints a markdown table; ``--record`` also writes
-it into ./BENCHMARKS.md (run from the repo root; a section per area and device, with date, commit, command);
-``--record-as SECTION`` writes it into that section instead (another machine of the same kind beside the first).
+"""Benchmarks: ``gj-warp bench AREA [--options]`` (in a checkout also ``python scripts/bench.py AREA``) prints a
+markdown table; ``--record`` also writes it into ./BENCHMARKS.md (run from the repo root; a section per area and
+device, with date, commit, command); ``--record-as SECTION`` writes it into that section instead (another machine of
+the same kind beside the first).
 
 Areas are the modules of gj_warp/benchmarks (env, camera, sae, train, logging, ...).
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import datetime
 import importlib
+import os
 import pkgutil
 import shlex
 import sys
@@ -17,6 +19,7 @@ import torch
 import tyro
 
 import gj_warp.benchmarks as benchmarks
+from gj_warp.cli import command_prefix
 from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.results import device_name, git_commit, markdown_table, update_section
@@ -34,8 +37,8 @@ def areas() -> dict:
 def main() -> None:
     modules = areas()
     if len(sys.argv) < 2 or sys.argv[1] not in modules:
-        print(f"usage: python scripts/bench.py {{{','.join(sorted(modules))}}} [--record | --record-as SECTION] [--options]")
-        sys.exit(2)
+        print(f"usage: {command_prefix('bench')} {{{','.join(sorted(modules))}}} [--record | --record-as SECTION] [--options]")
+        sys.exit(0 if sys.argv[1:2] in (["-h"], ["--help"]) else 2)  # --help asked for this: not an error
     area = sys.argv[1]
     module = modules[area]
     argv = sys.argv[2:]
@@ -48,14 +51,14 @@ def main() -> None:
         record, section = True, argv[at + 1]
         argv = argv[:at] + argv[at + 2:]
     argv = [a for a in argv if a != "--record"]
-    cfg = parse_checked(tyro.cli, module.Config, args=argv, prog=f"bench.py {area}")  # one-line ConfigErrors
+    cfg = parse_checked(tyro.cli, module.Config, args=argv, prog=f"{os.path.basename(sys.argv[0])} {area}")  # one-line ConfigErrors
     rows = module.run(cfg)
     table = markdown_table(rows)
     print(table)
     if record:
         device = getattr(cfg, "device", "cpu")
         kind = "cuda" if torch.device(device).type == "cuda" else "cpu"
-        command = "python scripts/bench.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        command = command_prefix("bench") + " " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         header = (f"### {getattr(module, 'TITLE', area)} — {device_name(device)}\n\n"
                   f"{datetime.date.today().isoformat()}, commit `{git_commit()}`, `{command}`\n\n")
         section = section or f"{area}-{kind}"
@@ -63,8 +66,13 @@ def main() -> None:
         print(f"recorded in BENCHMARKS.md, section {section}")
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp bench`` and ``python scripts/bench.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()

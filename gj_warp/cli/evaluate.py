@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import tyro
 
+from gj_warp.cli import command_prefix
 from gj_warp.config import RewardPreset, checks_are_deferred, parse_checked
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.evaluation import describe_configs, evaluate_suite, results_table
@@ -96,7 +97,7 @@ def main(args: EvaluateArgs | None = None) -> str:
     reference = policy_source(args.vector_reference) if args.vector_reference else None
     suite = evaluate_suite(policies, None, args.episodes, args.device, args.seed, args.num_envs, reference,
                            args.overrides())
-    command = "python scripts/evaluate.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = command_prefix("evaluate") + " " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     origin = config_origin(args, policies)
     parts = []
     for label, results in suite.items():
@@ -111,8 +112,13 @@ def main(args: EvaluateArgs | None = None) -> str:
     return markdown
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp evaluate`` and ``python scripts/evaluate.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -127,8 +127,13 @@ def main(args: ReplayArgs | None = None) -> None:
             print("\n".join(deviation.lines()))
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp replay`` and ``python scripts/replay.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -22,8 +22,13 @@ def main(cfg: SnapshotConfig) -> None:
     print(f"wrote {cfg.out}")
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp snapshot`` and ``python scripts/snapshot.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main(tyro.cli(SnapshotConfig))
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()

@@ -34,6 +34,7 @@ import sys
 import tyro
 from torch.distributed.elastic.multiprocessing.errors import record
 
+from gj_warp.cli import command_prefix
 from gj_warp.config import parse_checked
 from gj_warp.errors import ConfigError, GjWarpError
 from gj_warp.ppo.distributed import check_launch, is_main_process, train_distributed
@@ -76,7 +77,7 @@ def main() -> None:
     if cfg.record and result.finished:
         from gj_warp.ppo.report import record_training
 
-        command = "python scripts/train.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        command = command_prefix("train") + " " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         print(record_training(cfg, result, command))
     elif episodes and result.finished:  # the outcome without a second command (--record prints a fuller one)
         from gj_warp.ppo.report import final_evaluation
@@ -84,7 +85,8 @@ def main() -> None:
         print(final_evaluation(cfg, result.run_dir, episodes))
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp train`` and ``python scripts/train.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
@@ -95,3 +97,7 @@ if __name__ == "__main__":
     except KeyboardInterrupt:  # Ctrl-C before training began: nothing was trained
         print("interrupted (Ctrl-C) before training began", file=sys.stderr)
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    cli()

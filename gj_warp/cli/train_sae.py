@@ -19,6 +19,7 @@ import sys
 
 import tyro
 
+from gj_warp.cli import command_prefix
 from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.sae.run import run_training
@@ -27,13 +28,18 @@ from gj_warp.sae.train import SAETrainConfig
 
 def main() -> None:
     cfg = parse_checked(tyro.cli, SAETrainConfig)
-    command = "python scripts/train_sae.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = command_prefix("train_sae") + " " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = run_training(cfg, command=command.strip(), results_path="RESULTS.md")
     print(json.dumps(summary, indent=2, default=float))
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp train-sae`` and ``python scripts/train_sae.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()
