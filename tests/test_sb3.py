@@ -138,3 +138,14 @@ def test_keywords_the_contract_fixes_are_refused():
     message = "GroupJoinSB3VecEnv: array, autoreset_mode cannot be chosen"
     with pytest.raises(ConfigError, match=re.escape(message)):
         GroupJoinSB3VecEnv(num_envs=2, autoreset_mode="NEXT_STEP", array="torch")
+
+
+def test_benchmark_rows_name_each_path_and_dummy_vec_env_only_up_to_its_limit():
+    """scripts/bench.py sb3: a row per path and N, DummyVecEnv only where N <= dummy_max_envs, rates positive."""
+    from gj_warp.benchmarks import sb3
+
+    rows = sb3.run(sb3.Config(num_envs=[1, 4], dummy_max_envs=1, steps_per_call=2, min_seconds=0.0,
+                              rollout_samples=8, iterations=1))
+    assert [(r["N"], r["path"], r["n_steps"]) for r in rows] == [
+        (1, "GroupJoinSB3VecEnv", 8), (1, "DummyVecEnv of gym.make", 8), (4, "GroupJoinSB3VecEnv", 2)]
+    assert all(r["random actions env-steps/s"] > 0 and r["PPO.learn env-steps/s"] > 0 for r in rows)
