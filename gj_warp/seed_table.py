@@ -2,7 +2,7 @@
 on the same 1000 evaluation episodes, the mean ± std and the worst seed, and the issue's bar for a polite
 learner checked row by row.
 
-Rows come from scripts/sweep.py's results.jsonl: {"name": "<config>-s<seed>", "learned": {...},
+Rows come from tools/research/sweep.py's results.jsonl: {"name": "<config>-s<seed>", "learned": {...},
 "straight": {...}, "sfm": {...}, "train_wall_s": ..., "cmd": ...}, each metric dict holding success, ret,
 t (time to join, s), intr (personal-space intrusion steps), disp (human displacement, m).
 """

@@ -46,11 +46,11 @@ def random_scenes(n: int, k: int, seed: int = 0, room: float = 24.5) -> dict:
 
 
 def load_script(name):
-    """A user's command as its module gj_warp.cli.<name> (scripts/<name>.py is a shim over it), or another script
-    of scripts/ as a module (under a name no installed package has)."""
+    """A user's command as its module gj_warp.cli.<name> (scripts/<name>.py is a shim over it), or a research tool
+    of tools/research/ as a module (under a name no installed package has)."""
     if importlib.util.find_spec(f"gj_warp.cli.{name}") is not None:
         return importlib.import_module(f"gj_warp.cli.{name}")
-    path = Path(__file__).resolve().parent.parent / "scripts" / f"{name}.py"
+    path = Path(__file__).resolve().parent.parent / "tools" / "research" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(f"gj_warp_script_{name}", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up there

@@ -1,4 +1,4 @@
-"""scripts/bench_gpu_camera.sh: each step's benchmark command, the naive reference around the render rows, and
+"""tools/gpu_host/bench_gpu_camera.sh: each step's benchmark command, the naive reference around the render rows, and
 BENCHMARKS.md copied into $OUT after the steps."""
 
 import os
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "bench_gpu_camera.sh"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "gpu_host" / "bench_gpu_camera.sh"
 pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("timeout") is None,
                                 reason="needs bash and coreutils")
 

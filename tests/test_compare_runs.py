@@ -1,4 +1,4 @@
-"""scripts/compare_runs.py and run_log.first_difference on hand-written metrics rows: where two runs part."""
+"""tools/research/compare_runs.py and run_log.first_difference on hand-written metrics rows: where two runs part."""
 
 import json
 import subprocess
@@ -7,7 +7,7 @@ from pathlib import Path
 
 from gj_warp.ppo.run_log import TIMING_METRICS, first_difference
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "compare_runs.py"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "research" / "compare_runs.py"
 
 
 def rows(losses, wall=1.0):

@@ -1,4 +1,4 @@
-"""scripts/gpu_ab_train.sh: head, variant and base train side by side with their flags, and compare_runs.py names
+"""tools/gpu_host/gpu_ab_train.sh: head, variant and base train side by side with their flags, and compare_runs.py names
 where each pair parts; their metrics come back."""
 
 import json
@@ -37,7 +37,8 @@ print("trained")
 def tree(path, loss):
     (path / "scripts").mkdir(parents=True)
     (path / "scripts" / "train.py").write_text(STAND_IN.replace("LOSS", loss))
-    shutil.copy(ROOT / "scripts" / "compare_runs.py", path / "scripts" / "compare_runs.py")
+    (path / "tools" / "research").mkdir(parents=True)
+    shutil.copy(ROOT / "tools" / "research" / "compare_runs.py", path / "tools" / "research" / "compare_runs.py")
     return path
 
 
@@ -47,7 +48,7 @@ def test_three_runs_train_side_by_side_and_the_parting_iteration_is_named(tmp_pa
     repo, base, out, ab = tree(tmp_path / "repo", "0.25"), tree(tmp_path / "base", "-0.25"), tmp_path / "out", tmp_path / "ab"
     env = {**os.environ, "OUT": str(out), "GJ_WARP_AB_DIR": str(ab), "GJ_WARP_BASE": str(base),
            "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "gpu_ab_train.sh"), "quick", "3", "--net.encoder-fused-epilogue"],
+    done = subprocess.run(["bash", str(ROOT / "tools" / "gpu_host" / "gpu_ab_train.sh"), "quick", "3", "--net.encoder-fused-epilogue"],
                           cwd=repo, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
@@ -71,7 +72,7 @@ def test_the_base_may_be_this_tree_under_another_release(tmp_path):
     (release / "release.py").write_text("value = 0.125\n")
     env = {**os.environ, "OUT": str(out), "GJ_WARP_AB_DIR": str(ab), "GJ_WARP_BASE": ".", "GJ_WARP_BASE_PATH": str(release),
            "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "gpu_ab_train.sh"), "quick", "0"], cwd=repo, env=env,
+    done = subprocess.run(["bash", str(ROOT / "tools" / "gpu_host" / "gpu_ab_train.sh"), "quick", "0"], cwd=repo, env=env,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
@@ -83,7 +84,7 @@ def test_the_base_may_be_this_tree_under_another_release(tmp_path):
 
 @needs_xz
 def test_a_second_release_is_split_for_the_host_and_staged_there(tmp_path):
-    """scripts/prepare_second_warp.sh splits a release's parts from prepare-warp.sh's cache into .devcarry/w2a (the
+    """tools/gpu_host/prepare_second_warp.sh splits a release's parts from prepare-warp.sh's cache into .devcarry/w2a (the
     first part, the Python files) and w2b (the rest); each folder's stage script, run in turn, installs that warp into
     $GJW2/site and says so; a release that is not in the cache is refused by name."""
     cache, repo, dest = tmp_path / "cache" / "warp-9.9.9", tmp_path / "repo", tmp_path / "gjw2"
@@ -99,7 +100,7 @@ def test_a_second_release_is_split_for_the_host_and_staged_there(tmp_path):
     repo.mkdir()
     env = {**os.environ, "GJ_DEVICE_CACHE": str(cache.parent), "GJW2": str(dest),
            "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
-    script = str(ROOT / "scripts" / "prepare_second_warp.sh")
+    script = str(ROOT / "tools" / "gpu_host" / "prepare_second_warp.sh")
     refused = subprocess.run(["bash", script, "1.0.0"], cwd=repo, env=env, capture_output=True, text=True)
     assert refused.returncode == 2
     assert f"no staged parts of warp 1.0.0 in {cache.parent / 'warp-1.0.0'}" in refused.stderr

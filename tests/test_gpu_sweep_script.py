@@ -1,4 +1,4 @@
-"""scripts/gpu_sweep.sh: the sweep's flags reach sweep.py, and its results and metrics, not its checkpoints, come back."""
+"""tools/gpu_host/gpu_sweep.sh: the sweep's flags reach sweep.py, and its results and metrics, not its checkpoints, come back."""
 
 import json
 import os
@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "gpu_sweep.sh"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "gpu_host" / "gpu_sweep.sh"
 pytestmark = pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
 
-# Stands in for scripts/sweep.py: one evaluated run, its checkpoint and metrics, the way the real sweep lays them out.
+# Stands in for tools/research/sweep.py: one evaluated run, its checkpoint and metrics, the way the real sweep lays them out.
 STAND_IN = """
 import json, sys
 from pathlib import Path
@@ -30,8 +30,8 @@ print("a-s0: 1 s")
 def test_flags_reach_the_sweep_and_only_results_and_metrics_come_back(tmp_path):
     """JOBS, the budget and extra flags reach sweep.py; $OUT gets results.jsonl and metrics, no checkpoint."""
     repo, out, sw = tmp_path / "repo", tmp_path / "out", tmp_path / "sw"
-    (repo / "scripts").mkdir(parents=True)
-    (repo / "scripts" / "sweep.py").write_text(STAND_IN)
+    (repo / "tools" / "research").mkdir(parents=True)
+    (repo / "tools" / "research" / "sweep.py").write_text(STAND_IN)
     env = {**os.environ, "OUT": str(out), "GJ_WARP_SWEEP_DIR": str(sw)}
     done = subprocess.run(["bash", str(SCRIPT), "jobs.txt", "480", "--resume-runs", "--parallel", "3"], cwd=repo,
                           env=env, capture_output=True, text=True, check=True)

@@ -57,9 +57,9 @@ def test_a_tiny_probe_of_an_untrained_saev():
 
 
 def test_the_probe_script_prints_one_row_per_scale(tmp_path):
-    """scripts/probe_encoder.py tabulates saev-24 at each temperature scale; a frame size the encoder does not take
+    """tools/research/probe_encoder.py tabulates saev-24 at each temperature scale; a frame size the encoder does not take
     is one clear error line."""
-    script = str(REPO / "scripts" / "probe_encoder.py")
+    script = str(REPO / "tools" / "research" / "probe_encoder.py")
     done = subprocess.run([sys.executable, script, "--num-envs", "4", "--steps", "4", "--temperature-scales", "1", "8"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stderr

@@ -1,4 +1,4 @@
-"""scripts/sweep.py's stop at the budget."""
+"""tools/research/sweep.py's stop at the budget."""
 
 import json
 import signal
@@ -33,7 +33,7 @@ def test_the_budget_ctrl_c_reaches_a_run_started_with_sigint_ignored(tmp_path):
 
 
 def _sweep_into(tmp_path, monkeypatch, *flags):
-    """scripts/sweep.py's main() on two jobs into tmp_path, with run_one replaced by a recorder: (calls, exit)."""
+    """tools/research/sweep.py's main() on two jobs into tmp_path, with run_one replaced by a recorder: (calls, exit)."""
     sweep = load_script("sweep")
     jobs = tmp_path / "jobs.txt"
     jobs.write_text("# a comment\nquick-s0 quick --seed 0\nquick-s1 quick --seed 1\n")

@@ -1,7 +1,7 @@
 """Do two training runs train the same? The first iteration where their metrics differ, timing aside.
 
-    python scripts/compare_runs.py runs/a runs/b            # run folders, or their metrics.jsonl files
-    python scripts/compare_runs.py FILES_AT/sweep/metrics/x-s0.jsonl FILES_AT/sweep/metrics/y-s0.jsonl
+    python tools/research/compare_runs.py runs/a runs/b            # run folders, or their metrics.jsonl files
+    python tools/research/compare_runs.py FILES_AT/sweep/metrics/x-s0.jsonl FILES_AT/sweep/metrics/y-s0.jsonl
 
 Prints how many iterations agree and, where they part, the metrics of that iteration that differ (at most --show of
 them). Exit status 0 where the runs agree on every iteration both have, 1 where they differ. Runs of one config and

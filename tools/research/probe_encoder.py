@@ -1,8 +1,8 @@
 """How smooth and how informative frozen-encoder features are, per encoder and soft-argmax temperature scale.
 
-    python scripts/probe_encoder.py --encoders saev-24 --temperature-scales 1 2 4 8 16 --untrained
-    python scripts/probe_encoder.py --encoders saev-24 --temperature-scales 4 8 16 --fov-deg 53
-    python scripts/probe_encoder.py --encoders saev-small --image-size 96 --num-envs 16 --steps 200
+    python tools/research/probe_encoder.py --encoders saev-24 --temperature-scales 1 2 4 8 16 --untrained
+    python tools/research/probe_encoder.py --encoders saev-24 --temperature-scales 4 8 16 --fov-deg 53
+    python tools/research/probe_encoder.py --encoders saev-small --image-size 96 --num-envs 16 --steps 200
 
 One row per (encoder, scale): the jump ratio, the mean presence and the probe R² of gj_warp/sae/probe.py (its
 docstring defines them), on the same frames for every row. --record SECTION writes the table into RESULTS.md.
@@ -69,7 +69,7 @@ def main() -> None:
     table = markdown_table(rows, columns=list(dict.fromkeys(key for row in rows for key in row)))
     print(table)
     if args.record:
-        command = "python scripts/probe_encoder.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        command = "python tools/research/probe_encoder.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         note = (f"### Frozen-encoder probe: {', '.join(args.encoders)}\n\n{args.num_envs} envs x {args.steps} steps of "
                 f"{args.image_size}x{args.image_size} frames through a {args.fov_deg:g}° view (seed {args.seed}), half "
                 "driven by sfm, half by random actions; the definitions are gj_warp/sae/probe.py's.")

@@ -1,6 +1,6 @@
-"""Seed tables from scripts/sweep.py's results (each seed, mean ± std, the worst seed, straight and sfm).
+"""Seed tables from tools/research/sweep.py's results (each seed, mean ± std, the worst seed, straight and sfm).
 
-    python scripts/seed_table.py runs/sweep/results.jsonl vector-ff vector-lstm --record seeds-gpu --note "one H100"
+    python tools/research/seed_table.py runs/sweep/results.jsonl vector-ff vector-lstm --record seeds-gpu --note "one H100"
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def main() -> None:
         commands = sorted({command_without_seed(r["cmd"]) for r in rows if r["name"].startswith(config + "-s")})
         parts += [f"**{config}** (final checkpoints, 1000 random episodes of each run's own config, seed 12345; "
                   f"`{'`, `'.join(commands)} --seed S`):", seed_table(rows, config)]
-    command = "python scripts/seed_table.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = "python tools/research/seed_table.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     parts.append(f"Command: `{command}`  \nTabulated at {git_commit()}, {datetime.date.today().isoformat()}.")
     markdown = "\n\n".join(parts)
     print(markdown)
