@@ -121,16 +121,20 @@ def test_attributes_and_methods_act_on_the_batch():
     assert vec.env_is_wrapped(Monitor) == [False] * 3
 
 
-def test_camera_observations_are_dicts_with_dict_terminal_observations():
-    """In a camera mode the observations and terminal_observation are dicts of arrays, per env in the info."""
-    vec = GroupJoinSB3VecEnv(num_envs=2, episode_steps=2, obs_mode="camera_speed", camera_width=16, camera_height=16)
+def test_camera_observations_are_dicts_and_multi_input_ppo_learns_on_them():
+    """In a camera mode the observations and terminal_observation are dicts of arrays (one per env in the info),
+    and PPO("MultiInputPolicy") learns on them (40x40: NatureCNN's smallest input is 36x36)."""
+    vec = GroupJoinSB3VecEnv(num_envs=2, episode_steps=2, obs_mode="camera_speed", camera_width=40, camera_height=40)
     obs = vec.reset()
-    assert set(obs) == set(vec.observation_space.spaces)
+    assert set(obs) == set(vec.observation_space.spaces) == {"image", "speed"}
     for _ in range(2):
         obs, _, done, infos = vec.step(np.zeros((2, 2), np.float32))
     assert done.all()
     terminal = infos[1]["terminal_observation"]
     assert {k: v.shape for k, v in terminal.items()} == {k: s.shape for k, s in vec.observation_space.spaces.items()}
+    model = PPO("MultiInputPolicy", vec, n_steps=4, batch_size=8, n_epochs=1, seed=0, device="cpu")
+    model.learn(8)
+    assert model.num_timesteps == 8
 
 
 def test_keywords_the_contract_fixes_are_refused():
