@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from gj_warp.benchmarks import timed
 from gj_warp.config import checks_are_deferred
@@ -41,11 +42,14 @@ class Config:
     """Timed PPO iterations (rollout and update) per path."""
     learn: bool = True
     """Also measure PPO.learn (off: random actions only)."""
+    torch_threads: int = 1
+    """torch's intra-op threads while measuring. 1: on a shared 2-core CPU (load ~10) SB3's update with torch's
+    default 2 threads ran ~30x slower than with 1 (a 64-env learn of 2,048 steps: 78 s against 4.0 s, 2026-12-25)."""
 
     def __post_init__(self) -> None:
         if checks_are_deferred():
             return
-        for name in ("steps_per_call", "rollout_samples", "iterations"):
+        for name in ("steps_per_call", "rollout_samples", "iterations", "torch_threads"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"Config.{name} = {value!r} is out of range; allowed: an int >= 1")
@@ -99,12 +103,18 @@ def _learn_rate(make, n: int, cfg: Config) -> float:
 
 def run(cfg: Config) -> list[dict]:
     rows = []
-    for n in cfg.num_envs:
-        for name, make in _paths(n, cfg).items():
-            device = cfg.device if name == "GroupJoinSB3VecEnv" else "cpu"
-            row = {"path": name, "env device": device, "N": n, "random actions env-steps/s": _random_rate(make, n, cfg)}
-            if cfg.learn:
-                row["PPO.learn env-steps/s"] = _learn_rate(make, n, cfg)
-                row["n_steps"] = cfg.rollout_samples // n
-            rows.append(row)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.torch_threads)
+    try:
+        for n in cfg.num_envs:
+            for name, make in _paths(n, cfg).items():
+                device = cfg.device if name == "GroupJoinSB3VecEnv" else "cpu"
+                row = {"path": name, "env device": device, "N": n, "torch threads": cfg.torch_threads,
+                       "random actions env-steps/s": _random_rate(make, n, cfg)}
+                if cfg.learn:
+                    row["PPO.learn env-steps/s"] = _learn_rate(make, n, cfg)
+                    row["n_steps"] = cfg.rollout_samples // n
+                rows.append(row)
+    finally:
+        torch.set_num_threads(threads)
     return rows
