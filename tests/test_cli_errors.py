@@ -132,7 +132,7 @@ def test_rollout_points_checkpoints_to_evaluate(tmp_path):
     assert error_line(stderr) == (f"error: ConfigError: policy {str(tmp_path)!r} is a file or directory; rollout.py "
                                   "runs the baselines ('random', 'sfm', 'straight', 'straight@V', 'linger@D'): score a "
                                   "checkpoint with scripts/evaluate.py")
-    assert "scripts/evaluate.py" in (SCRIPTS / "rollout.py").read_text().split('"""')[1]
+    assert "scripts/evaluate.py" in (SCRIPTS.parent / "gj_warp" / "cli" / "rollout.py").read_text().split('"""')[1]
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message for a machine without CUDA")
