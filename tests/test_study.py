@@ -1,7 +1,6 @@
 """The study: aggregation over seeds (hand-worked), the plan, resume/skip and the time budget of the runner,
 the training configs it derives, and scripts/study.py --quick --tiny end to end on the CPU."""
 
-import importlib.util
 import json
 import math
 import re
@@ -258,10 +257,9 @@ def test_training_step_resumes_its_checkpoint_or_starts_over(tmp_path, monkeypat
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("study_script", REPO / "scripts" / "study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    import gj_warp.cli.study  # scripts/study.py is a shim over it
+
+    return gj_warp.cli.study
 
 
 def test_study_quick_tiny_end_to_end(tmp_path):

@@ -17,6 +17,7 @@ import sys
 
 import tyro
 
+from gj_warp.cli import command_prefix
 from gj_warp.config import parse_checked
 from gj_warp.errors import GjWarpError
 from gj_warp.study import StudyConfig, run_study, study_size
@@ -28,11 +29,16 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     base = study_size(quick="--quick" in argv, tiny="--tiny" in argv)
     cfg = parse_checked(tyro.cli, StudyConfig, default=base, args=[a for a in argv if a not in SIZE_FLAGS], description=__doc__)
-    run_study(cfg, command="python scripts/study.py " + " ".join(shlex.quote(a) for a in argv))
+    run_study(cfg, command=command_prefix("study") + " " + " ".join(shlex.quote(a) for a in argv))
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """``gj-warp study`` and ``python scripts/study.py``: main() as a program (bad input: one line, exit 1)."""
     try:
         main()
     except GjWarpError as err:  # bad input: say what was expected, without a traceback
         sys.exit(f"error: {type(err).__name__}: {err}")
+
+
+if __name__ == "__main__":
+    cli()
