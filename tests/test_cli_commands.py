@@ -25,8 +25,11 @@ def test_the_project_scripts_entry_point_is_the_dispatcher():
 
 
 def test_every_subcommand_is_a_module_with_a_cli_and_a_shim():
-    """The 8 subcommands name the modules of gj_warp/cli; each has cli(), and scripts/<module>.py only calls it."""
+    """The 8 subcommands name the modules of gj_warp/cli; each has cli(), and scripts/<module>.py only calls it;
+    scripts/ holds nothing else (the research tools and GPU-host scripts live in tools/)."""
     assert sorted(cli.COMMANDS.values()) == sorted(SCRIPTS) and set(cli.SUMMARIES) == set(cli.COMMANDS)
+    held = sorted(p.name for p in (REPO / "scripts").iterdir() if p.name != "__pycache__")
+    assert held == sorted(f"{module}.py" for module in SCRIPTS)
     for module in cli.COMMANDS.values():
         assert callable(importlib.import_module(f"gj_warp.cli.{module}").cli)
         shim = (REPO / "scripts" / f"{module}.py").read_text()

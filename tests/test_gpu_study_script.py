@@ -1,4 +1,4 @@
-"""scripts/gpu_study.sh: what it packs for a fresh GPU machine and what its restore removes so the study goes on."""
+"""tools/gpu_host/gpu_study.sh: what it packs for a fresh GPU machine and what its restore removes so the study goes on."""
 
 import os
 import shutil
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "gpu_study.sh"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "gpu_host" / "gpu_study.sh"
 pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("split") is None,
                                 reason="needs bash and coreutils")
 
