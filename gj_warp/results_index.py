@@ -59,8 +59,9 @@ RESULTS_TOPICS = (
 )
 BENCHMARKS_TOPICS = (
     Topic("notes.md", "notes", "how the tables were measured, and the issues' targets one by one, dated", ("notes",)),
-    Topic("env.md", "environment, logging and gymnasium faces",
-          "vector env steps, episode logging and the gymnasium wrappers", ("env-", "logging-", "gym-")),
+    Topic("env.md", "environment, logging, gymnasium and SB3 faces",
+          "vector env steps, episode logging, the gymnasium wrappers and SB3's VecEnv", ("env-", "logging-", "gym-",
+                                                                                       "sb3-")),
     Topic("camera.md", "camera rendering",
           "frames/s of each traversal and layout, and camera-mode env steps", ("camera-",)),
     Topic("encoder.md", "state representation",

@@ -1,4 +1,4 @@
-"""scripts/gpu_study.sh: a call packs what the repository keeps of the live state, unpack lays it into docs/study."""
+"""tools/gpu_host/gpu_study.sh: a call packs what the repository keeps of the live state, unpack lays it into docs/study."""
 
 import os
 import shutil
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "gpu_study.sh"
+SCRIPT = Path(__file__).resolve().parent.parent / "tools" / "gpu_host" / "gpu_study.sh"
 pytestmark = pytest.mark.skipif(shutil.which("bash") is None or shutil.which("tar") is None,
                                 reason="needs bash and tar")
 

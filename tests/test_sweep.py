@@ -1,4 +1,4 @@
-"""scripts/sweep.py: its stop at the budget, its jobs file and flags checked before training, its exit status."""
+"""tools/research/sweep.py: its stop at the budget, its jobs file and flags checked before training, its exit status."""
 
 import json
 import re
@@ -37,7 +37,7 @@ def test_the_budget_ctrl_c_reaches_a_run_started_with_sigint_ignored(tmp_path):
 
 
 def _sweep_into(tmp_path, monkeypatch, *flags, calls=None):
-    """scripts/sweep.py's main() on two jobs into tmp_path (unless jobs.txt exists), with run_one replaced by a
+    """tools/research/sweep.py's main() on two jobs into tmp_path (unless jobs.txt exists), with run_one replaced by a
     recorder: (calls, exit)."""
     sweep = load_script("sweep")
     jobs = tmp_path / "jobs.txt"
