@@ -81,7 +81,8 @@ class GroupJoinSB3VecEnv(VecEnv):
         obs, reward, terminated, truncated, info = self.venv.step(actions)
         dones = terminated | truncated
         # SB3's meaning of TimeLimit.truncated: the limit ended an episode that did not terminate.
-        infos = [{"TimeLimit.truncated": t} for t in (truncated & ~terminated).tolist()]
+        # is_success on every step, as the single env's info carries it (False until an episode joins)
+        infos = [{"TimeLimit.truncated": t, "is_success": False} for t in (truncated & ~terminated).tolist()]
         ended = np.flatnonzero(dones)
         if ended.size:
             success = info["episode_success"]

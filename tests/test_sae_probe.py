@@ -91,8 +91,8 @@ def test_probe_flags_out_of_range_are_refused_before_rendering(flags, expected):
 
 
 def test_probe_encoder_script_names_a_bad_flag_in_one_line():
-    """scripts/probe_encoder.py --threads 0: one ConfigError line, exit 1 (was torch's RuntimeError traceback)."""
-    done = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "scripts" / "probe_encoder.py"),
+    """tools/research/probe_encoder.py --threads 0: one ConfigError line, exit 1 (was torch's RuntimeError traceback)."""
+    done = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "tools" / "research" / "probe_encoder.py"),
                            "--threads", "0"], capture_output=True, text=True, timeout=300, check=False)
     lines = [line for line in done.stderr.splitlines() if line.strip() and not line.startswith("Warp CUDA")]
     assert done.returncode == 1 and lines == [
